@@ -1,0 +1,325 @@
+#include "app/commands.hpp"
+
+#include <chrono>
+#include <cmath>
+#include <filesystem>
+#include <iostream>
+#include <numbers>
+
+#include <fmt/format.h>
+
+#include "core/error.hpp"
+#include "core/io.hpp"
+#include "core/io_detail.hpp"
+#include "core/normals.hpp"
+#include "core/sampling.hpp"
+#include "simplify/simplify.hpp"
+
+namespace scanpipe::app {
+namespace {
+using nlohmann::json;
+
+json vec3(const Eigen::Vector3d& v) { return json::array({v.x(), v.y(), v.z()}); }
+
+std::vector<std::string> attribute_names(const PointCloud& c) {
+  std::vector<std::string> names{"positions"};
+  if (c.has_normals()) names.push_back("normals");
+  if (!c.colors.empty()) names.push_back("colors");
+  if (!c.intensity.empty()) names.push_back("intensity");
+  if (!c.quality.empty()) names.push_back("quality");
+  if (!c.pixels.empty()) names.push_back("pixels");
+  if (!c.view_ids.empty()) names.push_back("view_ids");
+  for (const auto& e : c.extras) names.push_back(e.name);
+  return names;
+}
+
+json describe(const PointCloud& c) {
+  const BoundingBox box = bounding_box(c.positions);
+  json j{{"points", c.size()},
+         {"bounding_box", {{"min", vec3(box.min)}, {"max", vec3(box.max)}, {"diagonal", box.diagonal()}}},
+         {"attributes", attribute_names(c)},
+         {"organized", c.organized()}};
+  if (c.organized()) j["image"] = {{"width", c.width}, {"height", c.height}};
+  return j;
+}
+
+// Files that can hold faces are read as meshes, so `info` and `convert` keep them.
+Mesh read_any(const std::string& path) {
+  switch (format_from_path(path)) {
+    case FileFormat::Ply: return read_ply(path);
+    case FileFormat::Off: return read_off(path);
+    default: return Mesh{read_cloud(path), {}};
+  }
+}
+
+double seconds_since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+struct OutputFormat {
+  bool ascii = false;
+  bool big_endian = false;
+  WriteOptions options() const { return WriteOptions{!ascii, big_endian}; }
+};
+
+void add_output_format(CLI::App* sub, OutputFormat& f) {
+  sub->add_flag("--ascii", f.ascii, "Write PLY/PCD as text instead of binary");
+  sub->add_flag("--big-endian", f.big_endian, "Write binary PLY big endian");
+}
+
+}  // namespace
+
+void add_info(CLI::App& app, Context& ctx) {
+  auto* sub = app.add_subcommand("info", "Describe a point cloud or mesh file: count, bounding box, attributes, organized or not");
+  auto file = std::make_shared<std::string>();
+  sub->add_option("FILE", *file, "A .ply, .pcd, .xyz or .off file")->required()->check(CLI::ExistingFile);
+  sub->callback([&ctx, file] {
+    ctx.action = [file] {
+      const Mesh m = read_any(*file);
+      json j = describe(m.vertices);
+      j["file"] = *file;
+      if (!m.triangles.empty()) j["triangles"] = m.triangles.size();
+      return j;
+    };
+  });
+}
+
+void add_convert(CLI::App& app, Context& ctx) {
+  auto* sub = app.add_subcommand("convert", "Convert between PLY, PCD, XYZ and OFF (chosen by extension); faces are kept where the output can hold them");
+  auto in = std::make_shared<std::string>();
+  auto out = std::make_shared<std::string>();
+  auto fmt_opt = std::make_shared<OutputFormat>();
+  sub->add_option("IN", *in, "Input file")->required()->check(CLI::ExistingFile);
+  sub->add_option("OUT", *out, "Output file")->required();
+  add_output_format(sub, *fmt_opt);
+  sub->callback([&ctx, in, out, fmt_opt] {
+    ctx.action = [in, out, fmt_opt] {
+      const FileFormat to = format_from_path(*out);
+      const Mesh m = read_any(*in);
+      if (!m.triangles.empty() && (to == FileFormat::Ply || to == FileFormat::Off))
+        write_mesh(*out, m, fmt_opt->options());
+      else
+        write_cloud(*out, m.vertices, fmt_opt->options());
+      return json{{"input", *in}, {"output", *out}, {"points", m.vertices.size()}, {"triangles", m.triangles.size()}};
+    };
+  });
+}
+
+void add_sample(CLI::App& app, Context& ctx) {
+  auto* sub = app.add_subcommand("sample", "Sample N points uniformly by area on a mesh, with exact face normals");
+  struct Args {
+    std::string mesh, out;
+    SampleOptions opt;
+    OutputFormat format;
+  };
+  auto a = std::make_shared<Args>();
+  sub->add_option("MESH", a->mesh, "A .off or .ply mesh")->required()->check(CLI::ExistingFile);
+  sub->add_option("-n,--count", a->opt.count, "Number of points")->required()->check(CLI::PositiveNumber);
+  sub->add_option("-o,--output", a->out, "Output cloud (.ply, .pcd, .xyz)")->required();
+  sub->add_option("--seed", a->opt.seed, "Random seed (same seed, same cloud)")->capture_default_str();
+  sub->add_option("--noise", a->opt.noise_sigma, "Gaussian noise along the normal, in mesh units")
+      ->check(CLI::NonNegativeNumber)->capture_default_str();
+  add_output_format(sub, a->format);
+  sub->callback([&ctx, a] {
+    ctx.action = [&ctx, a] {
+      format_from_path(a->out);  // fail before the work on an unknown extension
+      report(ctx.progress, "sample", 0);
+      const Mesh m = read_mesh(a->mesh);
+      const PointCloud c = sample_mesh(m, a->opt);
+      report(ctx.progress, "write", 0.9);
+      write_cloud(a->out, c, a->format.options());
+      report(ctx.progress, "write", 1);
+      json j = describe(c);
+      j["mesh"] = a->mesh;
+      j["output"] = a->out;
+      j["triangles"] = m.triangles.size();
+      return j;
+    };
+  });
+}
+
+void add_normals(CLI::App& app, Context& ctx) {
+  auto* sub = app.add_subcommand("normals",
+      "Estimate normals: PCA over k neighbours (Hoppe 1992), oriented toward a viewpoint or by propagation; "
+      "area-weighted pixel-grid normals (Max 1999) for organized scans");
+  struct Args {
+    std::string in, out;
+    NormalOptions opt;
+    std::vector<double> viewpoint;
+    bool no_orient = false, no_grid = false;
+    OutputFormat format;
+  };
+  auto a = std::make_shared<Args>();
+  sub->add_option("IN", a->in, "Input cloud")->required()->check(CLI::ExistingFile);
+  sub->add_option("-o,--output", a->out, "Output cloud")->required();
+  sub->add_option("--k", a->opt.k, "Neighbours for PCA, including the point")->check(CLI::Range(3, 1000))->capture_default_str();
+  sub->add_option("--viewpoint", a->viewpoint, "Orient toward this point: x,y,z")->delimiter(',')->expected(3);
+  sub->add_flag("--no-orient", a->no_orient, "Leave PCA normals unoriented");
+  sub->add_flag("--no-grid", a->no_grid, "Use PCA even on organized scans");
+  add_output_format(sub, a->format);
+  sub->callback([&ctx, a] {
+    ctx.action = [&ctx, a] {
+      format_from_path(a->out);
+      PointCloud c = read_cloud(a->in);
+      if (a->viewpoint.size() == 3) a->opt.viewpoint = Eigen::Vector3d(a->viewpoint[0], a->viewpoint[1], a->viewpoint[2]);
+      a->opt.orient = !a->no_orient;
+      a->opt.use_grid = !a->no_grid;
+      const auto t0 = std::chrono::steady_clock::now();
+      const bool grid = a->opt.use_grid && c.organized();
+      estimate_normals(c, a->opt, ctx.progress);
+      const double secs = seconds_since(t0);
+      write_cloud(a->out, c, a->format.options());
+      json j = describe(c);
+      j["input"] = a->in;
+      j["output"] = a->out;
+      j["method"] = grid ? "grid (Max 1999)" : "pca (Hoppe 1992)";
+      j["orientation"] = grid || a->opt.viewpoint ? "viewpoint" : a->opt.orient ? "propagation" : "none";
+      j["seconds"] = secs;
+      return j;
+    };
+  });
+}
+
+void add_simplify(CLI::App& app, Context& ctx) {
+  auto* sub = app.add_subcommand("simplify",
+      "Adaptive simplification by k-means clustering (Shi, Liang & Liu 2011): a subset of the input points, "
+      "sparse on flat areas, dense at sharp features, the border kept");
+  struct Args {
+    std::string in, out, report, mode = "default", init, boundary, refine;
+    double interval = 0, normal_tol = 0;
+    std::size_t target = 0;
+    bool repeat_split = false;
+    std::size_t k = 16;
+    OutputFormat format;
+  };
+  auto a = std::make_shared<Args>();
+  sub->add_option("IN", a->in, "Input cloud (normals are estimated when missing)")->required()->check(CLI::ExistingFile);
+  sub->add_option("-o,--output", a->out, "Output cloud: the kept points with all their attributes")->required();
+  sub->add_option("--interval", a->interval, "Space interval DT, a length in the cloud's units (paper, 3.1)")->check(CLI::PositiveNumber);
+  sub->add_option("--normal-tol", a->normal_tol, "Normal tolerance NT in radians, in (0, pi); the paper recommends 0.2-0.4 (3.3)")
+      ->check(CLI::Range(1e-9, std::numbers::pi - 1e-9));
+  sub->add_option("--target", a->target, "Find DT so that the output has this many points (within 1%)")->check(CLI::PositiveNumber);
+  sub->add_option("--mode", a->mode, "paper: every step as the paper wrote it; default: the options the bench found best")
+      ->check(CLI::IsMember({"paper", "default"}))->capture_default_str();
+  sub->add_option("--init", a->init, "Cluster initialization: marking (input order, paper) or grid (order-independent)")
+      ->check(CLI::IsMember({"marking", "grid"}));
+  sub->add_option("--boundary", a->boundary, "Boundary detector: paper (neighbour count), angle (tangent-plane gap) or none")
+      ->check(CLI::IsMember({"paper", "angle", "none"}));
+  sub->add_option("--refine", a->refine, "Refinement: paper (at most 4 leaves per deep cluster) or coverage")
+      ->check(CLI::IsMember({"paper", "coverage"}));
+  sub->add_flag("--repeat-split", a->repeat_split, "Repeat the boundary split while Eq. 13 holds (paper: once)");
+  sub->add_option("--k", a->k, "Neighbours for normal estimation when the input has none")->check(CLI::Range(3, 1000))->capture_default_str();
+  sub->add_option("--report", a->report, "Write the run's report (Table 1 counts, Table 2 timings) as JSON");
+  add_output_format(sub, a->format);
+  sub->callback([&ctx, a] {
+    ctx.check = [a] {
+      if (a->target == 0 && a->interval == 0)
+        throw CLI::ValidationError("--interval", "give the space interval DT (--interval) or a point count (--target)");
+      if (a->normal_tol == 0) throw CLI::ValidationError("--normal-tol", "the normal tolerance NT is required (radians, e.g. 0.3)");
+    };
+    ctx.action = [&ctx, a] {
+      format_from_path(a->out);
+      if (!a->report.empty() && std::filesystem::path(a->report).extension() != ".json")
+        throw Error(a->report, "--report", "the report file must end in .json");
+      report(ctx.progress, "read", 0);
+      PointCloud c = read_cloud(a->in);
+      if (c.empty()) throw Error(a->in, "", "the cloud is empty: nothing to simplify");
+      double normal_seconds = 0;
+      if (!c.has_normals()) {
+        const auto t0 = std::chrono::steady_clock::now();
+        NormalOptions no;
+        no.k = a->k;
+        estimate_normals(c, no, ctx.progress);
+        normal_seconds = seconds_since(t0);
+      }
+      SimplifyOptions o = a->mode == "paper" ? paper_options(a->interval, a->normal_tol)
+                                             : default_options(a->interval, a->normal_tol);
+      if (a->init == "marking") o.init = InitMode::Marking;
+      if (a->init == "grid") o.init = InitMode::Grid;
+      if (a->boundary == "paper") o.boundary = BoundaryMode::Paper;
+      if (a->boundary == "angle") o.boundary = BoundaryMode::Angle;
+      if (a->boundary == "none") o.boundary = BoundaryMode::None;
+      if (a->refine == "paper") o.refine = RefineMode::Paper;
+      if (a->refine == "coverage") o.refine = RefineMode::Coverage;
+      o.repeat_boundary_split = a->repeat_split;
+      TargetSearch search;
+      SimplifyResult r;
+      try {
+        if (a->target > 0)
+          r = simplify_kmeans_to_count(c, o, a->target, 0.01, &search, ctx.progress);
+        else
+          r = simplify_kmeans(c, o, ctx.progress);
+      } catch (const Error& e) {
+        throw Error(a->in, e.where(), e.problem());
+      }
+      if (a->target > 0) o.space_interval = search.space_interval;
+      write_cloud(a->out, select(c, r.kept), a->format.options());
+      const auto& s = r.stats;
+      const auto name = [](auto v, const char* a0, const char* a1, const char* a2) {
+        return static_cast<int>(v) == 0 ? a0 : static_cast<int>(v) == 1 ? a1 : a2;
+      };
+      json j{{"input", a->in},
+             {"output", a->out},
+             {"mode", a->mode},
+             {"options",
+              {{"space_interval", o.space_interval},
+               {"normal_tolerance", o.normal_tolerance},
+               {"init", name(o.init, "marking", "grid", "")},
+               {"boundary", name(o.boundary, "paper", "angle", "none")},
+               {"refine", name(o.refine, "paper", "coverage", "")},
+               {"repeat_boundary_split", o.repeat_boundary_split},
+               {"min_neighbours", o.min_neighbours},
+               {"alpha", o.alpha},
+               {"delta", o.delta}}},
+             {"table1",
+              {{"input_points", s.input_points},
+               {"initial_centroids", s.initial_centroids},
+               {"boundary_clusters", s.boundary_clusters},
+               {"boundary_splits", s.boundary_splits},
+               {"clusters_after_boundary", s.clusters},
+               {"leaves_after_subdivision", s.leaves},
+               {"refined_clusters", s.refined_clusters},
+               {"kept_after_refinement", s.kept},
+               {"max_depth", s.max_depth}}},
+             {"table2_seconds",
+              {{"normals", normal_seconds},
+               {"initialization", s.seconds_initialization},
+               {"boundary", s.seconds_boundary},
+               {"subdivision", s.seconds_subdivision},
+               {"refinement", s.seconds_refinement},
+               {"total", s.seconds_total()}}},
+             {"points_per_second", s.seconds_total() > 0 ? static_cast<double>(s.input_points) / s.seconds_total() : 0.0}};
+      if (a->target > 0) j["target"] = {{"points", a->target}, {"evaluations", search.evaluations}};
+      j["summary"] = fmt::format(
+          "{} -> {} points ({:.1f}%) with DT = {:.6g}, NT = {:.3g} ({} mode)\n"
+          "  initial centroids {}, boundary clusters {} (split {}), leaves after subdivision {}, kept {}\n"
+          "  time: initialization {:.3f} s, boundary {:.3f} s, subdivision {:.3f} s, refinement {:.3f} s{}",
+          s.input_points, s.kept, 100.0 * static_cast<double>(s.kept) / static_cast<double>(s.input_points),
+          o.space_interval, o.normal_tolerance, a->mode, s.initial_centroids, s.boundary_clusters, s.boundary_splits,
+          s.leaves, s.kept, s.seconds_initialization, s.seconds_boundary, s.seconds_subdivision, s.seconds_refinement,
+          normal_seconds > 0 ? fmt::format(" (+ normals {:.3f} s)", normal_seconds) : "");
+      if (!a->report.empty()) {
+        const std::string text = j.dump(2) + "\n";
+        detail::write_file_atomically(a->report, [&](std::FILE* f) { detail::write_all(f, text.data(), text.size(), a->report); });
+      }
+      return j;
+    };
+  });
+}
+
+void print_human(const json& r) {
+  if (r.contains("summary")) {
+    std::cout << r["summary"].get<std::string>() << "\n";
+    return;
+  }
+  for (const auto& [k, v] : r.items()) {
+    if (v.is_object()) {
+      std::cout << k << ":\n";
+      for (const auto& [k2, v2] : v.items()) std::cout << "  " << k2 << ": " << (v2.is_string() ? v2.get<std::string>() : v2.dump()) << "\n";
+    } else {
+      std::cout << k << ": " << (v.is_string() ? v.get<std::string>() : v.dump()) << "\n";
+    }
+  }
+}
+
+}  // namespace scanpipe::app

@@ -1,0 +1,36 @@
+#pragma once
+// The subcommands of `scanpipe`. Each registers its options on the CLI11 app and sets the
+// action run after parsing; actions return a JSON result that the command prints either
+// as JSON (--json) or as a human summary.
+#include <CLI/CLI.hpp>
+#include <functional>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+#include "core/progress.hpp"
+
+namespace scanpipe::app {
+
+struct Context {
+  bool json = false;
+  bool quiet = false;
+  int threads = 0;
+  std::string config;
+  Progress progress;
+  // Set by the subcommand that was chosen; returns the result document.
+  std::function<nlohmann::json()> action;
+  // Checks that need the configuration file applied first (required-unless rules).
+  std::function<void()> check;
+};
+
+void add_info(CLI::App& app, Context& ctx);
+void add_convert(CLI::App& app, Context& ctx);
+void add_sample(CLI::App& app, Context& ctx);
+void add_normals(CLI::App& app, Context& ctx);
+void add_simplify(CLI::App& app, Context& ctx);
+
+// Prints a result for a person (used when --json is not given).
+void print_human(const nlohmann::json& result);
+
+}  // namespace scanpipe::app

@@ -1,0 +1,54 @@
+#pragma once
+// A k-d tree over a cloud's positions (nanoflann), with k-nearest and radius queries and
+// batch queries that run in parallel. Queries are const and thread-safe.
+#include <Eigen/Core>
+#include <cstdint>
+#include <memory>
+#include <span>
+#include <utility>
+#include <vector>
+
+namespace scanpipe {
+
+class KdTree {
+ public:
+  // Keeps a view of `points`: they must outlive the tree and not move.
+  explicit KdTree(std::span<const Eigen::Vector3d> points, std::size_t leaf_size = 10);
+  ~KdTree();
+  KdTree(KdTree&&) noexcept;
+  KdTree& operator=(KdTree&&) noexcept;
+
+  std::size_t size() const { return points_.size(); }
+  std::span<const Eigen::Vector3d> points() const { return points_; }
+
+  // The k nearest points to q, nearest first; returns how many were found (<= k).
+  std::size_t knn(const Eigen::Vector3d& q, std::size_t k, std::uint32_t* indices, double* squared_distances) const;
+
+  // Every point strictly within `radius` of q as (index, squared distance), nearest first
+  // when `sorted`.
+  void radius(const Eigen::Vector3d& q, double radius, std::vector<std::pair<std::uint32_t, double>>& out,
+              bool sorted = true) const;
+
+ private:
+  struct Index;
+  std::span<const Eigen::Vector3d> points_;
+  std::unique_ptr<Index> index_;
+};
+
+// The k nearest neighbours of many queries, one row of k per query (rows of clouds with
+// fewer than k points are padded with the last neighbour found).
+struct Neighbours {
+  std::size_t k = 0;
+  std::vector<std::uint32_t> indices;  // size() = queries * k
+  std::vector<float> squared_distances;
+  std::span<const std::uint32_t> of(std::size_t i) const { return {indices.data() + i * k, k}; }
+  std::size_t count() const { return k ? indices.size() / k : 0; }
+};
+
+Neighbours knn_batch(const KdTree& tree, std::span<const Eigen::Vector3d> queries, std::size_t k);
+
+// Every point within `radius` of each query (unsorted), in parallel.
+std::vector<std::vector<std::uint32_t>> radius_batch(const KdTree& tree, std::span<const Eigen::Vector3d> queries,
+                                                     double radius);
+
+}  // namespace scanpipe

@@ -1,0 +1,2 @@
+add_library(scanpipe_simplify STATIC simplify.cpp)
+target_link_libraries(scanpipe_simplify PUBLIC scanpipe_core PRIVATE scanpipe_warnings)

@@ -1,0 +1,620 @@
+// The paper's four steps (Fig. 3): cluster initialization (3.1), boundary clusters (3.2),
+// recursive subdivision (3.3) and refinement (3.4). Each step is a plain function over
+// plain arrays; the loops over clusters run in parallel and write only their own slot,
+// so the result does not depend on the thread count.
+#include "simplify/simplify.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <numeric>
+
+#include <fmt/format.h>
+
+#include "core/error.hpp"
+#include "core/kdtree.hpp"
+
+namespace scanpipe {
+
+SimplifyOptions paper_options(double dt, double nt) {
+  SimplifyOptions o;
+  o.space_interval = dt;
+  o.normal_tolerance = nt;
+  return o;
+}
+
+SimplifyOptions default_options(double dt, double nt) {
+  // Chosen from bench/bench_simplify (see the README): the grid start is order-independent
+  // and spaces centroids evenly, the angle-gap detector does not misfire in the interior,
+  // and the coverage refinement does not collapse deep clusters on organic shapes.
+  SimplifyOptions o = paper_options(dt, nt);
+  o.init = InitMode::Grid;
+  o.boundary = BoundaryMode::Angle;
+  o.refine = RefineMode::Coverage;
+  o.seed_tie_tolerance = 1e-3;
+  return o;
+}
+
+void validate(const SimplifyOptions& o) {
+  if (!(o.space_interval > 0) || !std::isfinite(o.space_interval))
+    throw Error("", "interval", fmt::format("the space interval DT must be a positive length, got {}", o.space_interval));
+  if (!(o.normal_tolerance > 0 && o.normal_tolerance < std::numbers::pi))
+    throw Error("", "normal-tol", fmt::format("the normal tolerance NT must lie in (0, pi) radians, got {}", o.normal_tolerance));
+  if (o.min_neighbours < 1) throw Error("", "min_neighbours", "must be at least 1");
+  if (!(o.alpha > 0)) throw Error("", "alpha", "must be positive");
+  if (!(o.delta > 0 && o.delta < 1)) throw Error("", "delta", "must lie in (0, 1)");
+  if (!(o.angle_gap > 0 && o.angle_gap < 2 * std::numbers::pi)) throw Error("", "angle_gap", "must lie in (0, 2 pi)");
+  if (!(o.angle_radius_factor > 0)) throw Error("", "angle_radius_factor", "must be positive");
+  if (o.refine_min_depth < 1) throw Error("", "refine_min_depth", "must be at least 1");
+  if (!(o.seed_tie_tolerance >= 0 && o.seed_tie_tolerance < 2)) throw Error("", "seed_tie_tolerance", "must lie in [0, 2)");
+  if (o.max_boundary_splits < 1) throw Error("", "max_boundary_splits", "must be at least 1");
+}
+
+namespace {
+using Clock = std::chrono::steady_clock;
+double seconds_since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
+
+// Clusters as compressed rows: members of cluster k are members[offsets[k] .. offsets[k+1]).
+struct Clusters {
+  std::vector<std::uint32_t> seed;  // the input point that is the cluster's centroid
+  std::vector<std::uint32_t> offsets{0};
+  std::vector<std::uint32_t> members;
+  std::size_t size() const { return seed.size(); }
+  std::span<const std::uint32_t> of(std::size_t k) const {
+    return {members.data() + offsets[k], offsets[k + 1] - offsets[k]};
+  }
+};
+
+// 3.1, paper mode: visit points in input order; an unmarked point becomes a centroid and
+// marks everything within DT (itself included).
+std::vector<std::uint32_t> init_marking(const KdTree& tree, double dt) {
+  const auto pts = tree.points();
+  std::vector<char> marked(pts.size(), 0);
+  std::vector<std::uint32_t> centroids;
+  std::vector<std::pair<std::uint32_t, double>> hits;
+  for (std::size_t i = 0; i < pts.size(); ++i) {
+    if (marked[i]) continue;
+    centroids.push_back(static_cast<std::uint32_t>(i));
+    marked[i] = 1;
+    tree.radius(pts[i], dt, hits, false);
+    for (const auto& h : hits) marked[h.first] = 1;
+  }
+  return centroids;
+}
+
+// 3.1, the paper's order-independent alternative: cubes of side DT over the bounding box;
+// in each non-empty cube the point nearest its centre.
+std::vector<std::uint32_t> init_grid(std::span<const Eigen::Vector3d> pts, double dt) {
+  // Centre the cubes on the box, so no sliver of cells holds only the points on its far
+  // faces (which would put a row of centroids right behind the true border row).
+  BoundingBox box = bounding_box(pts);
+  const Eigen::Vector3d extent = box.max - box.min;
+  const Eigen::Vector3d cells_per_axis = (extent / dt).array().floor() + 1;
+  box.min -= 0.5 * (cells_per_axis * dt - extent);
+  struct Cell {
+    std::uint64_t key;
+    double d2;
+    std::uint32_t index;
+  };
+  std::vector<Cell> cells(pts.size());
+  const long n = static_cast<long>(pts.size());
+#pragma omp parallel for schedule(static)
+  for (long i = 0; i < n; ++i) {
+    const Eigen::Vector3d rel = (pts[static_cast<std::size_t>(i)] - box.min) / dt;
+    const Eigen::Vector3d cell = rel.array().floor();
+    const Eigen::Vector3d centre = cell.array() + 0.5;
+    const auto ix = static_cast<std::uint64_t>(cell.x()), iy = static_cast<std::uint64_t>(cell.y()),
+               iz = static_cast<std::uint64_t>(cell.z());
+    cells[static_cast<std::size_t>(i)] = Cell{(ix << 42) | (iy << 21) | iz, (rel - centre).squaredNorm(), static_cast<std::uint32_t>(i)};
+  }
+  std::sort(cells.begin(), cells.end(), [](const Cell& a, const Cell& b) {
+    return a.key != b.key ? a.key < b.key : a.d2 != b.d2 ? a.d2 < b.d2 : a.index < b.index;
+  });
+  // (An exact tie in distance is broken by index; real coordinates practically never tie.)
+  std::vector<std::uint32_t> centroids;
+  for (std::size_t i = 0; i < cells.size(); ++i)
+    if (i == 0 || cells[i].key != cells[i - 1].key) centroids.push_back(cells[i].index);
+  std::sort(centroids.begin(), centroids.end());
+  return centroids;
+}
+
+bool position_less(const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
+  return a.x() != b.x() ? a.x() < b.x() : a.y() != b.y() ? a.y() < b.y() : a.z() < b.z();
+}
+
+std::vector<Eigen::Vector3d> positions_of(std::span<const Eigen::Vector3d> pts, std::span<const std::uint32_t> idx) {
+  std::vector<Eigen::Vector3d> out(idx.size());
+  for (std::size_t i = 0; i < idx.size(); ++i) out[i] = pts[idx[i]];
+  return out;
+}
+
+// One k-means assignment step: every point joins its nearest centroid. Centroids do not
+// move: they must stay input points (spec, 3.1).
+Clusters assign(std::span<const Eigen::Vector3d> pts, std::vector<std::uint32_t> centroids) {
+  const auto cpos = positions_of(pts, centroids);
+  const KdTree ctree(cpos);
+  std::vector<std::uint32_t> label(pts.size());
+  const long n = static_cast<long>(pts.size());
+#pragma omp parallel for schedule(static)
+  for (long i = 0; i < n; ++i) {
+    std::uint32_t idx;
+    double d2;
+    ctree.knn(pts[static_cast<std::size_t>(i)], 1, &idx, &d2);
+    label[static_cast<std::size_t>(i)] = idx;
+  }
+  // A centroid always belongs to its own cluster, even when another centroid coincides.
+  for (std::size_t k = 0; k < centroids.size(); ++k) label[centroids[k]] = static_cast<std::uint32_t>(k);
+  Clusters c;
+  c.seed = std::move(centroids);
+  c.offsets.assign(c.seed.size() + 1, 0);
+  for (auto l : label) ++c.offsets[l + 1];
+  for (std::size_t k = 0; k < c.seed.size(); ++k) c.offsets[k + 1] += c.offsets[k];
+  c.members.resize(pts.size());
+  std::vector<std::uint32_t> fill(c.offsets.begin(), c.offsets.end() - 1);
+  for (std::size_t i = 0; i < pts.size(); ++i) c.members[fill[label[i]]++] = static_cast<std::uint32_t>(i);
+  // Members in position order: every later tie (equal normal deviations, equal weights)
+  // is then broken by where points are, not by their order in the file.
+  const long nk = static_cast<long>(c.seed.size());
+#pragma omp parallel for schedule(dynamic, 64)
+  for (long k = 0; k < nk; ++k)
+    std::sort(c.members.begin() + c.offsets[static_cast<std::size_t>(k)],
+              c.members.begin() + c.offsets[static_cast<std::size_t>(k) + 1],
+              [&](std::uint32_t a, std::uint32_t b) { return position_less(pts[a], pts[b]); });
+  return c;
+}
+
+// Tangent-plane angle-gap test: a centroid is on the boundary when its neighbours leave
+// an angular gap wider than `gap` around it.
+bool angle_gap_boundary(const Eigen::Vector3d& c, const Eigen::Vector3d& n, std::span<const Eigen::Vector3d> cpos,
+                        std::span<const std::uint32_t> nbrs, double gap, std::vector<double>& angles) {
+  const Eigen::Vector3d u = n.unitOrthogonal();
+  const Eigen::Vector3d v = n.cross(u);
+  angles.clear();
+  for (auto j : nbrs) {
+    const Eigen::Vector3d d = cpos[j] - c;
+    const double x = d.dot(u), y = d.dot(v);
+    if (x * x + y * y > 0) angles.push_back(std::atan2(y, x));
+  }
+  if (angles.size() < 2) return true;
+  std::sort(angles.begin(), angles.end());
+  double widest = angles.front() + 2 * std::numbers::pi - angles.back();
+  for (std::size_t i = 1; i < angles.size(); ++i) widest = std::max(widest, angles[i] - angles[i - 1]);
+  return widest > gap;
+}
+
+// Eqs. 11-13 for the part of a cluster seeded at `centre`: returns the member realizing
+// MaxD_M when MaxD_M > alpha D_C, else UINT32_MAX.
+std::uint32_t far_member(std::span<const Eigen::Vector3d> pts, const Eigen::Vector3d& centre,
+                         std::span<const std::uint32_t> part, std::span<const Eigen::Vector3d> neighbours, double alpha) {
+  if (neighbours.empty() || part.size() < 2) return UINT32_MAX;
+  double dc = 0;
+  for (const auto& q : neighbours) dc += (centre - q).norm();
+  dc /= static_cast<double>(neighbours.size());  // Eq. 11, D_C
+  double best = -1;
+  std::uint32_t arg = UINT32_MAX;
+  for (auto m : part) {
+    double dm = 0;
+    for (const auto& q : neighbours) dm += (pts[m] - q).norm();
+    dm /= static_cast<double>(neighbours.size());  // D_M of member m
+    if (dm > best) {
+      best = dm;
+      arg = m;
+    }
+  }
+  return best > alpha * dc ? arg : UINT32_MAX;  // Eq. 13 with MaxD_M (Eq. 12)
+}
+
+struct BoundaryOutcome {
+  Clusters clusters;
+  std::vector<std::uint8_t> is_boundary;  // per initial cluster
+  std::vector<std::uint32_t> origin;  // initial cluster each new cluster came from
+  std::size_t detected = 0, splits = 0;
+};
+
+// 3.2: detect boundary clusters, split those whose centroid lies far from the border.
+BoundaryOutcome boundary_step(const PointCloud& cloud, const Clusters& init, const SimplifyOptions& o) {
+  const auto& pts = cloud.positions;
+  const double dt = o.space_interval;
+  const auto cpos = positions_of(pts, init.seed);
+  const KdTree ctree(cpos);
+  const std::size_t k = init.size();
+  const double search = std::sqrt(3.0) * dt;
+  std::vector<std::vector<std::uint32_t>> split_seeds(k);  // extra seeds per cluster, in order
+  std::vector<char> is_boundary(k, 0);
+  if (o.boundary != BoundaryMode::None) {
+    const double detect = o.boundary == BoundaryMode::Angle ? o.angle_radius_factor * dt : search;
+    const long nk = static_cast<long>(k);
+#pragma omp parallel
+    {
+      std::vector<std::pair<std::uint32_t, double>> hits;
+      std::vector<std::uint32_t> nbrs;
+      std::vector<Eigen::Vector3d> npos;
+      std::vector<double> angles;
+#pragma omp for schedule(dynamic, 64)
+      for (long ci = 0; ci < nk; ++ci) {
+        const std::size_t c = static_cast<std::size_t>(ci);
+        ctree.radius(cpos[c], std::max(detect, search), hits, false);
+        nbrs.clear();
+        npos.clear();
+        for (const auto& h : hits)
+          if (h.first != c && h.second < detect * detect) nbrs.push_back(h.first);
+        bool boundary = o.boundary == BoundaryMode::Paper
+                            ? nbrs.size() < static_cast<std::size_t>(o.min_neighbours)
+                            : angle_gap_boundary(cpos[c], cloud.normals[init.seed[c]], cpos, nbrs, o.angle_gap, angles);
+        if (!boundary) continue;
+        is_boundary[c] = 1;
+        // The split criterion uses the centroids within sqrt(3) DT (c_j of Eq. 11).
+        for (const auto& h : hits)
+          if (h.first != c && h.second < search * search) npos.push_back(cpos[h.first]);
+        std::vector<std::uint32_t> part(init.of(c).begin(), init.of(c).end());
+        std::uint32_t centre = init.seed[c];
+        for (int s = 0; s < o.max_boundary_splits; ++s) {
+          const std::uint32_t m = far_member(pts, pts[centre], part, npos, o.alpha);
+          if (m == UINT32_MAX) break;
+          split_seeds[c].push_back(m);
+          if (!o.repeat_boundary_split) break;
+          // The new sub-cluster: members nearer m than `centre`; test it again.
+          std::vector<std::uint32_t> sub;
+          for (auto p : part)
+            if ((pts[p] - pts[m]).squaredNorm() < (pts[p] - pts[centre]).squaredNorm() || p == m) sub.push_back(p);
+          part = std::move(sub);
+          centre = m;
+        }
+      }
+    }
+  }
+  BoundaryOutcome out;
+  out.is_boundary.assign(is_boundary.begin(), is_boundary.end());
+  for (std::size_t c = 0; c < k; ++c) {
+    out.detected += is_boundary[c];
+    out.splits += split_seeds[c].size();
+  }
+  // Rebuild the rows: split clusters become one cluster per seed, members to the nearest.
+  Clusters& nc = out.clusters;
+  nc.members.reserve(pts.size());
+  std::vector<std::vector<std::uint32_t>> parts;
+  for (std::size_t c = 0; c < k; ++c) {
+    const auto members = init.of(c);
+    if (split_seeds[c].empty()) {
+      nc.seed.push_back(init.seed[c]);
+      nc.members.insert(nc.members.end(), members.begin(), members.end());
+      nc.offsets.push_back(static_cast<std::uint32_t>(nc.members.size()));
+      out.origin.push_back(static_cast<std::uint32_t>(c));
+      continue;
+    }
+    std::vector<std::uint32_t> seeds{init.seed[c]};
+    seeds.insert(seeds.end(), split_seeds[c].begin(), split_seeds[c].end());
+    parts.assign(seeds.size(), {});
+    for (auto m : members) {
+      std::size_t best = 0;
+      double bd = (pts[m] - pts[seeds[0]]).squaredNorm();
+      for (std::size_t s = 1; s < seeds.size(); ++s) {
+        const double d = (pts[m] - pts[seeds[s]]).squaredNorm();
+        if (d < bd || m == seeds[s]) {
+          bd = d;
+          best = s;
+        }
+      }
+      if (m == seeds[0]) best = 0;
+      parts[best].push_back(m);
+    }
+    for (std::size_t s = 0; s < seeds.size(); ++s) {
+      if (parts[s].empty()) continue;
+      nc.seed.push_back(seeds[s]);
+      nc.members.insert(nc.members.end(), parts[s].begin(), parts[s].end());
+      nc.offsets.push_back(static_cast<std::uint32_t>(nc.members.size()));
+      out.origin.push_back(static_cast<std::uint32_t>(c));
+    }
+  }
+  return out;
+}
+
+struct Leaf {
+  std::uint32_t seed;
+  std::uint32_t size;
+  int depth;
+};
+
+// 3.3: split while the largest angle between two members' normals exceeds NT; the two
+// members realizing it seed the halves, the others go to the nearer seed (spatially).
+void subdivide(std::span<const Eigen::Vector3d> pts, std::span<const Eigen::Vector3d> normals,
+               std::span<const std::uint32_t> members, std::uint32_t seed, double cos_nt, double tie,
+               std::vector<Leaf>& leaves, std::vector<std::uint32_t>& work) {
+  struct Node {
+    std::size_t begin, end;
+    std::uint32_t seed;
+    int depth;
+  };
+  work.assign(members.begin(), members.end());
+  std::vector<Node> stack{{0, work.size(), seed, 0}};
+  std::vector<std::uint32_t> side_b;
+  while (!stack.empty()) {
+    const Node nd = stack.back();
+    stack.pop_back();
+    const std::size_t m = nd.end - nd.begin;
+    double min_dot = 2;
+    std::uint32_t a = nd.seed, b = nd.seed;
+    if (m > 1) {
+      for (std::size_t i = nd.begin; i < nd.end; ++i) {  // exact pairwise maximum deviation
+        const Eigen::Vector3d& ni = normals[work[i]];
+        for (std::size_t j = i + 1; j < nd.end; ++j) min_dot = std::min(min_dot, ni.dot(normals[work[j]]));
+      }
+      // Many pairs can realize it (two flat faces meeting at an edge): of those within
+      // `tie` of it, the closest pair marks where the normal changes (section 3.3).
+      if (min_dot < cos_nt) {
+        double best = std::numeric_limits<double>::infinity();
+        for (std::size_t i = nd.begin; i < nd.end; ++i) {
+          const Eigen::Vector3d& ni = normals[work[i]];
+          for (std::size_t j = i + 1; j < nd.end; ++j) {
+            if (ni.dot(normals[work[j]]) > min_dot + tie) continue;
+            const double d2 = (pts[work[i]] - pts[work[j]]).squaredNorm();
+            if (d2 < best) {
+              best = d2;
+              a = work[i];
+              b = work[j];
+            }
+          }
+        }
+      }
+    }
+    if (m <= 1 || min_dot >= cos_nt) {
+      leaves.push_back(Leaf{nd.seed, static_cast<std::uint32_t>(m), nd.depth});
+      continue;
+    }
+    // Stable two-way partition; ties go to a, and b always seeds its own half.
+    std::size_t w = nd.begin;
+    side_b.clear();
+    for (std::size_t i = nd.begin; i < nd.end; ++i) {
+      const std::uint32_t p = work[i];
+      const bool to_b = p == b || (p != a && (pts[p] - pts[b]).squaredNorm() < (pts[p] - pts[a]).squaredNorm());
+      if (to_b)
+        side_b.push_back(p);
+      else
+        work[w++] = p;
+    }
+    std::copy(side_b.begin(), side_b.end(), work.begin() + static_cast<long>(w));
+    stack.push_back({w, nd.end, b, nd.depth + 1});
+    stack.push_back({nd.begin, w, a, nd.depth + 1});
+  }
+}
+
+// 3.4, Eqs. 14-16, for one initial cluster of depth > 2. `near_other_centroid(seed)` says
+// whether a leaf's seed lies within delta DT of a neighbouring centroid (Eq. 15).
+template <typename NearOther>
+void refine(std::span<const Eigen::Vector3d> pts, std::vector<Leaf>& leaves, const SimplifyOptions& o,
+            NearOther near_other_centroid, std::vector<std::uint32_t>& kept) {
+  const double lim = o.delta * o.space_interval;
+  const double lim2 = lim * lim;
+  auto weight = [](const Leaf& l) { return static_cast<double>(l.depth) / static_cast<double>(l.size); };  // Eq. 14
+  std::stable_sort(leaves.begin(), leaves.end(), [&](const Leaf& x, const Leaf& y) {
+    const double wx = weight(x), wy = weight(y);
+    return wx != wy ? wx > wy : position_less(pts[x.seed], pts[y.seed]);
+  });
+  auto far = [&](std::uint32_t p, std::uint32_t q) { return (pts[p] - pts[q]).squaredNorm() > lim2; };
+
+  if (o.refine == RefineMode::Coverage) {
+    // Greedy by weight: keep a leaf unless a kept one lies within delta DT (Eq. 16 holds,
+    // and every dropped leaf has a kept one within delta DT, so no area is left bare).
+    const std::size_t first = kept.size();
+    for (const auto& l : leaves) {
+      bool ok = true;
+      for (std::size_t i = first; i < kept.size() && ok; ++i) ok = far(l.seed, kept[i]);
+      if (ok) kept.push_back(l.seed);
+    }
+    return;
+  }
+  std::vector<Leaf> list;
+  for (const auto& l : leaves)
+    if (!near_other_centroid(l.seed)) list.push_back(l);  // Eq. 15
+  if (list.empty()) {  // every leaf lies by a neighbour: keep the most important one
+    kept.push_back(leaves.front().seed);
+    return;
+  }
+  const double top = weight(list.front());
+  std::size_t q = 1;
+  while (q < list.size() && weight(list[q]) == top) ++q;  // queue Q
+  double best = -1;
+  std::size_t bj = 0, bk = 0;
+  for (std::size_t j = 0; j < q; ++j)
+    for (std::size_t k = j + 1; k < q; ++k) {
+      const double d = (pts[list[j].seed] - pts[list[k].seed]).squaredNorm();
+      if (d > best) {
+        best = d;
+        bj = j;
+        bk = k;
+      }
+    }
+  if (!(best > lim2)) {
+    kept.push_back(list.front().seed);
+    return;
+  }
+  const std::uint32_t sj = list[bj].seed, sk = list[bk].seed;
+  kept.push_back(sj);
+  kept.push_back(sk);
+  std::uint32_t sl = UINT32_MAX;
+  for (std::size_t l = 0; l < q; ++l)  // one more important leaf
+    if (far(list[l].seed, sj) && far(list[l].seed, sk)) {
+      sl = list[l].seed;
+      kept.push_back(sl);
+      break;
+    }
+  for (std::size_t m = list.size(); m-- > q;) {  // one flat-area leaf, from the low-weight end
+    const std::uint32_t sm = list[m].seed;
+    if (far(sm, sj) && far(sm, sk) && (sl == UINT32_MAX || far(sm, sl))) {
+      kept.push_back(sm);
+      break;
+    }
+  }
+}
+
+void check_normals(const PointCloud& cloud) {
+  if (!cloud.has_normals()) throw Error("", "normals", "the cloud has no normals; estimate them first");
+  for (std::size_t i = 0; i < cloud.size(); ++i) {
+    const double l2 = cloud.normals[i].squaredNorm();
+    if (!(std::abs(l2 - 1.0) < 1e-3))
+      throw Error("", "normals", fmt::format("normal of point {} is not unit length (|n| = {:.4g})", i, std::sqrt(l2)));
+  }
+}
+}  // namespace
+
+SimplifyResult simplify_kmeans(const PointCloud& cloud, const SimplifyOptions& o, const Progress& progress) {
+  validate(o);
+  if (cloud.empty()) throw Error("", "input", "the cloud is empty");
+  check_normals(cloud);
+  const auto& pts = cloud.positions;
+  const auto& nrm = cloud.normals;
+  SimplifyResult res;
+  SimplifyStats& st = res.stats;
+  st.input_points = cloud.size();
+
+  auto t0 = Clock::now();
+  report(progress, "initialization", 0.0);
+  std::vector<std::uint32_t> centroids;
+  if (o.init == InitMode::Marking) {
+    const KdTree tree(pts);
+    centroids = init_marking(tree, o.space_interval);
+  } else {
+    centroids = init_grid(pts, o.space_interval);
+  }
+  st.initial_centroids = centroids.size();
+  Clusters init = assign(pts, std::move(centroids));
+  st.seconds_initialization = seconds_since(t0);
+
+  t0 = Clock::now();
+  report(progress, "boundary", 0.25);
+  BoundaryOutcome b = boundary_step(cloud, init, o);
+  st.boundary_clusters = b.detected;
+  st.boundary_splits = b.splits;
+  const Clusters& cl = b.clusters;
+  st.clusters = cl.size();
+  st.seconds_boundary = seconds_since(t0);
+
+  t0 = Clock::now();
+  report(progress, "subdivision", 0.5);
+  const double cos_nt = std::cos(o.normal_tolerance);
+  std::vector<std::vector<Leaf>> leaves(cl.size());
+  const long nc = static_cast<long>(cl.size());
+#pragma omp parallel
+  {
+    std::vector<std::uint32_t> work;
+#pragma omp for schedule(dynamic, 16)
+    for (long k = 0; k < nc; ++k)
+      subdivide(pts, nrm, cl.of(static_cast<std::size_t>(k)), cl.seed[static_cast<std::size_t>(k)], cos_nt,
+                o.seed_tie_tolerance, leaves[static_cast<std::size_t>(k)], work);
+  }
+  // The paper refines per *initial* cluster: gather the leaves of split halves together.
+  std::vector<std::vector<Leaf>> by_initial(init.size());
+  for (std::size_t k = 0; k < cl.size(); ++k) {
+    st.leaves += leaves[k].size();
+    auto& dst = by_initial[b.origin[k]];
+    dst.insert(dst.end(), leaves[k].begin(), leaves[k].end());
+  }
+  leaves.clear();
+  st.seconds_subdivision = seconds_since(t0);
+
+  t0 = Clock::now();
+  report(progress, "refinement", 0.75);
+  const auto seed_pos = positions_of(pts, cl.seed);
+  const KdTree seed_tree(seed_pos);
+  std::vector<std::vector<std::uint32_t>> kept(init.size());
+  std::vector<int> depth(init.size(), 0);
+  const long ni = static_cast<long>(init.size());
+  // Cluster each seed belongs to, to tell "a neighbouring centroid" from one's own.
+  std::vector<std::uint32_t> seed_origin(b.origin.begin(), b.origin.end());
+#pragma omp parallel
+  {
+    std::vector<std::pair<std::uint32_t, double>> hits;
+#pragma omp for schedule(dynamic, 16)
+    for (long ci = 0; ci < ni; ++ci) {
+      const std::size_t c = static_cast<std::size_t>(ci);
+      auto& lv = by_initial[c];
+      int d = 0;
+      for (const auto& l : lv) d = std::max(d, l.depth);
+      depth[c] = d;
+      if (d < o.refine_min_depth) {
+        for (const auto& l : lv) kept[c].push_back(l.seed);
+        continue;
+      }
+      auto near_other = [&](std::uint32_t s) {
+        seed_tree.radius(pts[s], o.delta * o.space_interval, hits, false);
+        for (const auto& h : hits)
+          if (seed_origin[h.first] != c) return true;
+        return false;
+      };
+      refine(pts, lv, o, near_other, kept[c]);
+    }
+  }
+  std::vector<std::pair<std::uint32_t, std::uint32_t>> kept_cluster;  // (point, initial cluster)
+  for (std::size_t c = 0; c < init.size(); ++c) {
+    st.refined_clusters += depth[c] >= o.refine_min_depth;
+    st.max_depth = std::max(st.max_depth, depth[c]);
+    for (auto p : kept[c]) kept_cluster.emplace_back(p, static_cast<std::uint32_t>(c));
+  }
+  std::sort(kept_cluster.begin(), kept_cluster.end());
+  auto& dg = res.diagnostics;
+  for (const auto& [p, c] : kept_cluster) {
+    res.kept.push_back(p);
+    dg.cluster_of_kept.push_back(c);
+  }
+  dg.initial_centroids = init.seed;
+  dg.boundary = std::move(b.is_boundary);
+  dg.depth = std::move(depth);
+  st.kept = res.kept.size();
+  st.seconds_refinement = seconds_since(t0);
+  report(progress, "refinement", 1.0);
+  return res;
+}
+
+SimplifyResult simplify_kmeans_to_count(const PointCloud& cloud, SimplifyOptions o, std::size_t target, double tol,
+                                        TargetSearch* search, const Progress& progress) {
+  if (target == 0) throw Error("", "target", "must be at least 1 point");
+  if (cloud.empty()) throw Error("", "input", "the cloud is empty");
+  if (target > cloud.size())
+    throw Error("", "target", fmt::format("{} points asked of a cloud of {}", target, cloud.size()));
+  if (!(tol > 0 && tol < 1)) throw Error("", "tolerance", "must lie in (0, 1)");
+  // On a surface the count falls roughly as DT^-2: a secant step in log-log space, kept
+  // inside a bracket so it cannot diverge.
+  const BoundingBox box = bounding_box(cloud.positions);
+  double lo = 0, hi = 0;  // DT known to give too many (lo) and too few (hi) points
+  double dt = o.space_interval > 0 ? o.space_interval : box.diagonal() / std::sqrt(static_cast<double>(target));
+  SimplifyResult best;
+  double best_err = std::numeric_limits<double>::infinity();
+  int evals = 0;
+  double prev_dt = 0, prev_count = 0;
+  for (; evals < 40; ++evals) {
+    o.space_interval = dt;
+    SimplifyResult r = simplify_kmeans(cloud, o);
+    report(progress, "target search", std::min(1.0, evals / 10.0));
+    const double count = static_cast<double>(r.kept.size());
+    const double err = std::abs(count - static_cast<double>(target)) / static_cast<double>(target);
+    if (err < best_err) {
+      best_err = err;
+      best = std::move(r);
+      if (search) search->space_interval = dt;
+    }
+    if (err <= tol) break;
+    if (count > static_cast<double>(target)) lo = std::max(lo, dt);
+    else hi = hi == 0 ? dt : std::min(hi, dt);
+    double slope = -2.0;
+    if (prev_dt > 0 && prev_count > 0 && count > 0 && dt != prev_dt) {
+      const double s = std::log(count / prev_count) / std::log(dt / prev_dt);
+      if (s < -0.2 && s > -10) slope = s;
+    }
+    double next = dt * std::pow(static_cast<double>(target) / std::max(count, 1.0), 1.0 / slope);
+    if (hi > 0 && lo > 0 && !(next > lo && next < hi)) next = std::sqrt(lo * hi);  // bisect in log space
+    if (hi == 0 && !(next > lo)) next = lo * 2;
+    if (lo == 0 && hi > 0 && !(next < hi)) next = hi / 2;
+    if (hi > 0 && lo > 0 && hi / lo < 1 + 1e-9) break;  // the count jumps over the target here
+    prev_dt = dt;
+    prev_count = count;
+    dt = next;
+  }
+  if (search) search->evaluations = evals + 1;
+  if (best_err > tol)
+    throw Error("", "target", fmt::format("no space interval gives {} points within {:.1f}% (closest: {} points)", target,
+                                          100 * tol, best.kept.size()));
+  report(progress, "target search", 1.0);
+  return best;
+}
+
+}  // namespace scanpipe

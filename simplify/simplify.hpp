@@ -1,0 +1,102 @@
+#pragma once
+// Adaptive simplification by k-means clustering: Shi, Liang & Liu, "Adaptive
+// simplification of point cloud using k-means clustering", CAD 43 (2011) 910-922.
+// Read ../shared/design/SIMPLIFY-SPEC.md beside this: it fixes how the paper's ambiguous
+// steps are read, and names the knobs below.
+//
+// The output is a true subset: the indices of kept input points (the paper, section 1.3).
+// Results are deterministic for a given input and options, whatever the thread count.
+#include <cstdint>
+#include <numbers>
+#include <string>
+#include <vector>
+
+#include "core/point_cloud.hpp"
+#include "core/progress.hpp"
+
+namespace scanpipe {
+
+enum class InitMode { Marking, Grid };             // section 3.1: radius marking, or the grid variant
+enum class BoundaryMode { Paper, Angle, None };    // section 3.2 detector: neighbour count, angle gap, off
+enum class RefineMode { Paper, Coverage };         // section 3.4 as written, or keep coverage
+
+struct SimplifyOptions {
+  double space_interval = 0;     // DT, a length (> 0)
+  double normal_tolerance = 0;   // NT, radians in (0, pi); the paper recommends 0.2-0.4
+
+  InitMode init = InitMode::Marking;
+
+  BoundaryMode boundary = BoundaryMode::Paper;
+  int min_neighbours = 6;                        // paper: fewer than 6 centroids within sqrt(3) DT
+  double angle_gap = std::numbers::pi / 2;       // angle detector: largest tangent-plane gap
+  double angle_radius_factor = 2.0;              // angle detector looks within this times DT
+  double alpha = 7.0 / 6.0;                      // Eq. 13
+  bool repeat_boundary_split = false;            // split again while Eq. 13 holds (paper: once)
+  int max_boundary_splits = 16;                  // cap for the repeated split
+
+  // 3.3: of the member pairs whose normal deviation is within this (in cosine) of the
+  // largest, the closest pair seeds the split. Paper mode breaks exact ties only.
+  double seed_tie_tolerance = 1e-12;
+
+  RefineMode refine = RefineMode::Paper;
+  double delta = 1.0 / 3.0;                      // Eqs. 15-16
+  int refine_min_depth = 3;                      // refine initial clusters of depth > 2
+};
+
+// Paper mode: every step exactly as the paper and the spec describe it.
+SimplifyOptions paper_options(double space_interval, double normal_tolerance);
+// The default mode: the options the bench shows best (see bench/ and the README).
+SimplifyOptions default_options(double space_interval, double normal_tolerance);
+
+// Throws Error naming the option when a parameter is out of its domain.
+void validate(const SimplifyOptions& options);
+
+// The paper's Table 1 counts and Table 2 timings of one run.
+struct SimplifyStats {
+  std::size_t input_points = 0;
+  std::size_t initial_centroids = 0;
+  std::size_t boundary_clusters = 0;     // detected
+  std::size_t boundary_splits = 0;       // Eq. 13 fired (once per new cluster)
+  std::size_t clusters = 0;              // after the boundary step
+  std::size_t leaves = 0;                // after recursive subdivision
+  std::size_t refined_clusters = 0;      // initial clusters of depth > 2
+  std::size_t kept = 0;                  // after refinement
+  int max_depth = 0;
+  double seconds_initialization = 0;     // Table 2 columns
+  double seconds_boundary = 0;
+  double seconds_subdivision = 0;
+  double seconds_refinement = 0;
+  double seconds_total() const {
+    return seconds_initialization + seconds_boundary + seconds_subdivision + seconds_refinement;
+  }
+};
+
+// What each step decided, for tests, pictures and reports (cheap to fill).
+struct SimplifyDiagnostics {
+  std::vector<std::uint32_t> initial_centroids;  // input indices, one per initial cluster
+  std::vector<std::uint8_t> boundary;            // per initial cluster: detected as boundary
+  std::vector<int> depth;                        // per initial cluster: deepest leaf
+  std::vector<std::uint32_t> cluster_of_kept;    // per kept point: its initial cluster
+};
+
+struct SimplifyResult {
+  std::vector<std::uint32_t> kept;  // ascending input indices
+  SimplifyStats stats;
+  SimplifyDiagnostics diagnostics;
+};
+
+// Needs unit normals oriented consistently (throws Error otherwise).
+SimplifyResult simplify_kmeans(const PointCloud& cloud, const SimplifyOptions& options, const Progress& progress = {});
+
+// Target-count mode: searches DT so the result has `target` points within `tolerance`
+// (relative); NT and every other option stay as given. Throws Error when the target
+// cannot be reached (more than the input, or not within the search's range).
+struct TargetSearch {
+  double space_interval = 0;
+  int evaluations = 0;
+};
+SimplifyResult simplify_kmeans_to_count(const PointCloud& cloud, SimplifyOptions options, std::size_t target,
+                                        double tolerance = 0.01, TargetSearch* search = nullptr,
+                                        const Progress& progress = {});
+
+}  // namespace scanpipe

@@ -1,0 +1,14 @@
+find_package(GTest REQUIRED)
+include(GoogleTest)
+
+add_library(scanpipe_test_support STATIC support.cpp)
+target_link_libraries(scanpipe_test_support PUBLIC scanpipe_core GTest::gtest PRIVATE scanpipe_warnings)
+target_compile_definitions(scanpipe_test_support PUBLIC
+  SCANPIPE_DATA_DIR="${SCANPIPE_DATA_DIR}" SCANPIPE_BIN="$<TARGET_FILE:scanpipe>")
+
+foreach(suite core_io core_kdtree core_normals core_sampling simplify app_cli)
+  add_executable(test_${suite} test_${suite}.cpp)
+  target_link_libraries(test_${suite} PRIVATE scanpipe_test_support scanpipe_simplify GTest::gtest_main scanpipe_warnings)
+  add_dependencies(test_${suite} scanpipe)
+  gtest_discover_tests(test_${suite} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
+endforeach()

@@ -1,0 +1,62 @@
+#pragma once
+// Shared helpers for the suites: the extracted CGAL data, scratch folders, running the
+// command.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <string>
+
+#include "core/point_cloud.hpp"
+
+namespace scanpipe::test {
+
+// A file of CGAL's demo data set as extracted by scripts/setup.sh; fails the test (not
+// skips it) when missing, since the README's set-up must have run.
+std::string data_file(const std::string& relative);
+
+// A fresh empty folder for one test, removed at exit.
+class Scratch {
+ public:
+  Scratch();
+  ~Scratch();
+  std::string path(const std::string& name) const { return (dir_ / name).string(); }
+  const std::filesystem::path& dir() const { return dir_; }
+
+ private:
+  std::filesystem::path dir_;
+};
+
+void write_text(const std::string& path, const std::string& text);
+std::string read_text(const std::string& path);
+
+// Runs `scanpipe ARGS`; returns the exit code and captures stdout and stderr.
+struct RunResult {
+  int exit_code = -1;
+  std::string out, err;
+};
+RunResult run_scanpipe(const std::string& args);
+
+// Expects `f` to throw scanpipe::Error whose message contains every one of `parts`.
+template <typename F>
+void expect_error(F&& f, std::initializer_list<std::string> parts);
+
+// A cloud with every kind of attribute, for round trips.
+PointCloud full_cloud(std::size_t n);
+
+// Exact equality of every attribute (values, not storage types).
+void expect_same_cloud(const PointCloud& a, const PointCloud& b);
+
+}  // namespace scanpipe::test
+
+#include "core/error.hpp"
+
+template <typename F>
+void scanpipe::test::expect_error(F&& f, std::initializer_list<std::string> parts) {
+  try {
+    f();
+    ADD_FAILURE() << "expected scanpipe::Error";
+  } catch (const scanpipe::Error& e) {
+    const std::string msg = e.what();
+    for (const auto& p : parts) EXPECT_NE(msg.find(p), std::string::npos) << "'" << p << "' not in: " << msg;
+  }
+}

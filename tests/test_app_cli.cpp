@@ -1,0 +1,123 @@
+// The `scanpipe` command end to end: help, exit codes, JSON output, configuration files.
+#include <gtest/gtest.h>
+
+#include <nlohmann/json.hpp>
+
+#include "core/io.hpp"
+#include "support.hpp"
+
+using namespace scanpipe;
+using namespace scanpipe::test;
+using nlohmann::json;
+
+TEST(Cli, HelpListsSubcommandsAndExitsZero) {
+  const RunResult r = run_scanpipe("--help");
+  EXPECT_EQ(r.exit_code, 0);
+  for (const char* sub : {"info", "convert", "sample", "normals", "simplify"}) EXPECT_NE(r.out.find(sub), std::string::npos) << sub;
+  const RunResult s = run_scanpipe("simplify --help");
+  EXPECT_EQ(s.exit_code, 0);
+  for (const char* opt : {"--interval", "--normal-tol", "--target", "--init", "--boundary", "--report"})
+    EXPECT_NE(s.out.find(opt), std::string::npos) << opt;
+}
+
+TEST(Cli, UsageErrorsExitTwo) {
+  EXPECT_EQ(run_scanpipe("").exit_code, 2);
+  EXPECT_EQ(run_scanpipe("frobnicate").exit_code, 2);
+  EXPECT_EQ(run_scanpipe("info").exit_code, 2);
+  EXPECT_EQ(run_scanpipe("info /nonexistent.ply").exit_code, 2);
+  EXPECT_EQ(run_scanpipe("sample " + data_file("meshes/fandisk.off") + " -n 0 -o /tmp/x.ply").exit_code, 2);
+  const RunResult r = run_scanpipe("simplify " + data_file("points_3/kitten.xyz") + " -o /tmp/k.ply --interval -1 --normal-tol 0.3");
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.err.find("--interval"), std::string::npos) << r.err;
+  const RunResult nt = run_scanpipe("simplify " + data_file("points_3/kitten.xyz") + " -o /tmp/k.ply --interval 0.01 --normal-tol 4");
+  EXPECT_EQ(nt.exit_code, 2);
+  const RunResult none = run_scanpipe("simplify " + data_file("points_3/kitten.xyz") + " -o /tmp/k.ply --normal-tol 0.3");
+  EXPECT_EQ(none.exit_code, 2);
+  EXPECT_NE(none.err.find("--interval"), std::string::npos) << none.err;
+}
+
+TEST(Cli, BadFileExitsOneNamingTheFile) {
+  Scratch s;
+  write_text(s.path("bad.ply"), "ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nend_header\n1\n");
+  const RunResult r = run_scanpipe("info " + s.path("bad.ply"));
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find(s.path("bad.ply")), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("no vertex property 'y'"), std::string::npos) << r.err;
+}
+
+TEST(Cli, InfoJson) {
+  const RunResult r = run_scanpipe("--json info " + data_file("meshes/fandisk.off"));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const json j = json::parse(r.out);
+  EXPECT_EQ(j["points"], 6475);
+  EXPECT_EQ(j["triangles"], 12946);
+  EXPECT_EQ(j["organized"], false);
+  EXPECT_GT(j["bounding_box"]["diagonal"].get<double>(), 1.0);
+}
+
+TEST(Cli, SampleNormalsConvertSimplifyPipeline) {
+  Scratch s;
+  const std::string dense = s.path("dense.ply"), bare = s.path("bare.xyz"), withn = s.path("n.pcd"), out = s.path("simple.ply");
+  ASSERT_EQ(run_scanpipe("sample " + data_file("meshes/fandisk.off") + " -n 20000 -o " + dense).exit_code, 0);
+  EXPECT_EQ(read_cloud(dense).size(), 20000u);
+  // XYZ without normals, then normals re-estimated.
+  PointCloud c = read_cloud(dense);
+  c.normals.clear();
+  c.extras.clear();
+  write_cloud(bare, c);
+  const RunResult n = run_scanpipe("--json normals " + bare + " -o " + withn + " --k 12");
+  ASSERT_EQ(n.exit_code, 0) << n.err;
+  EXPECT_EQ(json::parse(n.out)["orientation"], "propagation");
+  EXPECT_TRUE(read_cloud(withn).has_normals());
+  ASSERT_EQ(run_scanpipe("convert " + withn + " " + s.path("n.ply") + " --ascii").exit_code, 0);
+  const std::string report = s.path("report.json");
+  const RunResult r = run_scanpipe("--json simplify " + dense + " -o " + out + " --interval 0.03 --normal-tol 0.3 --report " + report);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const json j = json::parse(r.out);
+  const json file = json::parse(read_text(report));
+  EXPECT_EQ(j["table1"], file["table1"]);
+  const PointCloud simple = read_cloud(out);
+  EXPECT_EQ(simple.size(), j["table1"]["kept_after_refinement"].get<std::size_t>());
+  EXPECT_NE(simple.extra("face_index"), nullptr);  // attributes carried through
+  for (const char* step : {"initialization", "boundary", "subdivision", "refinement"})
+    EXPECT_TRUE(j["table2_seconds"].contains(step)) << step;
+}
+
+TEST(Cli, ConfigFileValuesAndErrorsNameTheKey) {
+  Scratch s;
+  const std::string dense = s.path("dense.ply");
+  ASSERT_EQ(run_scanpipe("sample " + data_file("meshes/fandisk.off") + " -n 5000 -o " + dense).exit_code, 0);
+  write_text(s.path("job.yaml"), "threads: 1\nsimplify:\n  interval: 0.05\n  normal-tol: 0.3\n  init: marking\n");
+  const RunResult ok = run_scanpipe("--json --config " + s.path("job.yaml") + " simplify " + dense + " -o " + s.path("o.ply"));
+  ASSERT_EQ(ok.exit_code, 0) << ok.err;
+  const json j = json::parse(ok.out);
+  EXPECT_EQ(j["options"]["space_interval"], 0.05);
+  EXPECT_EQ(j["options"]["init"], "marking");
+  // The command line wins over the file.
+  const RunResult cli = run_scanpipe("--json --config " + s.path("job.yaml") + " simplify " + dense + " -o " + s.path("o.ply") + " --interval 0.04");
+  EXPECT_EQ(json::parse(cli.out)["options"]["space_interval"], 0.04);
+
+  write_text(s.path("typo.yaml"), "simplify:\n  intervall: 0.05\n");
+  const RunResult typo = run_scanpipe("--config " + s.path("typo.yaml") + " simplify " + dense + " -o " + s.path("o.ply"));
+  EXPECT_EQ(typo.exit_code, 2);
+  EXPECT_NE(typo.err.find("simplify.intervall"), std::string::npos) << typo.err;
+  EXPECT_NE(typo.err.find("line 2"), std::string::npos) << typo.err;
+  write_text(s.path("value.yaml"), "simplify:\n  interval: 0.05\n  normal-tol: lots\n");
+  const RunResult value = run_scanpipe("--config " + s.path("value.yaml") + " simplify " + dense + " -o " + s.path("o.ply"));
+  EXPECT_EQ(value.exit_code, 2);
+  EXPECT_NE(value.err.find("simplify.normal-tol"), std::string::npos) << value.err;
+  EXPECT_NE(value.err.find("value.yaml"), std::string::npos) << value.err;
+  write_text(s.path("syntax.yaml"), "simplify: [\n");
+  const RunResult syntax = run_scanpipe("--config " + s.path("syntax.yaml") + " info " + dense);
+  EXPECT_EQ(syntax.exit_code, 2);
+  EXPECT_NE(syntax.err.find("syntax.yaml"), std::string::npos) << syntax.err;
+}
+
+TEST(Cli, FailedSimplifyLeavesNoOutput) {
+  Scratch s;
+  write_text(s.path("empty.xyz"), "# nothing\n");
+  const RunResult r = run_scanpipe("simplify " + s.path("empty.xyz") + " -o " + s.path("o.ply") + " --interval 0.1 --normal-tol 0.3");
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("no points"), std::string::npos) << r.err;
+  EXPECT_FALSE(std::filesystem::exists(s.path("o.ply")));
+}

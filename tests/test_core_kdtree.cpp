@@ -1,0 +1,85 @@
+// The k-d tree against brute force.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <random>
+
+#include "core/kdtree.hpp"
+
+using namespace scanpipe;
+
+namespace {
+std::vector<Eigen::Vector3d> random_points(std::size_t n, unsigned seed) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<double> u(-1, 1);
+  std::vector<Eigen::Vector3d> p(n);
+  for (auto& x : p) x = {u(rng), u(rng), u(rng)};
+  return p;
+}
+}  // namespace
+
+TEST(KdTree, KnnMatchesBruteForce) {
+  const auto pts = random_points(3000, 1);
+  const auto queries = random_points(100, 2);
+  const KdTree tree(pts);
+  const std::size_t k = 12;
+  std::vector<std::uint32_t> idx(k);
+  std::vector<double> d(k);
+  for (const auto& q : queries) {
+    ASSERT_EQ(tree.knn(q, k, idx.data(), d.data()), k);
+    std::vector<double> all;
+    for (const auto& p : pts) all.push_back((p - q).squaredNorm());
+    std::sort(all.begin(), all.end());
+    for (std::size_t j = 0; j < k; ++j) {
+      EXPECT_DOUBLE_EQ(d[j], all[j]);
+      EXPECT_DOUBLE_EQ((pts[idx[j]] - q).squaredNorm(), all[j]);
+    }
+  }
+}
+
+TEST(KdTree, RadiusMatchesBruteForce) {
+  const auto pts = random_points(3000, 3);
+  const KdTree tree(pts);
+  std::vector<std::pair<std::uint32_t, double>> hits;
+  for (const auto& q : random_points(50, 4)) {
+    tree.radius(q, 0.3, hits);
+    std::vector<std::uint32_t> got, want;
+    for (const auto& h : hits) got.push_back(h.first);
+    for (std::size_t i = 0; i < pts.size(); ++i)
+      if ((pts[i] - q).norm() < 0.3) want.push_back(static_cast<std::uint32_t>(i));
+    std::sort(got.begin(), got.end());
+    EXPECT_EQ(got, want);
+    EXPECT_TRUE(std::is_sorted(hits.begin(), hits.end(), [](auto& a, auto& b) { return a.second < b.second; }));
+  }
+}
+
+TEST(KdTree, BatchQueriesEqualSingleQueries) {
+  const auto pts = random_points(5000, 5);
+  const KdTree tree(pts);
+  const Neighbours nb = knn_batch(tree, pts, 8);
+  ASSERT_EQ(nb.count(), pts.size());
+  std::vector<std::uint32_t> idx(8);
+  std::vector<double> d(8);
+  for (std::size_t i = 0; i < pts.size(); i += 97) {
+    tree.knn(pts[i], 8, idx.data(), d.data());
+    EXPECT_EQ(std::vector<std::uint32_t>(nb.of(i).begin(), nb.of(i).end()), idx);
+    EXPECT_EQ(nb.of(i)[0], i);  // a point is its own nearest neighbour
+  }
+  const auto rows = radius_batch(tree, pts, 0.1);
+  std::vector<std::pair<std::uint32_t, double>> hits;
+  for (std::size_t i = 0; i < pts.size(); i += 211) {
+    tree.radius(pts[i], 0.1, hits);
+    EXPECT_EQ(rows[i].size(), hits.size());
+  }
+}
+
+TEST(KdTree, FewerPointsThanK) {
+  const std::vector<Eigen::Vector3d> pts{{0, 0, 0}, {1, 0, 0}};
+  const KdTree tree(pts);
+  std::uint32_t idx[5];
+  double d[5];
+  EXPECT_EQ(tree.knn({0.9, 0, 0}, 5, idx, d), 2u);
+  EXPECT_EQ(idx[0], 1u);
+  const Neighbours nb = knn_batch(tree, pts, 4);
+  EXPECT_EQ(nb.of(0)[3], nb.of(0)[1]);  // padded with the last found
+}
