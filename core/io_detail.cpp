@@ -1,5 +1,8 @@
 #include "core/io_detail.hpp"
 
+#include <fcntl.h>
+#include <sys/mman.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
 #include <cerrno>
@@ -8,23 +11,29 @@
 
 namespace scanpipe::detail {
 
-std::vector<char> read_file_bytes(const std::string& path) {
-  std::FILE* f = std::fopen(path.c_str(), "rb");
-  if (!f) throw Error(path, "", fmt::format("cannot open for reading: {}", std::strerror(errno)));
-  std::vector<char> bytes;
-  if (std::fseek(f, 0, SEEK_END) == 0) {
-    long size = std::ftell(f);
-    std::fseek(f, 0, SEEK_SET);
-    if (size > 0) {
-      bytes.resize(static_cast<std::size_t>(size));
-      std::size_t got = std::fread(bytes.data(), 1, bytes.size(), f);
-      bytes.resize(got);
-    }
+FileBytes::FileBytes(const std::string& path) {
+  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd < 0) throw Error(path, "", fmt::format("cannot open for reading: {}", std::strerror(errno)));
+  struct stat st {};
+  if (::fstat(fd, &st) != 0 || !S_ISREG(st.st_mode)) {
+    ::close(fd);
+    throw Error(path, "", "not a regular file");
   }
-  const bool failed = std::ferror(f);
-  std::fclose(f);
-  if (failed) throw Error(path, "", "read error");
-  return bytes;
+  size_ = static_cast<std::size_t>(st.st_size);
+  if (size_ > 0) {
+    void* p = ::mmap(nullptr, size_, PROT_READ, MAP_PRIVATE | MAP_POPULATE, fd, 0);
+    if (p == MAP_FAILED) {
+      ::close(fd);
+      throw Error(path, "", fmt::format("cannot map for reading: {}", std::strerror(errno)));
+    }
+    data_ = static_cast<const char*>(p);
+    mapped_ = true;
+  }
+  ::close(fd);
+}
+
+FileBytes::~FileBytes() {
+  if (mapped_) ::munmap(const_cast<char*>(data_), size_);
 }
 
 void write_all(std::FILE* f, const void* data, std::size_t size, const std::string& path) {

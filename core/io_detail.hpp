@@ -16,8 +16,22 @@
 
 namespace scanpipe::detail {
 
-// The whole file in memory (one read: the page cache is the fast path).
-std::vector<char> read_file_bytes(const std::string& path);
+// A whole file, read-only, mapped from the page cache (no copy, no zero-filled buffer).
+class FileBytes {
+ public:
+  explicit FileBytes(const std::string& path);
+  ~FileBytes();
+  FileBytes(const FileBytes&) = delete;
+  FileBytes& operator=(const FileBytes&) = delete;
+  const char* data() const { return data_; }
+  std::size_t size() const { return size_; }
+
+ private:
+  const char* data_ = nullptr;
+  std::size_t size_ = 0;
+  bool mapped_ = false;
+};
+inline FileBytes read_file_bytes(const std::string& path) { return FileBytes(path); }
 
 // Writes through `body` into a temporary beside `path`, then renames it into place.
 // On any exception the temporary is removed and the final name is left untouched.

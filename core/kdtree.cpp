@@ -2,6 +2,8 @@
 
 #include <nanoflann.hpp>
 
+#include <algorithm>
+
 namespace scanpipe {
 
 namespace {
@@ -16,24 +18,71 @@ struct Adaptor {
 };
 using Tree = nanoflann::KDTreeSingleIndexAdaptor<nanoflann::L2_Simple_Adaptor<double, Adaptor, double, std::uint32_t>,
                                                  Adaptor, 3, std::uint32_t>;
+
+// 21 bits per axis interleaved.
+std::uint64_t spread_bits(std::uint64_t v) {
+  v &= 0x1fffff;
+  v = (v | v << 32) & 0x1f00000000ffffull;
+  v = (v | v << 16) & 0x1f0000ff0000ffull;
+  v = (v | v << 8) & 0x100f00f00f00f00full;
+  v = (v | v << 4) & 0x10c30c30c30c30c3ull;
+  v = (v | v << 2) & 0x1249249249249249ull;
+  return v;
+}
+
+std::vector<std::uint32_t> morton_order(std::span<const Eigen::Vector3d> pts) {
+  std::vector<std::uint32_t> order(pts.size());
+  if (pts.empty()) return order;
+  Eigen::Vector3d lo = pts[0], hi = pts[0];
+  for (const auto& p : pts) {
+    lo = lo.cwiseMin(p);
+    hi = hi.cwiseMax(p);
+  }
+  const double extent = std::max((hi - lo).maxCoeff(), 1e-300);
+  const double scale = static_cast<double>((1u << 21) - 1) / extent;
+  std::vector<std::pair<std::uint64_t, std::uint32_t>> keys(pts.size());
+  const long n = static_cast<long>(pts.size());
+#pragma omp parallel for schedule(static)
+  for (long i = 0; i < n; ++i) {
+    const Eigen::Vector3d q = (pts[static_cast<std::size_t>(i)] - lo) * scale;
+    keys[static_cast<std::size_t>(i)] = {spread_bits(static_cast<std::uint64_t>(q.x())) |
+                                             spread_bits(static_cast<std::uint64_t>(q.y())) << 1 |
+                                             spread_bits(static_cast<std::uint64_t>(q.z())) << 2,
+                                         static_cast<std::uint32_t>(i)};
+  }
+  std::sort(keys.begin(), keys.end());
+  for (std::size_t i = 0; i < keys.size(); ++i) order[i] = keys[i].second;
+  return order;
+}
 }  // namespace
 
 struct KdTree::Index {
+  std::vector<Eigen::Vector3d> local;  // the points in Morton order
   Adaptor adaptor;
   Tree tree;
-  Index(std::span<const Eigen::Vector3d> p, std::size_t leaf)
-      : adaptor{p}, tree(3, adaptor, nanoflann::KDTreeSingleIndexAdaptorParams(leaf)) {}
+  Index(std::vector<Eigen::Vector3d> p, std::size_t leaf)
+      : local(std::move(p)), adaptor{local}, tree(3, adaptor, nanoflann::KDTreeSingleIndexAdaptorParams(leaf)) {}
 };
 
+namespace {
+std::vector<Eigen::Vector3d> gather(std::span<const Eigen::Vector3d> pts, const std::vector<std::uint32_t>& order) {
+  std::vector<Eigen::Vector3d> out(order.size());
+  for (std::size_t i = 0; i < order.size(); ++i) out[i] = pts[order[i]];
+  return out;
+}
+}  // namespace
+
 KdTree::KdTree(std::span<const Eigen::Vector3d> points, std::size_t leaf_size)
-    : points_(points), index_(std::make_unique<Index>(points, leaf_size)) {}
+    : points_(points), order_(morton_order(points)), index_(std::make_unique<Index>(gather(points, order_), leaf_size)) {}
 KdTree::~KdTree() = default;
 KdTree::KdTree(KdTree&&) noexcept = default;
 KdTree& KdTree::operator=(KdTree&&) noexcept = default;
 
 std::size_t KdTree::knn(const Eigen::Vector3d& q, std::size_t k, std::uint32_t* indices, double* sq) const {
   if (points_.empty() || k == 0) return 0;
-  return index_->tree.knnSearch(q.data(), k, indices, sq);
+  const std::size_t found = index_->tree.knnSearch(q.data(), k, indices, sq);
+  for (std::size_t j = 0; j < found; ++j) indices[j] = order_[indices[j]];
+  return found;
 }
 
 void KdTree::radius(const Eigen::Vector3d& q, double r, std::vector<std::pair<std::uint32_t, double>>& out,
@@ -43,6 +92,7 @@ void KdTree::radius(const Eigen::Vector3d& q, double r, std::vector<std::pair<st
   nanoflann::SearchParams params;
   params.sorted = sorted;
   index_->tree.radiusSearch(q.data(), r * r, out, params);
+  for (auto& h : out) h.first = order_[h.first];
 }
 
 Neighbours knn_batch(const KdTree& tree, std::span<const Eigen::Vector3d> queries, std::size_t k) {

@@ -12,7 +12,9 @@ namespace scanpipe {
 
 class KdTree {
  public:
-  // Keeps a view of `points`: they must outlive the tree and not move.
+  // Keeps a view of `points` (they must outlive the tree and not move) and a copy in
+  // Morton (z-order) order: neighbours are then close in memory, which makes queries on
+  // clouds stored in random order several times faster.
   explicit KdTree(std::span<const Eigen::Vector3d> points, std::size_t leaf_size = 10);
   ~KdTree();
   KdTree(KdTree&&) noexcept;
@@ -20,6 +22,8 @@ class KdTree {
 
   std::size_t size() const { return points_.size(); }
   std::span<const Eigen::Vector3d> points() const { return points_; }
+  // Indices of the points in Morton order: batch loops that follow it query coherently.
+  std::span<const std::uint32_t> spatial_order() const { return order_; }
 
   // The k nearest points to q, nearest first; returns how many were found (<= k).
   std::size_t knn(const Eigen::Vector3d& q, std::size_t k, std::uint32_t* indices, double* squared_distances) const;
@@ -32,6 +36,7 @@ class KdTree {
  private:
   struct Index;
   std::span<const Eigen::Vector3d> points_;
+  std::vector<std::uint32_t> order_;  // local slot -> input index
   std::unique_ptr<Index> index_;
 };
 

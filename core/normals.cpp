@@ -33,6 +33,7 @@ Eigen::Vector3d plane_normal(std::span<const Eigen::Vector3d> pts, const std::ui
 
 std::vector<Eigen::Vector3d> pca_normals(const KdTree& tree, std::size_t k, const Progress& progress) {
   const auto pts = tree.points();
+  const auto order = tree.spatial_order();  // coherent queries: neighbours stay in cache
   const long n = static_cast<long>(pts.size());
   std::vector<Eigen::Vector3d> normals(pts.size(), Eigen::Vector3d::UnitZ());
   if (k < 3) throw Error("", "k", "needs at least 3 neighbours to fit a plane");
@@ -43,9 +44,10 @@ std::vector<Eigen::Vector3d> pca_normals(const KdTree& tree, std::size_t k, cons
     std::vector<double> d(k);
 #pragma omp for schedule(dynamic, 1)
     for (long b = 0; b < n; b += block) {
-      for (long i = b; i < std::min(n, b + block); ++i) {
-        const std::size_t found = tree.knn(pts[static_cast<std::size_t>(i)], k, idx.data(), d.data());
-        if (found >= 3) normals[static_cast<std::size_t>(i)] = plane_normal(pts, idx.data(), found);
+      for (long j = b; j < std::min(n, b + block); ++j) {
+        const std::size_t i = order[static_cast<std::size_t>(j)];
+        const std::size_t found = tree.knn(pts[i], k, idx.data(), d.data());
+        if (found >= 3) normals[i] = plane_normal(pts, idx.data(), found);
       }
 #ifdef _OPENMP
       if (omp_get_thread_num() == 0)

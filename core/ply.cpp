@@ -53,7 +53,7 @@ struct PlyHeader {
   int width = 0, height = 0;
 };
 
-PlyHeader parse_header(const std::vector<char>& bytes, const std::string& file) {
+PlyHeader parse_header(const FileBytes& bytes, const std::string& file) {
   PlyHeader h;
   LineReader lines(bytes.data(), bytes.data() + bytes.size());
   std::string_view line;
@@ -137,7 +137,7 @@ void check_positions(const PointCloud& c, const std::string& file, std::size_t f
                   fmt::format("vertex {} has a NaN or infinite coordinate", i));
 }
 
-void read_ascii_body(const std::vector<char>& bytes, const PlyHeader& h, Mesh& m, const std::string& file) {
+void read_ascii_body(const FileBytes& bytes, const PlyHeader& h, Mesh& m, const std::string& file) {
   LineReader lines(bytes.data() + h.body_offset, bytes.data() + bytes.size());
   std::string_view line;
   std::vector<std::string_view> tok;
@@ -199,7 +199,7 @@ void read_ascii_body(const std::vector<char>& bytes, const PlyHeader& h, Mesh& m
   }
 }
 
-void read_binary_body(const std::vector<char>& bytes, const PlyHeader& h, Mesh& m, const std::string& file) {
+void read_binary_body(const FileBytes& bytes, const PlyHeader& h, Mesh& m, const std::string& file) {
   const bool swap = (h.encoding == Encoding::BinaryBE) == (std::endian::native == std::endian::little);
   std::size_t pos = h.body_offset;
   const std::size_t end = bytes.size();
