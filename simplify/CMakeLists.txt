@@ -1,2 +1,2 @@
-add_library(scanpipe_simplify STATIC simplify.cpp)
+add_library(scanpipe_simplify STATIC simplify.cpp metrics.cpp)
 target_link_libraries(scanpipe_simplify PUBLIC scanpipe_core PRIVATE scanpipe_warnings)
