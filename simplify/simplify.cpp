@@ -13,6 +13,7 @@
 
 #include "core/error.hpp"
 #include "core/kdtree.hpp"
+#include "simplify/baselines.hpp"
 
 namespace scanpipe {
 
@@ -571,50 +572,25 @@ SimplifyResult simplify_kmeans_to_count(const PointCloud& cloud, SimplifyOptions
   if (cloud.empty()) throw Error("", "input", "the cloud is empty");
   if (target > cloud.size())
     throw Error("", "target", fmt::format("{} points asked of a cloud of {}", target, cloud.size()));
-  if (!(tol > 0 && tol < 1)) throw Error("", "tolerance", "must lie in (0, 1)");
-  // On a surface the count falls roughly as DT^-2: a secant step in log-log space, kept
-  // inside a bracket so it cannot diverge.
-  const BoundingBox box = bounding_box(cloud.positions);
-  double lo = 0, hi = 0;  // DT known to give too many (lo) and too few (hi) points
-  double dt = o.space_interval > 0 ? o.space_interval : box.diagonal() / std::sqrt(static_cast<double>(target));
-  SimplifyResult best;
-  double best_err = std::numeric_limits<double>::infinity();
+  // On a surface the count falls roughly as DT^-2 (one centroid per DT^2 of area).
+  const double x0 = o.space_interval > 0 ? o.space_interval
+                                         : bounding_box(cloud.positions).diagonal() / std::sqrt(static_cast<double>(target));
+  SimplifyResult last;
   int evals = 0;
-  double prev_dt = 0, prev_count = 0;
-  for (; evals < 40; ++evals) {
-    o.space_interval = dt;
-    SimplifyResult r = simplify_kmeans(cloud, o);
-    report(progress, "target search", std::min(1.0, evals / 10.0));
-    const double count = static_cast<double>(r.kept.size());
-    const double err = std::abs(count - static_cast<double>(target)) / static_cast<double>(target);
-    if (err < best_err) {
-      best_err = err;
-      best = std::move(r);
-      if (search) search->space_interval = dt;
-    }
-    if (err <= tol) break;
-    if (count > static_cast<double>(target)) lo = std::max(lo, dt);
-    else hi = hi == 0 ? dt : std::min(hi, dt);
-    double slope = -2.0;
-    if (prev_dt > 0 && prev_count > 0 && count > 0 && dt != prev_dt) {
-      const double s = std::log(count / prev_count) / std::log(dt / prev_dt);
-      if (s < -0.2 && s > -10) slope = s;
-    }
-    double next = dt * std::pow(static_cast<double>(target) / std::max(count, 1.0), 1.0 / slope);
-    if (hi > 0 && lo > 0 && !(next > lo && next < hi)) next = std::sqrt(lo * hi);  // bisect in log space
-    if (hi == 0 && !(next > lo)) next = lo * 2;
-    if (lo == 0 && hi > 0 && !(next < hi)) next = hi / 2;
-    if (hi > 0 && lo > 0 && hi / lo < 1 + 1e-9) break;  // the count jumps over the target here
-    prev_dt = dt;
-    prev_count = count;
-    dt = next;
+  const double dt = search_parameter_for_count(
+      [&](double x) {
+        o.space_interval = x;
+        last = simplify_kmeans(cloud, o);
+        report(progress, "target search", std::min(1.0, ++evals / 8.0));
+        return last.kept.size();
+      },
+      target, tol, x0, -2.0, &evals);
+  if (search) {
+    search->space_interval = dt;
+    search->evaluations = evals;
   }
-  if (search) search->evaluations = evals + 1;
-  if (best_err > tol)
-    throw Error("", "target", fmt::format("no space interval gives {} points within {:.1f}% (closest: {} points)", target,
-                                          100 * tol, best.kept.size()));
   report(progress, "target search", 1.0);
-  return best;
+  return last;
 }
 
 }  // namespace scanpipe

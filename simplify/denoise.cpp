@@ -1,0 +1,69 @@
+#include "simplify/denoise.hpp"
+
+#include <cmath>
+
+#include <fmt/format.h>
+
+#include "core/error.hpp"
+#include "core/kdtree.hpp"
+
+namespace scanpipe {
+
+void bilateral_filter(PointCloud& cloud, const BilateralOptions& o, const Progress& progress) {
+  if (!(o.sigma_c > 0)) throw Error("", "sigma_c", fmt::format("the spatial sigma must be a positive length, got {}", o.sigma_c));
+  if (!(o.sigma_s > 0)) throw Error("", "sigma_s", fmt::format("the range sigma must be a positive length, got {}", o.sigma_s));
+  if (o.iterations < 1) throw Error("", "iterations", "must be at least 1");
+  if (!cloud.has_normals()) throw Error("", "normals", "bilateral filtering moves points along their normals: estimate them first");
+  const double wc = -0.5 / (o.sigma_c * o.sigma_c), ws = -0.5 / (o.sigma_s * o.sigma_s);
+  for (int it = 0; it < o.iterations; ++it) {
+    const std::vector<Eigen::Vector3d> before = cloud.positions;
+    const KdTree tree(before);
+    const long n = static_cast<long>(before.size());
+#pragma omp parallel
+    {
+      std::vector<std::pair<std::uint32_t, double>> hits;
+#pragma omp for schedule(dynamic, 1024)
+      for (long ii = 0; ii < n; ++ii) {
+        const std::size_t i = static_cast<std::size_t>(ii);
+        const Eigen::Vector3d& p = before[i];
+        const Eigen::Vector3d& nrm = cloud.normals[i];
+        tree.radius(p, 2 * o.sigma_c, hits, false);
+        double sum = 0, norm = 0;
+        for (const auto& [j, d2] : hits) {
+          const double h = nrm.dot(before[j] - p);
+          const double w = std::exp(wc * d2 + ws * h * h);
+          sum += w * h;
+          norm += w;
+        }
+        if (norm > 0) cloud.positions[i] = p + nrm * (sum / norm);
+      }
+    }
+    report(progress, "bilateral", static_cast<double>(it + 1) / o.iterations);
+  }
+}
+
+std::vector<std::uint32_t> statistical_outlier_removal(const PointCloud& cloud, const OutlierOptions& o) {
+  if (o.k < 1) throw Error("", "k", "needs at least 1 neighbour");
+  if (!(o.std_ratio > 0)) throw Error("", "std_ratio", "must be positive");
+  if (cloud.size() <= o.k)
+    throw Error("", "k", fmt::format("{} neighbours asked of a cloud of {} points", o.k, cloud.size()));
+  const KdTree tree(cloud.positions);
+  const Neighbours nb = knn_batch(tree, cloud.positions, o.k + 1);  // the first is the point itself
+  std::vector<double> mean(cloud.size());
+  for (std::size_t i = 0; i < cloud.size(); ++i) {
+    double s = 0;
+    for (std::size_t j = 1; j <= o.k; ++j) s += std::sqrt(static_cast<double>(nb.squared_distances[i * nb.k + j]));
+    mean[i] = s / static_cast<double>(o.k);
+  }
+  double m = 0, m2 = 0;
+  for (double v : mean) m += v;
+  m /= static_cast<double>(mean.size());
+  for (double v : mean) m2 += (v - m) * (v - m);
+  const double sd = std::sqrt(m2 / static_cast<double>(mean.size() > 1 ? mean.size() - 1 : 1));
+  std::vector<std::uint32_t> kept;
+  for (std::size_t i = 0; i < mean.size(); ++i)
+    if (mean[i] <= m + o.std_ratio * sd) kept.push_back(static_cast<std::uint32_t>(i));
+  return kept;
+}
+
+}  // namespace scanpipe

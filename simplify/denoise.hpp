@@ -1,0 +1,35 @@
+#pragma once
+// Denoising before simplification (the paper, section 2: the method takes the largest
+// normal deviation in a cluster, so it is sensitive to noise; "denoise first").
+#include <cstdint>
+#include <vector>
+
+#include "core/point_cloud.hpp"
+#include "core/progress.hpp"
+
+namespace scanpipe {
+
+// Bilateral point filtering (Fleishman, Drori & Cohen-Or 2003, applied to points): each
+// point moves along its normal by
+//   sum w_c(|p - q|) w_s(<n, q - p>) <n, q - p> / sum w_c w_s
+// over neighbours q within 2 sigma_c, with gaussian weights of widths sigma_c (spatial)
+// and sigma_s (range, across the surface). Small sigma_s keeps sharp edges.
+struct BilateralOptions {
+  double sigma_c = 0;  // spatial width (a length, > 0)
+  double sigma_s = 0;  // range width (a length, > 0)
+  int iterations = 1;
+};
+// Filters positions in place (needs normals; all points move from the same snapshot, so
+// the result does not depend on the thread count).
+void bilateral_filter(PointCloud& cloud, const BilateralOptions& options, const Progress& progress = {});
+
+// Statistical outlier removal (as in PCL): a point whose mean distance to its k nearest
+// neighbours exceeds the mean of those means by more than std_ratio standard deviations
+// is an outlier. Returns the indices of the points kept, ascending.
+struct OutlierOptions {
+  std::size_t k = 16;
+  double std_ratio = 2.0;
+};
+std::vector<std::uint32_t> statistical_outlier_removal(const PointCloud& cloud, const OutlierOptions& options);
+
+}  // namespace scanpipe

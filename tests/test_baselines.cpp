@@ -1,0 +1,133 @@
+// Baseline simplifiers and denoising.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <numbers>
+#include <set>
+
+#include "core/io.hpp"
+#include "core/kdtree.hpp"
+#include "core/random.hpp"
+#include "core/sampling.hpp"
+#include "simplify/baselines.hpp"
+#include "simplify/denoise.hpp"
+#include "support.hpp"
+
+using namespace scanpipe;
+using namespace scanpipe::test;
+
+namespace {
+const PointCloud& fandisk() {
+  static const PointCloud c = sample_mesh(read_mesh(data_file("meshes/fandisk.off")), {103570, 1, 0.0});
+  return c;
+}
+PointCloud plane(std::size_t n, double noise, std::uint64_t seed) {
+  PointCloud c;
+  Random rng(seed);
+  for (std::size_t i = 0; i < n; ++i) {
+    c.positions.emplace_back(rng.uniform(), rng.uniform(), noise * rng.gaussian());
+    c.normals.emplace_back(0, 0, 1);
+  }
+  return c;
+}
+void expect_subset(const std::vector<std::uint32_t>& idx, std::size_t n) {
+  ASSERT_FALSE(idx.empty());
+  EXPECT_TRUE(std::is_sorted(idx.begin(), idx.end()));
+  EXPECT_EQ(std::set<std::uint32_t>(idx.begin(), idx.end()).size(), idx.size());
+  EXPECT_LT(idx.back(), n);
+}
+}  // namespace
+
+TEST(Baselines, VoxelGridKeepsOnePointPerOccupiedVoxel) {
+  const PointCloud c = plane(20000, 0, 1);
+  const auto idx = voxel_grid(c, 0.1);
+  expect_subset(idx, c.size());
+  EXPECT_EQ(idx.size(), 100u);  // a unit square in 0.1 voxels
+  std::set<std::pair<int, int>> cells;
+  for (auto i : idx) cells.insert({static_cast<int>(c.positions[i].x() / 0.1), static_cast<int>(c.positions[i].y() / 0.1)});
+  EXPECT_EQ(cells.size(), 100u);
+  expect_error([&] { voxel_grid(c, 0); }, {"voxel", "positive"});
+}
+
+TEST(Baselines, RandomSubsetIsExactAndSeeded) {
+  const PointCloud c = plane(1000, 0, 2);
+  const auto a = random_subset(c, 100, 5), b = random_subset(c, 100, 5), d = random_subset(c, 100, 6);
+  expect_subset(a, c.size());
+  EXPECT_EQ(a.size(), 100u);
+  EXPECT_EQ(a, b);
+  EXPECT_NE(a, d);
+  expect_error([&] { random_subset(c, 1001); }, {"1001 points asked"});
+}
+
+TEST(Baselines, Grid3dSplitsOnlyWhereNormalsVary) {
+  const PointCloud flat = plane(20000, 0, 3);
+  EXPECT_EQ(grid3d_lee(flat, {0.1, 0.1, 8}).size(), voxel_grid(flat, 0.1).size());
+  const PointCloud& f = fandisk();
+  const auto lee = grid3d_lee(f, {0.05, 0.2, 8});
+  const auto uniform = voxel_grid(f, 0.05);
+  expect_subset(lee, f.size());
+  EXPECT_GT(lee.size(), uniform.size() * 3 / 2);  // the edges of the fandisk split cells
+}
+
+TEST(Baselines, HierarchyBoundsClusterSize) {
+  const PointCloud flat = plane(10000, 0, 4);
+  const auto h = hierarchy_pauly(flat, {50, 0.1});
+  expect_subset(h, flat.size());
+  EXPECT_GE(h.size(), 10000u / 50);
+  EXPECT_LE(h.size(), 10000u / 25 + 1);  // binary splits halve: clusters hold 25-50 points
+}
+
+TEST(Baselines, TargetCountsWithinOnePercent) {
+  const PointCloud& f = fandisk();
+  for (std::size_t target : {10357u, 3107u}) {
+    EXPECT_NEAR(static_cast<double>(voxel_grid_to_count(f, target).size()), target, 0.01 * target);
+    EXPECT_NEAR(static_cast<double>(grid3d_lee_to_count(f, target, {0, 0.3, 8}).size()), target, 0.01 * target);
+    EXPECT_NEAR(static_cast<double>(hierarchy_pauly_to_count(f, target, {32, 0.1}).size()), target, 0.01 * target);
+  }
+}
+
+TEST(Denoise, BilateralReducesNoiseAndKeepsEdges) {
+  PointCloud c = plane(30000, 0.005, 7);
+  auto rms = [](const PointCloud& p) {
+    double s = 0;
+    for (const auto& x : p.positions) s += x.z() * x.z();
+    return std::sqrt(s / static_cast<double>(p.size()));
+  };
+  const double before = rms(c);
+  bilateral_filter(c, {0.02, 0.01, 2});
+  EXPECT_LT(rms(c), before / 2);
+  // A sharp 90-degree edge: the two faces' points stay on their planes.
+  PointCloud edge;
+  Random rng(8);
+  for (int i = 0; i < 20000; ++i) {
+    const double u = rng.uniform(), v = rng.uniform();
+    if (i % 2) {
+      edge.positions.emplace_back(u, v, 0);
+      edge.normals.emplace_back(0, 0, 1);
+    } else {
+      edge.positions.emplace_back(u, 0, -v);
+      edge.normals.emplace_back(0, -1, 0);
+    }
+  }
+  const PointCloud orig = edge;
+  bilateral_filter(edge, {0.02, 0.002, 1});
+  double moved = 0;
+  for (std::size_t i = 0; i < edge.size(); ++i) moved = std::max(moved, (edge.positions[i] - orig.positions[i]).norm());
+  EXPECT_LT(moved, 0.002);  // a clean edge is not rounded off
+  PointCloud no_normals = plane(100, 0, 1);
+  no_normals.normals.clear();
+  expect_error([&] { bilateral_filter(no_normals, {0.1, 0.1, 1}); }, {"normals"});
+  expect_error([&] { bilateral_filter(c, {0, 0.1, 1}); }, {"sigma_c"});
+}
+
+TEST(Denoise, OutlierRemovalDropsFarPoints) {
+  PointCloud c = plane(20000, 0.001, 9);
+  Random rng(10);
+  for (int i = 0; i < 100; ++i) c.positions.emplace_back(rng.uniform(), rng.uniform(), 0.2 + rng.uniform());
+  c.normals.resize(c.size(), Eigen::Vector3d::UnitZ());
+  const auto kept = statistical_outlier_removal(c, {16, 2.0});
+  std::size_t outliers_kept = 0;
+  for (auto i : kept) outliers_kept += i >= 20000;
+  EXPECT_EQ(outliers_kept, 0u);
+  EXPECT_GT(kept.size(), 20000u * 97 / 100);
+}
