@@ -11,8 +11,12 @@
 #include "core/error.hpp"
 #include "core/io.hpp"
 #include "core/io_detail.hpp"
+#include "core/kdtree.hpp"
 #include "core/normals.hpp"
 #include "core/sampling.hpp"
+#include "simplify/baselines.hpp"
+#include "simplify/denoise.hpp"
+#include "simplify/metrics.hpp"
 #include "simplify/simplify.hpp"
 
 namespace scanpipe::app {
@@ -65,6 +69,80 @@ struct OutputFormat {
 void add_output_format(CLI::App* sub, OutputFormat& f) {
   sub->add_flag("--ascii", f.ascii, "Write PLY/PCD as text instead of binary");
   sub->add_flag("--big-endian", f.big_endian, "Write binary PLY big endian");
+}
+
+// The median distance to the nearest neighbour: the scale of default denoising widths.
+double median_spacing(const PointCloud& c) {
+  const KdTree tree(c.positions);
+  std::vector<double> d;
+  std::uint32_t idx[2];
+  double d2[2];
+  for (std::size_t i = 0; i < c.size(); i += std::max<std::size_t>(1, c.size() / 2000))
+    if (tree.knn(c.positions[i], 2, idx, d2) == 2) d.push_back(std::sqrt(d2[1]));
+  if (d.empty()) throw Error("", "denoise", "too few points to estimate the point spacing");
+  std::nth_element(d.begin(), d.begin() + static_cast<long>(d.size() / 2), d.end());
+  return d[d.size() / 2];
+}
+
+void write_report(const std::string& path, const json& j) {
+  if (path.empty()) return;
+  const std::string text = j.dump(2) + "\n";
+  detail::write_file_atomically(path, [&](std::FILE* f) { detail::write_all(f, text.data(), text.size(), path); });
+}
+
+struct SimplifyArgs {
+  std::string in, out, report, mode = "default", init, boundary, refine;
+  double interval = 0, normal_tol = 0;
+  std::size_t target = 0;
+  bool repeat_split = false;
+  std::size_t k = 16;
+  std::string method = "kmeans";
+  double normal_std = 0.4, max_variation = 0.1;
+  std::size_t max_size = 32;
+  std::uint64_t seed = 1;
+  bool denoise = false, outliers = false;
+  double sigma_c = 0, sigma_s = 0;
+  std::size_t outlier_k = 16;
+  double outlier_std = 2.0;
+  OutputFormat format;
+};
+
+// The baselines through the same command, so comparisons need no other tool.
+json run_baseline(const SimplifyArgs& a, const PointCloud& c, const json& pre, Context& ctx) {
+  const auto t0 = std::chrono::steady_clock::now();
+  report(ctx.progress, a.method, 0);
+  std::vector<std::uint32_t> kept;
+  double parameter = a.interval;
+  try {
+    if (a.method == "voxel") {
+      kept = a.target > 0 ? voxel_grid_to_count(c, a.target) : voxel_grid(c, a.interval);
+    } else if (a.method == "grid3d") {
+      const Grid3dOptions o{a.interval, a.normal_std, 8};
+      kept = a.target > 0 ? grid3d_lee_to_count(c, a.target, o) : grid3d_lee(c, o);
+    } else if (a.method == "hierarchy") {
+      const HierarchyOptions o{a.max_size, a.max_variation};
+      kept = a.target > 0 ? hierarchy_pauly_to_count(c, a.target, o) : hierarchy_pauly(c, o);
+      parameter = static_cast<double>(a.max_size);
+    } else {
+      kept = random_subset(c, a.target, a.seed);
+    }
+  } catch (const Error& e) {
+    throw Error(a.in, e.where(), e.problem());
+  }
+  const double secs = seconds_since(t0);
+  write_cloud(a.out, select(c, kept), a.format.options());
+  json j{{"input", a.in},
+         {"output", a.out},
+         {"method", a.method},
+         {"input_points", c.size()},
+         {"kept", kept.size()},
+         {"seconds", secs},
+         {"summary", fmt::format("{} -> {} points ({:.1f}%) by the {} method in {:.3f} s", c.size(), kept.size(),
+                                 100.0 * static_cast<double>(kept.size()) / static_cast<double>(c.size()), a.method, secs)}};
+  if (a.target == 0) j["parameter"] = parameter;
+  if (!pre.empty()) j["preprocessing"] = pre;
+  write_report(a.report, j);
+  return j;
 }
 
 }  // namespace
@@ -184,14 +262,7 @@ void add_simplify(CLI::App& app, Context& ctx) {
   auto* sub = app.add_subcommand("simplify",
       "Adaptive simplification by k-means clustering (Shi, Liang & Liu 2011): a subset of the input points, "
       "sparse on flat areas, dense at sharp features, the border kept");
-  struct Args {
-    std::string in, out, report, mode = "default", init, boundary, refine;
-    double interval = 0, normal_tol = 0;
-    std::size_t target = 0;
-    bool repeat_split = false;
-    std::size_t k = 16;
-    OutputFormat format;
-  };
+  using Args = SimplifyArgs;
   auto a = std::make_shared<Args>();
   sub->add_option("IN", a->in, "Input cloud (normals are estimated when missing)")->required()->check(CLI::ExistingFile);
   sub->add_option("-o,--output", a->out, "Output cloud: the kept points with all their attributes")->required();
@@ -209,13 +280,30 @@ void add_simplify(CLI::App& app, Context& ctx) {
       ->check(CLI::IsMember({"paper", "coverage"}));
   sub->add_flag("--repeat-split", a->repeat_split, "Repeat the boundary split while Eq. 13 holds (paper: once)");
   sub->add_option("--k", a->k, "Neighbours for normal estimation when the input has none")->check(CLI::Range(3, 1000))->capture_default_str();
+  sub->add_option("--method", a->method,
+                  "kmeans (the paper's method) or a baseline: voxel (--interval = voxel side), grid3d (Lee 2001; "
+                  "--interval = cell side), hierarchy (Pauly 2002), random (needs --target)")
+      ->check(CLI::IsMember({"kmeans", "voxel", "grid3d", "hierarchy", "random"}))->capture_default_str();
+  sub->add_option("--normal-std", a->normal_std, "grid3d: split cells while the normals' standard deviation exceeds this")
+      ->check(CLI::PositiveNumber)->capture_default_str();
+  sub->add_option("--max-size", a->max_size, "hierarchy: largest cluster")->check(CLI::PositiveNumber)->capture_default_str();
+  sub->add_option("--max-variation", a->max_variation, "hierarchy: largest surface variation")->check(CLI::PositiveNumber)->capture_default_str();
+  sub->add_option("--seed", a->seed, "random: seed")->capture_default_str();
+  sub->add_flag("--denoise", a->denoise, "Bilateral filtering along the normals before simplifying (Fleishman 2003)");
+  sub->add_option("--sigma-c", a->sigma_c, "Bilateral spatial sigma (default: twice the median point spacing)")->check(CLI::PositiveNumber);
+  sub->add_option("--sigma-s", a->sigma_s, "Bilateral range sigma (default: the median point spacing)")->check(CLI::PositiveNumber);
+  sub->add_flag("--outliers", a->outliers, "Statistical outlier removal before simplifying");
+  sub->add_option("--outlier-k", a->outlier_k, "Outlier removal: neighbours")->check(CLI::PositiveNumber)->capture_default_str();
+  sub->add_option("--outlier-std", a->outlier_std, "Outlier removal: standard deviations beyond the mean")->check(CLI::PositiveNumber)->capture_default_str();
   sub->add_option("--report", a->report, "Write the run's report (Table 1 counts, Table 2 timings) as JSON");
   add_output_format(sub, a->format);
   sub->callback([&ctx, a] {
     ctx.check = [a] {
-      if (a->target == 0 && a->interval == 0)
+      if (a->method == "random" && a->target == 0) throw CLI::ValidationError("--target", "the random method needs --target");
+      if ((a->method == "kmeans" || a->method == "voxel" || a->method == "grid3d") && a->target == 0 && a->interval == 0)
         throw CLI::ValidationError("--interval", "give the space interval DT (--interval) or a point count (--target)");
-      if (a->normal_tol == 0) throw CLI::ValidationError("--normal-tol", "the normal tolerance NT is required (radians, e.g. 0.3)");
+      if (a->method == "kmeans" && a->normal_tol == 0)
+        throw CLI::ValidationError("--normal-tol", "the normal tolerance NT is required (radians, e.g. 0.3)");
     };
     ctx.action = [&ctx, a] {
       format_from_path(a->out);
@@ -224,6 +312,12 @@ void add_simplify(CLI::App& app, Context& ctx) {
       report(ctx.progress, "read", 0);
       PointCloud c = read_cloud(a->in);
       if (c.empty()) throw Error(a->in, "", "the cloud is empty: nothing to simplify");
+      json pre = json::object();
+      if (a->outliers) {
+        const auto kept = statistical_outlier_removal(c, {a->outlier_k, a->outlier_std});
+        pre["outliers_removed"] = c.size() - kept.size();
+        c = select(c, kept);
+      }
       double normal_seconds = 0;
       if (!c.has_normals()) {
         const auto t0 = std::chrono::steady_clock::now();
@@ -232,6 +326,13 @@ void add_simplify(CLI::App& app, Context& ctx) {
         estimate_normals(c, no, ctx.progress);
         normal_seconds = seconds_since(t0);
       }
+      if (a->denoise) {
+        const double h = median_spacing(c);
+        const BilateralOptions bo{a->sigma_c > 0 ? a->sigma_c : 2 * h, a->sigma_s > 0 ? a->sigma_s : h, 1};
+        bilateral_filter(c, bo, ctx.progress);
+        pre["bilateral"] = {{"sigma_c", bo.sigma_c}, {"sigma_s", bo.sigma_s}};
+      }
+      if (a->method != "kmeans") return run_baseline(*a, c, pre, ctx);
       SimplifyOptions o = a->mode == "paper" ? paper_options(a->interval, a->normal_tol)
                                              : default_options(a->interval, a->normal_tol);
       if (a->init == "marking") o.init = InitMode::Marking;
@@ -290,6 +391,7 @@ void add_simplify(CLI::App& app, Context& ctx) {
                {"total", s.seconds_total()}}},
              {"points_per_second", s.seconds_total() > 0 ? static_cast<double>(s.input_points) / s.seconds_total() : 0.0}};
       if (a->target > 0) j["target"] = {{"points", a->target}, {"evaluations", search.evaluations}};
+      if (!pre.empty()) j["preprocessing"] = pre;
       j["summary"] = fmt::format(
           "{} -> {} points ({:.1f}%) with DT = {:.6g}, NT = {:.3g} ({} mode)\n"
           "  initial centroids {}, boundary clusters {} (split {}), leaves after subdivision {}, kept {}\n"
@@ -298,10 +400,62 @@ void add_simplify(CLI::App& app, Context& ctx) {
           o.space_interval, o.normal_tolerance, a->mode, s.initial_centroids, s.boundary_clusters, s.boundary_splits,
           s.leaves, s.kept, s.seconds_initialization, s.seconds_boundary, s.seconds_subdivision, s.seconds_refinement,
           normal_seconds > 0 ? fmt::format(" (+ normals {:.3f} s)", normal_seconds) : "");
-      if (!a->report.empty()) {
-        const std::string text = j.dump(2) + "\n";
-        detail::write_file_atomically(a->report, [&](std::FILE* f) { detail::write_all(f, text.data(), text.size(), a->report); });
+      write_report(a->report, j);
+      return j;
+    };
+  });
+}
+
+void add_eval(CLI::App& app, Context& ctx) {
+  auto* sub = app.add_subcommand("eval",
+      "The paper's error metrics of a simplification (sections 1.4-1.5): Delta_avg, Delta_max (distance of every "
+      "original point to a triangulation of the simplified set) and sigma (spread of its edge lengths)");
+  struct Args {
+    std::string original, simplified, mesh_out, report;
+    TriangulationOptions tri;
+  };
+  auto a = std::make_shared<Args>();
+  sub->add_option("ORIGINAL", a->original, "The original cloud")->required()->check(CLI::ExistingFile);
+  sub->add_option("SIMPLIFIED", a->simplified, "The simplified cloud (normals estimated when missing)")->required()->check(CLI::ExistingFile);
+  sub->add_option("--k", a->tri.k, "Neighbours per triangulation umbrella")->check(CLI::Range(3, 200))->capture_default_str();
+  sub->add_option("--mesh-out", a->mesh_out, "Write the triangulation of the simplified set (.ply or .off) to look at");
+  sub->add_option("--report", a->report, "Write the figures as JSON");
+  sub->callback([&ctx, a] {
+    ctx.action = [&ctx, a] {
+      if (!a->mesh_out.empty()) format_from_path(a->mesh_out);
+      const PointCloud original = read_cloud(a->original);
+      PointCloud simplified = read_cloud(a->simplified);
+      if (!simplified.has_normals()) estimate_normals(simplified, NormalOptions{}, ctx.progress);
+      SimplificationError e;
+      try {
+        e = simplification_error(original, simplified, a->tri, ctx.progress);
+      } catch (const Error& err) {
+        throw Error(a->simplified, err.where(), err.problem());
       }
+      if (!a->mesh_out.empty()) write_mesh(a->mesh_out, Mesh{simplified, umbrella_triangulation(simplified, a->tri)});
+      const double ratio = static_cast<double>(e.simplified_points) / static_cast<double>(e.original_points);
+      json j{{"original", a->original},
+             {"simplified", a->simplified},
+             {"original_points", e.original_points},
+             {"simplified_points", e.simplified_points},
+             {"kept_share", ratio},
+             {"triangles", e.triangles},
+             {"diagonal", e.diagonal},
+             {"delta_avg", e.delta_avg},
+             {"delta_max", e.delta_max},
+             {"signed_mean", e.signed_mean},
+             {"sigma", e.sigma},
+             {"edge_mean", e.edge_mean},
+             {"sigma_over_mean", e.edge_mean > 0 ? e.sigma / e.edge_mean : 0.0},
+             {"relative", {{"delta_avg", e.relative(e.delta_avg)}, {"delta_max", e.relative(e.delta_max)}, {"sigma", e.relative(e.sigma)}}},
+             {"hole_share", e.hole_share}};
+      j["summary"] = fmt::format(
+          "{} of {} points kept ({:.1f}%), {} triangles\n"
+          "  Delta_avg {:.6g} ({:.3e} of the diagonal), Delta_max {:.6g} ({:.3e})\n"
+          "  sigma {:.6g} ({:.3e}; sigma/mean edge {:.3f}), originals beyond 1% of the diagonal: {:.2f}%",
+          e.simplified_points, e.original_points, 100 * ratio, e.triangles, e.delta_avg, e.relative(e.delta_avg), e.delta_max,
+          e.relative(e.delta_max), e.sigma, e.relative(e.sigma), e.edge_mean > 0 ? e.sigma / e.edge_mean : 0.0, 100 * e.hole_share);
+      write_report(a->report, j);
       return j;
     };
   });

@@ -82,6 +82,7 @@ int main(int argc, char** argv) {
   scanpipe::app::add_sample(app, ctx);
   scanpipe::app::add_normals(app, ctx);
   scanpipe::app::add_simplify(app, ctx);
+  scanpipe::app::add_eval(app, ctx);
 
   try {
     app.parse(argc, argv);

@@ -121,3 +121,29 @@ TEST(Cli, FailedSimplifyLeavesNoOutput) {
   EXPECT_NE(r.err.find("no points"), std::string::npos) << r.err;
   EXPECT_FALSE(std::filesystem::exists(s.path("o.ply")));
 }
+
+TEST(Cli, EvalBaselinesAndDenoising) {
+  Scratch s;
+  const std::string dense = s.path("dense.ply");
+  ASSERT_EQ(run_scanpipe("sample " + data_file("meshes/fandisk.off") + " -n 30000 --noise 0.001 -o " + dense).exit_code, 0);
+  for (const char* method : {"voxel", "grid3d", "hierarchy", "random"}) {
+    const RunResult r = run_scanpipe("--json simplify " + dense + " -o " + s.path("b.ply") + " --method " + method + " --target 3000");
+    ASSERT_EQ(r.exit_code, 0) << method << ": " << r.err;
+    EXPECT_NEAR(json::parse(r.out)["kept"].get<double>(), 3000, 30) << method;
+  }
+  const RunResult k = run_scanpipe("--json simplify " + dense + " -o " + s.path("k.ply") +
+                                   " --target 3000 --normal-tol 0.3 --denoise --outliers");
+  ASSERT_EQ(k.exit_code, 0) << k.err;
+  const json kj = json::parse(k.out);
+  EXPECT_TRUE(kj["preprocessing"].contains("bilateral"));
+  EXPECT_TRUE(kj["preprocessing"].contains("outliers_removed"));
+  const RunResult e = run_scanpipe("--json eval " + dense + " " + s.path("k.ply") + " --mesh-out " + s.path("tri.ply"));
+  ASSERT_EQ(e.exit_code, 0) << e.err;
+  const json ej = json::parse(e.out);
+  EXPECT_NEAR(ej["simplified_points"].get<double>(), 3000, 30);
+  EXPECT_GT(ej["delta_avg"].get<double>(), 0);
+  EXPECT_GE(ej["delta_max"].get<double>(), ej["delta_avg"].get<double>());
+  EXPECT_LT(ej["relative"]["delta_avg"].get<double>(), 0.01);
+  EXPECT_EQ(read_mesh(s.path("tri.ply")).triangles.size(), ej["triangles"].get<std::size_t>());
+  EXPECT_EQ(run_scanpipe("simplify " + dense + " -o " + s.path("r.ply") + " --method random").exit_code, 2);
+}
