@@ -8,6 +8,7 @@
 #include <chrono>
 #include <cmath>
 #include <numeric>
+#include <parallel/algorithm>
 
 #include <fmt/format.h>
 
@@ -85,7 +86,7 @@ std::vector<std::uint32_t> init_marking(const KdTree& tree, double dt) {
 
 // 3.1, the paper's order-independent alternative: cubes of side DT over the bounding box;
 // in each non-empty cube the point nearest its centre.
-std::vector<std::uint32_t> init_grid(std::span<const Eigen::Vector3d> pts, double dt) {
+std::vector<std::uint32_t> init_grid(std::span<const Eigen::Vector3d> pts, double dt, std::vector<std::uint32_t>& cell_order) {
   // Centre the cubes on the box, so no sliver of cells holds only the points on its far
   // faces (which would put a row of centroids right behind the true border row).
   BoundingBox box = bounding_box(pts);
@@ -108,13 +109,16 @@ std::vector<std::uint32_t> init_grid(std::span<const Eigen::Vector3d> pts, doubl
                iz = static_cast<std::uint64_t>(cell.z());
     cells[static_cast<std::size_t>(i)] = Cell{(ix << 42) | (iy << 21) | iz, (rel - centre).squaredNorm(), static_cast<std::uint32_t>(i)};
   }
-  std::sort(cells.begin(), cells.end(), [](const Cell& a, const Cell& b) {
+  // (An exact tie in distance is broken by index; real coordinates practically never tie.)
+  __gnu_parallel::sort(cells.begin(), cells.end(), [](const Cell& a, const Cell& b) {
     return a.key != b.key ? a.key < b.key : a.d2 != b.d2 ? a.d2 < b.d2 : a.index < b.index;
   });
-  // (An exact tie in distance is broken by index; real coordinates practically never tie.)
   std::vector<std::uint32_t> centroids;
-  for (std::size_t i = 0; i < cells.size(); ++i)
+  cell_order.resize(cells.size());
+  for (std::size_t i = 0; i < cells.size(); ++i) {
     if (i == 0 || cells[i].key != cells[i - 1].key) centroids.push_back(cells[i].index);
+    cell_order[i] = cells[i].index;
+  }
   std::sort(centroids.begin(), centroids.end());
   return centroids;
 }
@@ -131,17 +135,20 @@ std::vector<Eigen::Vector3d> positions_of(std::span<const Eigen::Vector3d> pts, 
 
 // One k-means assignment step: every point joins its nearest centroid. Centroids do not
 // move: they must stay input points (spec, 3.1).
-Clusters assign(std::span<const Eigen::Vector3d> pts, std::vector<std::uint32_t> centroids) {
+// `order` visits the points in a spatially coherent order (queries stay in cache).
+Clusters assign(std::span<const Eigen::Vector3d> pts, std::vector<std::uint32_t> centroids,
+                std::span<const std::uint32_t> order) {
   const auto cpos = positions_of(pts, centroids);
   const KdTree ctree(cpos);
   std::vector<std::uint32_t> label(pts.size());
   const long n = static_cast<long>(pts.size());
 #pragma omp parallel for schedule(static)
-  for (long i = 0; i < n; ++i) {
+  for (long j = 0; j < n; ++j) {
+    const std::size_t i = order[static_cast<std::size_t>(j)];
     std::uint32_t idx;
     double d2;
-    ctree.knn(pts[static_cast<std::size_t>(i)], 1, &idx, &d2);
-    label[static_cast<std::size_t>(i)] = idx;
+    ctree.knn(pts[i], 1, &idx, &d2);
+    label[i] = idx;
   }
   // A centroid always belongs to its own cluster, even when another centroid coincides.
   for (std::size_t k = 0; k < centroids.size(); ++k) label[centroids[k]] = static_cast<std::uint32_t>(k);
@@ -470,15 +477,16 @@ SimplifyResult simplify_kmeans(const PointCloud& cloud, const SimplifyOptions& o
 
   auto t0 = Clock::now();
   report(progress, "initialization", 0.0);
-  std::vector<std::uint32_t> centroids;
+  std::vector<std::uint32_t> centroids, order;
   if (o.init == InitMode::Marking) {
     const KdTree tree(pts);
     centroids = init_marking(tree, o.space_interval);
+    order.assign(tree.spatial_order().begin(), tree.spatial_order().end());
   } else {
-    centroids = init_grid(pts, o.space_interval);
+    centroids = init_grid(pts, o.space_interval, order);
   }
   st.initial_centroids = centroids.size();
-  Clusters init = assign(pts, std::move(centroids));
+  Clusters init = assign(pts, std::move(centroids), order);
   st.seconds_initialization = seconds_since(t0);
 
   t0 = Clock::now();
