@@ -1,2 +1,8 @@
-add_executable(scanpipe main.cpp commands.cpp terminal.cpp)
-target_link_libraries(scanpipe PRIVATE scanpipe_simplify scanpipe_core CLI11::CLI11 nlohmann_json::nlohmann_json scanpipe_warnings)
+# The command's wiring as a library (subcommands, progress display), and the executable.
+add_library(scanpipe_app STATIC commands.cpp terminal.cpp)
+target_link_libraries(scanpipe_app
+  PUBLIC scanpipe_simplify scanpipe_core CLI11::CLI11 nlohmann_json::nlohmann_json
+  PRIVATE scanpipe_warnings)
+
+add_executable(scanpipe main.cpp)
+target_link_libraries(scanpipe PRIVATE scanpipe_app scanpipe_warnings)
