@@ -95,6 +95,7 @@ struct SimplifyArgs {
   double interval = 0, normal_tol = 0;
   std::size_t target = 0;
   bool repeat_split = false;
+  double coverage_spacing = 0.7;
   std::size_t k = 16;
   std::string method = "kmeans";
   double normal_std = 0.4, max_variation = 0.1;
@@ -278,6 +279,8 @@ void add_simplify(CLI::App& app, Context& ctx) {
       ->check(CLI::IsMember({"paper", "angle", "none"}));
   sub->add_option("--refine", a->refine, "Refinement: paper (at most 4 leaves per deep cluster) or coverage")
       ->check(CLI::IsMember({"paper", "coverage"}));
+  sub->add_option("--coverage-spacing", a->coverage_spacing, "Coverage refinement: kept leaves at least this times DT apart")
+      ->check(CLI::Range(0.01, 1.99))->capture_default_str();
   sub->add_flag("--repeat-split", a->repeat_split, "Repeat the boundary split while Eq. 13 holds (paper: once)");
   sub->add_option("--k", a->k, "Neighbours for normal estimation when the input has none")->check(CLI::Range(3, 1000))->capture_default_str();
   sub->add_option("--method", a->method,
@@ -343,6 +346,7 @@ void add_simplify(CLI::App& app, Context& ctx) {
       if (a->refine == "paper") o.refine = RefineMode::Paper;
       if (a->refine == "coverage") o.refine = RefineMode::Coverage;
       o.repeat_boundary_split = a->repeat_split;
+      o.coverage_spacing = a->coverage_spacing;
       TargetSearch search;
       SimplifyResult r;
       try {
@@ -371,7 +375,8 @@ void add_simplify(CLI::App& app, Context& ctx) {
                {"repeat_boundary_split", o.repeat_boundary_split},
                {"min_neighbours", o.min_neighbours},
                {"alpha", o.alpha},
-               {"delta", o.delta}}},
+               {"delta", o.delta},
+               {"coverage_spacing", o.coverage_spacing}}},
              {"table1",
               {{"input_points", s.input_points},
                {"initial_centroids", s.initial_centroids},

@@ -86,21 +86,21 @@ std::vector<Method> methods(double nt) {
   m.push_back({"voxel grid",
                [](const PointCloud& c, std::size_t t, double& p) {
                  std::vector<std::uint32_t> out;
-                 p = search_parameter_for_count([&](double x) { return (out = voxel_grid(c, x)).size(); }, t, 0.01, length0(c, t), -2);
+                 p = search_parameter_for_count([&](double x) { return (out = voxel_grid(c, x)).size(); }, t, 0.02, length0(c, t), -2);
                  return out;
                },
                [](const PointCloud& c, double p) { return voxel_grid(c, p); }});
   m.push_back({"3D grid (Lee 2001)",
                [](const PointCloud& c, std::size_t t, double& p) {
                  std::vector<std::uint32_t> out;
-                 p = search_parameter_for_count([&](double x) { return (out = grid3d_lee(c, {x, 0.3, 8})).size(); }, t, 0.01, length0(c, t), -2);
+                 p = search_parameter_for_count([&](double x) { return (out = grid3d_lee(c, {x, 0.3, 8})).size(); }, t, 0.02, length0(c, t), -2);
                  return out;
                },
                [](const PointCloud& c, double p) { return grid3d_lee(c, {p, 0.3, 8}); }});
   m.push_back({"CGAL grid_simplify",
                [](const PointCloud& c, std::size_t t, double& p) {
                  std::vector<std::uint32_t> out;
-                 p = search_parameter_for_count([&](double x) { return (out = cgal_grid(c, x)).size(); }, t, 0.01, length0(c, t), -2);
+                 p = search_parameter_for_count([&](double x) { return (out = cgal_grid(c, x)).size(); }, t, 0.02, length0(c, t), -2);
                  return out;
                },
                [](const PointCloud& c, double p) { return cgal_grid(c, p); }});
@@ -112,7 +112,7 @@ std::vector<Method> methods(double nt) {
                  try {
                    const double s = search_parameter_for_count(
                        [&](double x) { size = std::max(1u, static_cast<unsigned>(std::lround(x))); return (out = cgal_hierarchy(c, size, 1.0 / 3)).size(); },
-                       t, 0.01, static_cast<double>(c.size()) / static_cast<double>(t), -1);
+                       t, 0.02, static_cast<double>(c.size()) / static_cast<double>(t), -1);
                    p = std::lround(s);
                    return out;
                  } catch (const Error&) {
@@ -122,7 +122,7 @@ std::vector<Method> methods(double nt) {
                  size = std::max(1u, static_cast<unsigned>(static_cast<double>(c.size()) / static_cast<double>(t) / 2));
                  while (cgal_hierarchy(c, size, 1.0 / 3).size() > t) ++size;
                  const double v = search_parameter_for_count([&](double x) { return (out = cgal_hierarchy(c, size, std::min(x, 1.0 / 3))).size(); },
-                                                             t, 0.01, 1.0 / 3, -0.5);
+                                                             t, 0.02, 1.0 / 3, -0.5);
                  p = size + std::min(v, 1.0 / 3) / 10;  // both, for the record
                  return out;
                },
@@ -151,7 +151,7 @@ int main(int argc, char** argv) {
                             {"dragon", "organic", sampled("meshes/ChineseDragon-10kv.off", quick ? 100000 : 435545)}};
   const double nt = 0.3;
   json out = json::array();
-  std::printf("Equal-count comparison (each method searched to the target within 1%%), NT = %.2f, 2 threads\n", nt);
+  std::printf("Equal-count comparison (k-means searched to the target within 1%%, the others within 2%%), NT = %.2f, 2 threads\n", nt);
   for (const auto& cl : clouds) {
     for (double share : {0.10, 0.03}) {
       const std::size_t target = static_cast<std::size_t>(std::lround(share * static_cast<double>(cl.points.size())));

@@ -215,6 +215,7 @@ double search_parameter_for_count(const std::function<std::size_t(double)>& coun
       if (s < -0.2 && s > -10) slope = s;
     }
     double next = x * std::pow(static_cast<double>(target) / std::max(c, 1.0), 1.0 / slope);
+    next = std::clamp(next, x / 4, x * 4);  // damped: a wild step can cost a slow run
     if (lo > 0 && hi > 0) {
       if (hi / lo < 1 + 1e-9) break;  // the count jumps over the target here
       if (!(next > lo && next < hi)) next = std::sqrt(lo * hi);

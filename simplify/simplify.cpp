@@ -28,12 +28,14 @@ SimplifyOptions paper_options(double dt, double nt) {
 SimplifyOptions default_options(double dt, double nt) {
   // Chosen from bench/bench_simplify (see the README): the grid start is order-independent
   // and spaces centroids evenly, the angle-gap detector does not misfire in the interior,
-  // and the coverage refinement does not collapse deep clusters on organic shapes.
+  // and the coverage refinement does not collapse deep clusters on organic shapes; its
+  // spacing of 0.7 DT (measured against 1/3, 0.5, 0.6, 0.8, 0.9) kept Delta_max at or
+  // below the voxel grid's on CAD parts at equal count.
   SimplifyOptions o = paper_options(dt, nt);
   o.init = InitMode::Grid;
   o.boundary = BoundaryMode::Angle;
   o.refine = RefineMode::Coverage;
-  o.seed_tie_tolerance = 1e-3;
+  o.exact_deviation_limit = 4096;
   return o;
 }
 
@@ -45,6 +47,7 @@ void validate(const SimplifyOptions& o) {
   if (o.min_neighbours < 1) throw Error("", "min_neighbours", "must be at least 1");
   if (!(o.alpha > 0)) throw Error("", "alpha", "must be positive");
   if (!(o.delta > 0 && o.delta < 1)) throw Error("", "delta", "must lie in (0, 1)");
+  if (!(o.coverage_spacing > 0 && o.coverage_spacing < 2)) throw Error("", "coverage_spacing", "must lie in (0, 2)");
   if (!(o.angle_gap > 0 && o.angle_gap < 2 * std::numbers::pi)) throw Error("", "angle_gap", "must lie in (0, 2 pi)");
   if (!(o.angle_radius_factor > 0)) throw Error("", "angle_radius_factor", "must be positive");
   if (o.refine_min_depth < 1) throw Error("", "refine_min_depth", "must be at least 1");
@@ -327,7 +330,7 @@ struct Leaf {
 // members realizing it seed the halves, the others go to the nearer seed (spatially).
 void subdivide(std::span<const Eigen::Vector3d> pts, std::span<const Eigen::Vector3d> normals,
                std::span<const std::uint32_t> members, std::uint32_t seed, double cos_nt, double tie,
-               std::vector<Leaf>& leaves, std::vector<std::uint32_t>& work) {
+               std::size_t exact_limit, std::vector<Leaf>& leaves, std::vector<std::uint32_t>& work) {
   struct Node {
     std::size_t begin, end;
     std::uint32_t seed;
@@ -342,7 +345,36 @@ void subdivide(std::span<const Eigen::Vector3d> pts, std::span<const Eigen::Vect
     const std::size_t m = nd.end - nd.begin;
     double min_dot = 2;
     std::uint32_t a = nd.seed, b = nd.seed;
-    if (m > 1) {
+    if (m > 1 && exact_limit > 0 && m > exact_limit) {
+      // Farthest-normal sweeps: from the member farthest from the mean normal, the member
+      // farthest from it, and back; a lower bound of the true maximum, exact in practice
+      // for the two-sided spreads of sharp edges.
+      Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+      for (std::size_t i = nd.begin; i < nd.end; ++i) mean += normals[work[i]];
+      auto farthest = [&](const Eigen::Vector3d& from) {
+        std::uint32_t arg = work[nd.begin];
+        double lo = 2;
+        for (std::size_t i = nd.begin; i < nd.end; ++i) {
+          const double d = from.dot(normals[work[i]]);
+          if (d < lo) {
+            lo = d;
+            arg = work[i];
+          }
+        }
+        return std::pair{arg, lo};
+      };
+      a = farthest(mean).first;
+      for (int sweep = 0; sweep < 3; ++sweep) {
+        const auto [nb, d] = farthest(normals[a]);
+        if (d < min_dot) {
+          min_dot = d;
+          b = nb;
+        } else {
+          break;
+        }
+        std::swap(a, b);
+      }
+    } else if (m > 1) {
       for (std::size_t i = nd.begin; i < nd.end; ++i) {  // exact pairwise maximum deviation
         const Eigen::Vector3d& ni = normals[work[i]];
         for (std::size_t j = i + 1; j < nd.end; ++j) min_dot = std::min(min_dot, ni.dot(normals[work[j]]));
@@ -391,7 +423,7 @@ void subdivide(std::span<const Eigen::Vector3d> pts, std::span<const Eigen::Vect
 template <typename NearOther>
 void refine(std::span<const Eigen::Vector3d> pts, std::vector<Leaf>& leaves, const SimplifyOptions& o,
             NearOther near_other_centroid, std::vector<std::uint32_t>& kept) {
-  const double lim = o.delta * o.space_interval;
+  const double lim = (o.refine == RefineMode::Coverage ? o.coverage_spacing : o.delta) * o.space_interval;
   const double lim2 = lim * lim;
   auto weight = [](const Leaf& l) { return static_cast<double>(l.depth) / static_cast<double>(l.size); };  // Eq. 14
   std::stable_sort(leaves.begin(), leaves.end(), [&](const Leaf& x, const Leaf& y) {
@@ -401,8 +433,9 @@ void refine(std::span<const Eigen::Vector3d> pts, std::vector<Leaf>& leaves, con
   auto far = [&](std::uint32_t p, std::uint32_t q) { return (pts[p] - pts[q]).squaredNorm() > lim2; };
 
   if (o.refine == RefineMode::Coverage) {
-    // Greedy by weight: keep a leaf unless a kept one lies within delta DT (Eq. 16 holds,
-    // and every dropped leaf has a kept one within delta DT, so no area is left bare).
+    // Greedy by weight: keep a leaf unless a kept one lies within coverage_spacing DT
+    // (Eq. 16 holds for that spacing, and every dropped leaf has a kept one that near,
+    // so no area is left bare).
     const std::size_t first = kept.size();
     for (const auto& l : leaves) {
       bool ok = true;
@@ -509,7 +542,7 @@ SimplifyResult simplify_kmeans(const PointCloud& cloud, const SimplifyOptions& o
 #pragma omp for schedule(dynamic, 16)
     for (long k = 0; k < nc; ++k)
       subdivide(pts, nrm, cl.of(static_cast<std::size_t>(k)), cl.seed[static_cast<std::size_t>(k)], cos_nt,
-                o.seed_tie_tolerance, leaves[static_cast<std::size_t>(k)], work);
+                o.seed_tie_tolerance, o.exact_deviation_limit, leaves[static_cast<std::size_t>(k)], work);
   }
   // The paper refines per *initial* cluster: gather the leaves of split halves together.
   std::vector<std::vector<Leaf>> by_initial(init.size());

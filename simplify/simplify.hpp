@@ -35,11 +35,17 @@ struct SimplifyOptions {
   int max_boundary_splits = 16;                  // cap for the repeated split
 
   // 3.3: of the member pairs whose normal deviation is within this (in cosine) of the
-  // largest, the closest pair seeds the split. Paper mode breaks exact ties only.
+  // largest, the closest pair seeds the split (the paper does not say which pair of many
+  // equal ones; the closest marks where the normal changes).
   double seed_tie_tolerance = 1e-12;
+  // Clusters larger than this find their most deviating pair by repeated farthest-normal
+  // sweeps instead of all pairs (O(m) instead of O(m^2)); 0 = always exact (paper mode).
+  std::size_t exact_deviation_limit = 0;
 
   RefineMode refine = RefineMode::Paper;
   double delta = 1.0 / 3.0;                      // Eqs. 15-16
+  double coverage_spacing = 0.7;                 // coverage refinement: kept leaves of a deep
+                                                 // cluster at least this times DT apart
   int refine_min_depth = 3;                      // refine initial clusters of depth > 2
 };
 

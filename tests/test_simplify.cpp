@@ -157,7 +157,7 @@ TEST(Simplify, PaperRefinementKeepsAtMostFourLeavesDeltaDtApart) {
         EXPECT_GT((c.positions[pts[a]] - c.positions[pts[b]]).norm(), o.delta * o.space_interval);
   }
   EXPECT_EQ(refined, r.stats.refined_clusters);
-  // The coverage refinement keeps Eq. 16 too, without the cap of four.
+  // The coverage refinement keeps Eq. 16 too (at its own spacing), without the cap of four.
   o.refine = RefineMode::Coverage;
   const SimplifyResult cov = simplify_kmeans(c, o);
   by_cluster.clear();
@@ -166,7 +166,7 @@ TEST(Simplify, PaperRefinementKeepsAtMostFourLeavesDeltaDtApart) {
     if (cov.diagnostics.depth[k] <= 2) continue;
     for (std::size_t a = 0; a < pts.size(); ++a)
       for (std::size_t b = a + 1; b < pts.size(); ++b)
-        EXPECT_GT((c.positions[pts[a]] - c.positions[pts[b]]).norm(), o.delta * o.space_interval);
+        EXPECT_GT((c.positions[pts[a]] - c.positions[pts[b]]).norm(), o.coverage_spacing * o.space_interval);
   }
   EXPECT_GT(cov.kept.size(), r.kept.size());
 }
