@@ -288,6 +288,13 @@ double get_value(const Column& c, std::size_t i) {
   return 0;
 }
 
+void append_text_record(std::string& out, const std::vector<Column>& cols, std::size_t i) {
+  for (std::size_t k = 0; k < cols.size(); ++k) {
+    if (k) out += ' ';
+    append_number(out, get_value(cols[k], i), cols[k].type);
+  }
+}
+
 bool finite_position(const PointCloud& c, std::size_t i) { return c.positions[i].allFinite(); }
 
 }  // namespace scanpipe::detail

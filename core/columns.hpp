@@ -50,6 +50,9 @@ void decode_records(const char* records, std::size_t record_bytes, std::size_t f
 void encode_records(char* records, std::size_t record_bytes, std::size_t first, std::size_t count,
                     const std::vector<Column>& cols, bool swap);
 
+// Point i's values as one text line's fields, space-separated (no newline).
+void append_text_record(std::string& out, const std::vector<Column>& cols, std::size_t i);
+
 // One value in or out of a column (text formats).
 void set_value(const Column& c, std::size_t i, double v);
 double get_value(const Column& c, std::size_t i);

@@ -39,6 +39,14 @@ void write_file_atomically(const std::string& path, const std::function<void(std
 
 void write_all(std::FILE* f, const void* data, std::size_t size, const std::string& path);
 
+// Text writers build lines in `out` and hand them over a megabyte at a time.
+inline void flush_text(std::FILE* f, std::string& out, const std::string& path, bool force = false) {
+  if (force || out.size() > (1u << 20)) {
+    write_all(f, out.data(), out.size(), path);
+    out.clear();
+  }
+}
+
 // Text files line by line with a 1-based line number for error messages.
 class LineReader {
  public:

@@ -259,16 +259,10 @@ void write_pcd(const std::string& path, const PointCloud& c, const WriteOptions&
     } else {
       std::string out;
       for (std::size_t i = 0; i < c.size(); ++i) {
-        for (std::size_t k = 0; k < cols.size(); ++k) {
-          if (k) out += ' ';
-          append_number(out, get_value(cols[k], i), cols[k].type);
-        }
+        append_text_record(out, cols, i);
         if (rgb) fmt::format_to(std::back_inserter(out), " {}", packed(i));
         out += '\n';
-        if (out.size() > (1 << 20)) {
-          write_all(f, out.data(), out.size(), path);
-          out.clear();
-        }
+        flush_text(f, out, path);
       }
       write_all(f, out.data(), out.size(), path);
     }

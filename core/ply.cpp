@@ -329,15 +329,9 @@ void write_ply(const std::string& path, const PointCloud& c, Triangles triangles
     } else {
       std::string out;
       for (std::size_t i = 0; i < c.size(); ++i) {
-        for (std::size_t k = 0; k < cols.size(); ++k) {
-          if (k) out += ' ';
-          append_number(out, get_value(cols[k], i), cols[k].type);
-        }
+        append_text_record(out, cols, i);
         out += '\n';
-        if (out.size() > (1 << 20)) {
-          write_all(f, out.data(), out.size(), path);
-          out.clear();
-        }
+        flush_text(f, out, path);
       }
       for (const auto& t : triangles) fmt::format_to(std::back_inserter(out), "3 {} {} {}\n", t[0], t[1], t[2]);
       write_all(f, out.data(), out.size(), path);

@@ -68,10 +68,7 @@ void write_xyz(const std::string& path, const PointCloud& c) {
         append_vec(out, c.normals[i], c.storage.normal);
       }
       out += '\n';
-      if (out.size() > (1 << 20)) {
-        write_all(f, out.data(), out.size(), path);
-        out.clear();
-      }
+      flush_text(f, out, path);
     }
     write_all(f, out.data(), out.size(), path);
   });
