@@ -12,3 +12,7 @@ foreach(suite core_io core_kdtree core_normals core_sampling core_patterns simpl
   add_dependencies(test_${suite} scanpipe)
   gtest_discover_tests(test_${suite} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
 endforeach()
+
+add_executable(test_sim test_sim.cpp)
+target_link_libraries(test_sim PRIVATE scanpipe_test_support scanpipe_sim GTest::gtest_main scanpipe_warnings)
+gtest_discover_tests(test_sim DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)

@@ -1,0 +1,327 @@
+#include "sim/render.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <numbers>
+
+#include <fmt/format.h>
+
+#include "core/error.hpp"
+#include "core/io.hpp"
+#include "core/random.hpp"
+
+namespace scanpipe::sim {
+
+Mesh builtin_part() {
+  // A height field h(x, y) over the plate, facing -z (toward the camera); the through-hole
+  // drops its triangles, leaving an open border.
+  const double w = 100, d = 70, step = 0.35;
+  auto inside = [](double x, double y, double cx, double cy, double r) { return (x - cx) * (x - cx) + (y - cy) * (y - cy) < r * r; };
+  auto height = [&](double x, double y) {
+    double h = 10;                                                   // base plate
+    if (x > -40 && x < -10 && y > -25 && y < 5) h += 8;              // block: flat top, sharp edges
+    if (x >= 0 && y > -25 && y < 25) {                               // fillet up to a shelf
+      const double t = std::clamp(x / 20, 0.0, 1.0);
+      if (x < 40) h += 6 * (0.5 - 0.5 * std::cos(std::numbers::pi * t));
+    }
+    if (inside(x, y, -25, 20, 6)) h -= 5;                            // blind bore
+    return h;
+  };
+  const int nx = static_cast<int>(w / step) + 1, ny = static_cast<int>(d / step) + 1;
+  Mesh m;
+  m.vertices.storage.position = ScalarType::Float32;
+  for (int j = 0; j < ny; ++j)
+    for (int i = 0; i < nx; ++i) {
+      const double x = -w / 2 + i * step, y = -d / 2 + j * step;
+      m.vertices.positions.emplace_back(x, y, -height(x, y));
+    }
+  auto id = [&](int i, int j) { return static_cast<std::uint32_t>(j * nx + i); };
+  for (int j = 0; j + 1 < ny; ++j)
+    for (int i = 0; i + 1 < nx; ++i) {
+      const double cx = -w / 2 + (i + 0.5) * step, cy = -d / 2 + (j + 0.5) * step;
+      if (inside(cx, cy, 30, 15, 5)) continue;  // through-hole
+      m.triangles.push_back({id(i, j), id(i + 1, j), id(i, j + 1)});
+      m.triangles.push_back({id(i + 1, j), id(i + 1, j + 1), id(i, j + 1)});
+    }
+  return m;
+}
+
+Mesh load_scene(const Rig& rig) {
+  Mesh m = rig.scene.mesh == "builtin:part" ? builtin_part() : read_mesh(rig.scene.mesh);
+  if (rig.scene.mesh.rfind("builtin:", 0) == 0 && rig.scene.mesh != "builtin:part")
+    throw Error("", "scene.mesh", fmt::format("unknown built-in scene '{}' (there is builtin:part)", rig.scene.mesh));
+  for (auto& p : m.vertices.positions) p *= rig.scene.scale;
+  return m;
+}
+
+Eigen::Vector3d pixel_ray(const CameraModel& c, double u, double v) {
+  const double xd = (u - c.cx) / c.fx, yd = (v - c.cy) / c.fy;
+  double x = xd, y = yd;
+  for (int it = 0; it < 20; ++it) {
+    const double r2 = x * x + y * y;
+    const double radial = 1 + r2 * (c.k1 + r2 * (c.k2 + r2 * c.k3));
+    const double dx = 2 * c.p1 * x * y + c.p2 * (r2 + 2 * x * x);
+    const double dy = c.p1 * (r2 + 2 * y * y) + 2 * c.p2 * x * y;
+    x = (xd - dx) / radial;
+    y = (yd - dy) / radial;
+  }
+  return {x, y, 1};
+}
+
+Eigen::Vector2d project_point(const CameraModel& c, const Eigen::Vector3d& p) {
+  const double x = p.x() / p.z(), y = p.y() / p.z();
+  const double r2 = x * x + y * y;
+  const double radial = 1 + r2 * (c.k1 + r2 * (c.k2 + r2 * c.k3));
+  const double xd = x * radial + 2 * c.p1 * x * y + c.p2 * (r2 + 2 * x * x);
+  const double yd = y * radial + c.p1 * (r2 + 2 * y * y) + 2 * c.p2 * x * y;
+  return {c.fx * xd + c.cx, c.fy * yd + c.cy};
+}
+
+namespace {
+// A z-buffer of triangle ids over a pinhole image (ideal, undistorted coordinates).
+struct IdBuffer {
+  int w = 0, h = 0;
+  double u0 = 0, v0 = 0;  // ideal pixel coordinate of buffer pixel (0, 0)
+  std::vector<std::int32_t> id;
+  std::vector<float> inv_z;
+  std::int32_t at(int i, int j) const { return i < 0 || j < 0 || i >= w || j >= h ? -1 : id[static_cast<std::size_t>(j) * w + i]; }
+};
+
+// Rasterizes triangles (vertices in the device frame) through a pinhole f, c.
+void rasterize(IdBuffer& b, const std::vector<Eigen::Vector3d>& verts, const std::vector<std::array<std::uint32_t, 3>>& tris,
+               double fx, double fy, double cx, double cy) {
+  b.id.assign(static_cast<std::size_t>(b.w) * b.h, -1);
+  b.inv_z.assign(static_cast<std::size_t>(b.w) * b.h, 0.0f);
+  for (std::size_t t = 0; t < tris.size(); ++t) {
+    Eigen::Vector2d q[3];
+    double iz[3];
+    bool ok = true;
+    for (int k = 0; k < 3; ++k) {
+      const Eigen::Vector3d& p = verts[tris[t][k]];
+      if (p.z() < 1.0) ok = false;
+      iz[k] = 1.0 / p.z();
+      q[k] = {fx * p.x() * iz[k] + cx - b.u0, fy * p.y() * iz[k] + cy - b.v0};
+    }
+    if (!ok) continue;
+    const double area = (q[1] - q[0]).x() * (q[2] - q[0]).y() - (q[1] - q[0]).y() * (q[2] - q[0]).x();
+    if (std::abs(area) < 1e-12) continue;
+    const int i0 = std::max(0, static_cast<int>(std::floor(std::min({q[0].x(), q[1].x(), q[2].x()}))));
+    const int i1 = std::min(b.w - 1, static_cast<int>(std::ceil(std::max({q[0].x(), q[1].x(), q[2].x()}))));
+    const int j0 = std::max(0, static_cast<int>(std::floor(std::min({q[0].y(), q[1].y(), q[2].y()}))));
+    const int j1 = std::min(b.h - 1, static_cast<int>(std::ceil(std::max({q[0].y(), q[1].y(), q[2].y()}))));
+    for (int j = j0; j <= j1; ++j)
+      for (int i = i0; i <= i1; ++i) {
+        const Eigen::Vector2d s(i, j);
+        auto edge = [&](const Eigen::Vector2d& a, const Eigen::Vector2d& c2) {
+          return ((c2 - a).x() * (s - a).y() - (c2 - a).y() * (s - a).x()) / area;
+        };
+        const double w0 = edge(q[1], q[2]), w1 = edge(q[2], q[0]), w2 = edge(q[0], q[1]);
+        if (w0 < 0 || w1 < 0 || w2 < 0) continue;
+        const float z = static_cast<float>(w0 * iz[0] + w1 * iz[1] + w2 * iz[2]);  // 1/z is linear on the screen
+        const std::size_t k = static_cast<std::size_t>(j) * b.w + i;
+        if (z > b.inv_z[k]) {
+          b.inv_z[k] = z;
+          b.id[k] = static_cast<std::int32_t>(t);
+        }
+      }
+  }
+}
+
+std::vector<Eigen::Vector3d> transformed(const std::vector<Eigen::Vector3d>& v, const Eigen::Isometry3d& T) {
+  std::vector<Eigen::Vector3d> out(v.size());
+  for (std::size_t i = 0; i < v.size(); ++i) out[i] = T * v[i];
+  return out;
+}
+
+// Möller-Trumbore from the origin along `dir`; t > 0 on a hit.
+bool intersect(const Eigen::Vector3d& dir, const Eigen::Vector3d& a, const Eigen::Vector3d& b, const Eigen::Vector3d& c, double& t) {
+  const Eigen::Vector3d e1 = b - a, e2 = c - a;
+  const Eigen::Vector3d pv = dir.cross(e2);
+  const double det = e1.dot(pv);
+  if (std::abs(det) < 1e-15) return false;
+  const double inv = 1.0 / det;
+  const Eigen::Vector3d tv = -a;
+  const double u = tv.dot(pv) * inv;
+  if (u < -1e-9 || u > 1 + 1e-9) return false;
+  const Eigen::Vector3d qv = tv.cross(e1);
+  const double v = dir.dot(qv) * inv;
+  if (v < -1e-9 || u + v > 1 + 1e-9) return false;
+  t = e2.dot(qv) * inv;
+  return t > 0;
+}
+}  // namespace
+
+Renderer::Renderer(const Rig& rig, Mesh scene) : rig_(rig), scene_(std::move(scene)) {
+  const auto& c = rig_.camera;
+  rays_.resize(static_cast<std::size_t>(c.width) * c.height);
+  for (int v = 0; v < c.height; ++v)
+    for (int u = 0; u < c.width; ++u) rays_[static_cast<std::size_t>(v) * c.width + u] = pixel_ray(c, u, v);
+}
+
+ViewGeometry Renderer::geometry(std::size_t view) const {
+  const auto& cam = rig_.camera;
+  const auto& pr = rig_.projector;
+  ViewGeometry g;
+  g.width = cam.width;
+  g.height = cam.height;
+  g.pose = view_pose(rig_, view);
+  const auto verts = transformed(scene_.vertices.positions, g.pose);
+  const auto& tris = scene_.triangles;
+
+  // Camera id buffer over the ideal image that the distorted pixels look through.
+  IdBuffer cb;
+  double umin = 1e300, umax = -1e300, vmin = 1e300, vmax = -1e300;
+  for (const auto& r : rays_) {
+    umin = std::min(umin, cam.fx * r.x() + cam.cx);
+    umax = std::max(umax, cam.fx * r.x() + cam.cx);
+    vmin = std::min(vmin, cam.fy * r.y() + cam.cy);
+    vmax = std::max(vmax, cam.fy * r.y() + cam.cy);
+  }
+  cb.u0 = std::floor(umin) - 2;
+  cb.v0 = std::floor(vmin) - 2;
+  cb.w = static_cast<int>(std::ceil(umax - cb.u0)) + 3;
+  cb.h = static_cast<int>(std::ceil(vmax - cb.v0)) + 3;
+  rasterize(cb, verts, tris, cam.fx, cam.fy, cam.cx, cam.cy);
+
+  // Projector depth buffer for shadows.
+  const Eigen::Isometry3d proj_from_cam = pr.camera_from_projector.inverse();
+  const auto pverts = transformed(verts, proj_from_cam);
+  IdBuffer pb;
+  pb.w = pr.width;
+  pb.h = pr.height;
+  rasterize(pb, pverts, tris, pr.fx, pr.fy, pr.cx, pr.cy);
+  const Eigen::Vector3d proj_centre = pr.camera_from_projector.translation();
+  const Eigen::Isometry3d mesh_from_cam = g.pose.inverse();
+
+  auto sample = [&](const Eigen::Vector3d& ray) {
+    Sample s;
+    const double ui = cam.fx * ray.x() + cam.cx - cb.u0, vi = cam.fy * ray.y() + cam.cy - cb.v0;
+    const int i = static_cast<int>(std::lround(ui)), j = static_cast<int>(std::lround(vi));
+    double best = std::numeric_limits<double>::infinity();
+    std::int32_t tri = -1;
+    for (int dj = -1; dj <= 1; ++dj)
+      for (int di = -1; di <= 1; ++di) {
+        const std::int32_t t = cb.at(i + di, j + dj);
+        if (t < 0) continue;
+        double tt;
+        const auto& f = tris[static_cast<std::size_t>(t)];
+        if (intersect(ray, verts[f[0]], verts[f[1]], verts[f[2]], tt) && tt < best) {
+          best = tt;
+          tri = t;
+        }
+      }
+    if (tri < 0) return s;
+    const auto& f = tris[static_cast<std::size_t>(tri)];
+    const Eigen::Vector3d p = best * ray;
+    Eigen::Vector3d n = (verts[f[1]] - verts[f[0]]).cross(verts[f[2]] - verts[f[0]]).normalized();
+    if (n.dot(-p) < 0) n = -n;
+    s.hit = true;
+    s.point = p.cast<float>();
+    s.normal = n.cast<float>();
+    const Eigen::Vector3d pp = proj_from_cam * p;
+    const double up = pr.fx * pp.x() / pp.z() + pr.cx, vp = pr.fy * pp.y() / pp.z() + pr.cy;
+    s.projector = Eigen::Vector2f(static_cast<float>(up), static_cast<float>(vp));
+    const int pi = static_cast<int>(std::lround(up)), pj = static_cast<int>(std::lround(vp));
+    if (pi >= 0 && pj >= 0 && pi < pr.width && pj < pr.height) {
+      // Lit when nothing lies in front of it as the projector sees it (0.5 mm bias).
+      float nearest = 0;
+      for (int dj = -1; dj <= 1; ++dj)
+        for (int di = -1; di <= 1; ++di) {
+          const int x = std::clamp(pi + di, 0, pr.width - 1), y = std::clamp(pj + dj, 0, pr.height - 1);
+          nearest = std::max(nearest, pb.inv_z[static_cast<std::size_t>(y) * pr.width + x]);
+        }
+      s.lit = nearest > 0 && pp.z() <= 1.0 / nearest + 0.5 + 2e-3 * pp.z();
+    }
+    const Eigen::Vector3d l = (proj_centre - p).normalized();
+    s.lambert = static_cast<float>(std::max(0.0, n.dot(l)));
+    const Eigen::Vector3d m = mesh_from_cam * p;
+    const double tex = rig_.scene.albedo_texture;
+    s.albedo = static_cast<float>(rig_.scene.albedo * (1 + tex * std::sin(2 * std::numbers::pi * m.x() / 23) * std::sin(2 * std::numbers::pi * m.y() / 17)));
+    if (pr.defocus > 0 && pr.focus_distance > 0) s.blur = static_cast<float>(pr.defocus * std::abs(pp.z() - pr.focus_distance));
+    return s;
+  };
+
+  g.centre.resize(rays_.size());
+  const long n = static_cast<long>(rays_.size());
+#pragma omp parallel for schedule(dynamic, 4096)
+  for (long k = 0; k < n; ++k) g.centre[static_cast<std::size_t>(k)] = sample(rays_[static_cast<std::size_t>(k)]);
+
+  // Silhouettes and occlusion steps: where a neighbour differs in hit or depth by > 1 mm.
+  for (int v = 0; v < cam.height; ++v)
+    for (int u = 0; u < cam.width; ++u) {
+      const Sample& s = g.centre[static_cast<std::size_t>(v) * cam.width + u];
+      bool edge = false;
+      for (int dv = -1; dv <= 1 && !edge; ++dv)
+        for (int du = -1; du <= 1 && !edge; ++du) {
+          const int x = u + du, y = v + dv;
+          if (x < 0 || y < 0 || x >= cam.width || y >= cam.height) continue;
+          const Sample& t = g.centre[static_cast<std::size_t>(y) * cam.width + x];
+          edge = t.hit != s.hit || (s.hit && std::abs(t.point.z() - s.point.z()) > 1.0f);
+        }
+      if (!edge) continue;
+      g.edge_pixel.push_back(static_cast<std::uint32_t>(v * cam.width + u));
+      for (double dv : {-0.25, 0.25})
+        for (double du : {-0.25, 0.25}) g.edge_samples.push_back(sample(pixel_ray(cam, u + du, v + dv)));
+    }
+  return g;
+}
+
+std::vector<std::uint16_t> Renderer::shade(const ViewGeometry& g, const PatternFrame& frame, std::size_t view,
+                                           std::size_t frame_index) const {
+  const auto& cam = rig_.camera;
+  const auto& pr = rig_.projector;
+  const auto& ps = rig_.patterns;
+  const double full = std::pow(2.0, cam.bit_depth) - 1;
+  const double scale = full / 255.0;  // noise is specified in 8-bit gray levels
+  const bool along_v = frame.kind == FrameKind::GrayRow || frame.kind == FrameKind::GrayRowInverse || frame.kind == FrameKind::PhaseRow;
+  auto radiance = [&](const Sample& s) {
+    if (!s.hit) return 0.0;
+    double light = rig_.noise.ambient;
+    if (s.lit) {
+      // Pattern coordinates put pixel u's centre at u + 0.5 (core/patterns.hpp); the blur
+      // of a defocused projector averages the pattern across the stripes.
+      const double u = s.projector.x() + 0.5, v = s.projector.y() + 0.5;
+      double p = 0;
+      if (s.blur > 0.05f) {
+        const double offs[5] = {-2, -1, 0, 1, 2}, wts[5] = {0.054, 0.242, 0.399, 0.242, 0.054};
+        double wsum = 0;
+        for (int k = 0; k < 5; ++k) {
+          const double o = offs[k] * s.blur;
+          p += wts[k] * pattern_intensity(ps, frame, along_v ? u : u + o, along_v ? v + o : v);
+          wsum += wts[k];
+        }
+        p /= wsum;
+      } else {
+        p = pattern_intensity(ps, frame, u, v);
+      }
+      light += (pr.black + (pr.white - pr.black) * std::pow(p, pr.gamma)) * s.lambert;
+    }
+    return s.albedo * light;
+  };
+  std::vector<double> signal(g.centre.size());
+  for (std::size_t k = 0; k < g.centre.size(); ++k) signal[k] = radiance(g.centre[k]);
+  for (std::size_t e = 0; e < g.edge_pixel.size(); ++e) {
+    double s = 0;
+    for (int q = 0; q < 4; ++q) s += radiance(g.edge_samples[4 * e + q]);
+    signal[g.edge_pixel[e]] = s / 4;
+  }
+  std::vector<std::uint16_t> img(signal.size());
+  const long rows = cam.height;
+#pragma omp parallel for schedule(static)
+  for (long v = 0; v < rows; ++v) {
+    // One generator per row, seeded by (seed, view, frame, row): the same bytes whatever
+    // the thread count.
+    Random rng(rig_.noise.seed * 0x9E3779B97F4A7C15ull ^ (view << 40) ^ (frame_index << 24) ^ static_cast<std::uint64_t>(v));
+    for (int u = 0; u < cam.width; ++u) {
+      const std::size_t k = static_cast<std::size_t>(v) * cam.width + u;
+      const double x = full * cam.exposure * cam.gain * signal[k];
+      const double sigma = std::sqrt(std::pow(rig_.noise.read_sigma * scale, 2) + rig_.noise.shot * scale * std::max(0.0, x));
+      const double y = x + sigma * rng.gaussian();
+      img[k] = static_cast<std::uint16_t>(std::clamp(std::round(y), 0.0, full));  // saturation and quantization
+    }
+  }
+  return img;
+}
+
+}  // namespace scanpipe::sim

@@ -1,0 +1,69 @@
+#pragma once
+// Rendering the rig: per view, one geometry pass (rasterize the mesh from the camera,
+// find each pixel's exact surface point by a ray-triangle intersection through the
+// distortion model, rasterize from the projector for shadows), then one cheap shading
+// pass per pattern frame:
+//   albedo * (ambient + projector(pattern(u_p, v_p)) * lambert)
+// with camera response, saturation, read and shot noise and quantization. Pixels on
+// silhouettes are supersampled 2 x 2, so they mix surface and background like real ones.
+#include <cstdint>
+#include <vector>
+
+#include "core/patterns.hpp"
+#include "core/point_cloud.hpp"
+#include "sim/rig.hpp"
+
+namespace scanpipe::sim {
+
+// The built-in scene: a machined plate (flat faces, sharp steps, a fillet, a blind bore
+// and a through-hole with an open border), about 100 x 70 mm, facing the camera (-z).
+Mesh builtin_part();
+
+// The scene the rig names: the built-in part or a mesh file scaled to millimetres.
+Mesh load_scene(const Rig& rig);
+
+// One camera sample of the surface.
+struct Sample {
+  Eigen::Vector3f point;      // camera frame, mm
+  Eigen::Vector3f normal;     // unit, toward the camera
+  Eigen::Vector2f projector;  // projector pixel coordinates
+  float albedo = 0;
+  float lambert = 0;          // cosine toward the projector
+  float blur = 0;             // projector defocus sigma at this point (projector pixels)
+  bool hit = false;
+  bool lit = false;           // the projector sees the point (not in shadow)
+};
+
+struct ViewGeometry {
+  int width = 0, height = 0;
+  std::vector<Sample> centre;            // one per pixel: the ground truth
+  std::vector<std::uint32_t> edge_pixel; // pixels supersampled 2 x 2 ...
+  std::vector<Sample> edge_samples;      // ... four samples each, in that order
+  Eigen::Isometry3d pose;                // mesh -> camera
+};
+
+class Renderer {
+ public:
+  Renderer(const Rig& rig, Mesh scene_mm);
+  const Rig& rig() const { return rig_; }
+  const Mesh& scene() const { return scene_; }
+
+  ViewGeometry geometry(std::size_t view) const;
+  // One frame as camera values (0 .. 2^bit_depth - 1), deterministic for (seed, view, frame).
+  std::vector<std::uint16_t> shade(const ViewGeometry& g, const PatternFrame& frame, std::size_t view,
+                                   std::size_t frame_index) const;
+
+ private:
+  Sample trace(const Eigen::Vector3d& ray, const std::vector<Eigen::Vector3d>& verts, std::int32_t tri) const;
+  Rig rig_;
+  Mesh scene_;
+  std::vector<Eigen::Vector3d> rays_;  // per pixel centre: the undistorted ray direction (z = 1)
+};
+
+// The undistorted ray (x, y, 1) of a distorted pixel (u, v) (Brown-Conrady, inverted by
+// fixed-point iteration as OpenCV's undistortPoints does), and the distorted pixel of a
+// camera-frame point.
+Eigen::Vector3d pixel_ray(const CameraModel& c, double u, double v);
+Eigen::Vector2d project_point(const CameraModel& c, const Eigen::Vector3d& p);
+
+}  // namespace scanpipe::sim

@@ -1,0 +1,169 @@
+// The virtual rig: analytic images of a plane, ground truth, shadows, determinism.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <numbers>
+
+#include "sim/render.hpp"
+#include "sim/rig.hpp"
+#include "support.hpp"
+
+using namespace scanpipe;
+using namespace scanpipe::sim;
+using namespace scanpipe::test;
+
+namespace {
+// A 400 x 400 mm square in the mesh's z = 0 plane, centred; the turntable puts it 500 mm
+// in front of the camera, facing it.
+Mesh square(double half = 200, double z = 0) {
+  Mesh m;
+  m.vertices.positions = {{-half, -half, z}, {half, -half, z}, {half, half, z}, {-half, half, z}};
+  m.triangles = {{0, 1, 2}, {0, 2, 3}};
+  return m;
+}
+
+Rig small_rig() {
+  Rig r;
+  r.camera.width = 320;
+  r.camera.height = 256;
+  r.camera.fx = r.camera.fy = 600;
+  r.camera.cx = 159.5;
+  r.camera.cy = 127.5;
+  r.projector.width = 320;
+  r.projector.height = 200;
+  r.projector.fx = r.projector.fy = 450;
+  r.projector.cx = 159.5;
+  r.projector.cy = 99.5;
+  // 100 mm to the right, turned to look at the plate centre.
+  r.projector.camera_from_projector.translation() = Eigen::Vector3d(100, 0, 0);
+  r.projector.camera_from_projector.linear() = Eigen::AngleAxisd(-std::atan2(100.0, 500.0), Eigen::Vector3d::UnitY()).toRotationMatrix();
+  r.patterns.width = 320;
+  r.patterns.height = 200;
+  r.noise.read_sigma = 2;
+  r.noise.ambient = 0.1;
+  return r;
+}
+
+Eigen::Vector3d plane_hit(const Rig& r, int u, int v) {
+  const Eigen::Vector3d ray = pixel_ray(r.camera, u, v);
+  return ray * (500.0 / ray.z());
+}
+}  // namespace
+
+TEST(Sim, PlaneImageIsAnalyticWithinNoise) {
+  Rig r = small_rig();
+  r.camera.k1 = -0.1;  // with distortion: the rays bend, the plane stays exact
+  r.camera.p1 = 0.001;
+  const Renderer ren(r, square());
+  const ViewGeometry g = ren.geometry(0);
+  const auto frames = pattern_frames(r.patterns);
+  for (std::size_t f : {std::size_t{0}, frames.size() - 1}) {  // white, and a phase frame
+    const auto img = ren.shade(g, frames[f], 0, f);
+    double sum = 0, sum2 = 0;
+    std::size_t n = 0;
+    for (int v = 10; v < 246; v += 3)
+      for (int u = 10; u < 310; u += 3) {
+        const Eigen::Vector3d X = plane_hit(r, u, v);
+        const Eigen::Vector3d C = r.projector.camera_from_projector.translation();
+        const double lambert = Eigen::Vector3d(0, 0, -1).dot((C - X).normalized());
+        const Eigen::Vector3d P = r.projector.camera_from_projector.inverse() * X;
+        const double up = r.projector.fx * P.x() / P.z() + r.projector.cx, vp = r.projector.fy * P.y() / P.z() + r.projector.cy;
+        if (up < 1 || vp < 1 || up > 318 || vp > 198) continue;
+        const double pat = pattern_intensity(r.patterns, frames[f], up + 0.5, vp + 0.5);
+        const double expect = 255 * 0.8 * (0.1 + (0.02 + 0.98 * pat) * lambert);
+        const double got = img[static_cast<std::size_t>(v) * 320 + u];
+        EXPECT_NEAR(got, expect, 10.5) << u << "," << v;  // 5 sigma of the read noise, plus rounding
+        sum += got - expect;
+        sum2 += (got - expect) * (got - expect);
+        ++n;
+      }
+    ASSERT_GT(n, 1000u);
+    EXPECT_NEAR(sum / static_cast<double>(n), 0.0, 0.5);  // unbiased
+    // The residual is the read noise (sigma 2) and the rounding (1/sqrt 12).
+    EXPECT_NEAR(std::sqrt(sum2 / static_cast<double>(n)), std::sqrt(4.0 + 1.0 / 12), 0.15);
+  }
+}
+
+TEST(Sim, GroundTruthMatchesDirectProjection) {
+  Rig r = small_rig();
+  r.camera.k1 = 0.05;
+  r.camera.k2 = -0.01;
+  const Renderer ren(r, square());
+  const ViewGeometry g = ren.geometry(0);
+  std::size_t checked = 0;
+  for (int v = 0; v < 256; v += 7)
+    for (int u = 0; u < 320; u += 7) {
+      const Sample& s = g.centre[static_cast<std::size_t>(v) * 320 + u];
+      ASSERT_TRUE(s.hit);
+      const Eigen::Vector3d X = plane_hit(r, u, v);
+      EXPECT_LT((s.point.cast<double>() - X).norm(), 1e-3);
+      EXPECT_NEAR(s.normal.z(), -1.0, 1e-6);
+      // The camera model maps the point back to its pixel, through the distortion.
+      EXPECT_LT((project_point(r.camera, X) - Eigen::Vector2d(u, v)).norm(), 1e-6);
+      const Eigen::Vector3d P = r.projector.camera_from_projector.inverse() * X;
+      EXPECT_NEAR(s.projector.x(), r.projector.fx * P.x() / P.z() + r.projector.cx, 1e-3);
+      EXPECT_NEAR(s.projector.y(), r.projector.fy * P.y() / P.z() + r.projector.cy, 1e-3);
+      ++checked;
+    }
+  EXPECT_GT(checked, 1000u);
+}
+
+TEST(Sim, ShadowsWhereTheProjectorCannotSee) {
+  Rig r = small_rig();
+  Mesh m = square();
+  // A 40 mm occluder 100 mm in front of the plate, left of centre: the projector (on the
+  // right) casts its shadow further left on the plate.
+  const std::uint32_t b = static_cast<std::uint32_t>(m.vertices.size());
+  for (auto p : {Eigen::Vector3d(-60, -20, -100), Eigen::Vector3d(-20, -20, -100), Eigen::Vector3d(-20, 20, -100), Eigen::Vector3d(-60, 20, -100)})
+    m.vertices.positions.push_back(p);
+  m.triangles.push_back({b, b + 1, b + 2});
+  m.triangles.push_back({b, b + 2, b + 3});
+  const Renderer ren(r, m);
+  const ViewGeometry g = ren.geometry(0);
+  const Eigen::Vector3d C = r.projector.camera_from_projector.translation();
+  std::size_t shadowed = 0, agree = 0, total = 0;
+  for (int v = 0; v < 256; ++v)
+    for (int u = 0; u < 320; ++u) {
+      const Sample& s = g.centre[static_cast<std::size_t>(v) * 320 + u];
+      if (!s.hit || s.point.z() < 499) continue;  // on the plate
+      // Truth by geometry: does the segment to the projector cross the occluder plane inside it?
+      const Eigen::Vector3d X = s.point.cast<double>();
+      const double t = (400.0 - X.z()) / (C.z() - X.z());
+      const Eigen::Vector3d y = X + t * (C - X);
+      const bool blocked = y.x() > -60 && y.x() < -20 && y.y() > -20 && y.y() < 20;
+      // Skip the half-pixel fringe of the shadow's outline.
+      if (std::abs(y.x() + 60) < 1 || std::abs(y.x() + 20) < 1 || std::abs(std::abs(y.y()) - 20) < 1) continue;
+      ++total;
+      agree += s.lit == !blocked;
+      shadowed += blocked;
+    }
+  EXPECT_GT(shadowed, 500u);
+  EXPECT_GT(static_cast<double>(agree) / static_cast<double>(total), 0.999);
+}
+
+TEST(Sim, SameSeedSameBytes) {
+  Rig r = small_rig();
+  const Renderer ren(r, builtin_part());
+  const ViewGeometry g = ren.geometry(0);
+  const PatternFrame f{FrameKind::PhaseColumn, 1};
+  EXPECT_EQ(ren.shade(g, f, 0, 5), ren.shade(g, f, 0, 5));
+  EXPECT_NE(ren.shade(g, f, 0, 5), ren.shade(g, f, 0, 6));  // each frame its own noise
+  Rig other = r;
+  other.noise.seed = 2;
+  const Renderer ren2(other, builtin_part());
+  EXPECT_NE(ren.shade(g, f, 0, 5), ren2.shade(g, f, 0, 5));
+  // Silhouettes of the part are supersampled.
+  EXPECT_GT(g.edge_pixel.size(), 100u);
+}
+
+TEST(Sim, RigFileErrorsNameTheKey) {
+  Scratch s;
+  write_text(s.path("a.yaml"), "camera:\n  width: 640\n  fxx: 3\n");
+  expect_error([&] { load_rig(s.path("a.yaml")); }, {"a.yaml", "line 3", "camera.fxx", "unknown"});
+  write_text(s.path("b.yaml"), "camera:\n  bit_depth: 10\n");
+  expect_error([&] { load_rig(s.path("b.yaml")); }, {"camera.bit_depth", "8, 12 or 16"});
+  write_text(s.path("c.yaml"), "patterns:\n  phase_steps: 2\n");
+  expect_error([&] { load_rig(s.path("c.yaml")); }, {"patterns.phase_steps"});
+  write_text(s.path("d.yaml"), "noise:\n  read_sigma: lots\n");
+  expect_error([&] { load_rig(s.path("d.yaml")); }, {"line 2", "noise.read_sigma"});
+}
