@@ -18,6 +18,9 @@
 #include "simplify/denoise.hpp"
 #include "simplify/metrics.hpp"
 #include "simplify/simplify.hpp"
+#include "sim/record.hpp"
+#include "sim/render.hpp"
+#include "sim/rig.hpp"
 
 namespace scanpipe::app {
 namespace {
@@ -461,6 +464,36 @@ void add_eval(CLI::App& app, Context& ctx) {
           e.simplified_points, e.original_points, 100 * ratio, e.triangles, e.delta_avg, e.relative(e.delta_avg), e.delta_max,
           e.relative(e.delta_max), e.sigma, e.relative(e.sigma), e.edge_mean > 0 ? e.sigma / e.edge_mean : 0.0, 100 * e.hole_share);
       write_report(a->report, j);
+      return j;
+    };
+  });
+}
+
+void add_sim(CLI::App& app, Context& ctx) {
+  auto* sim = app.add_subcommand("sim", "The virtual scanner rig: render recordings, or serve frames as a GigE Vision camera");
+  sim->require_subcommand(1);
+  struct Args {
+    std::string rig = "config/sim.yaml", scene, out;
+  };
+  auto a = std::make_shared<Args>();
+  auto* render = sim->add_subcommand("render", "Render every view of the rig into a recording folder (frames, manifest, ground truth)");
+  render->add_option("--rig", a->rig, "Rig file (YAML)")->capture_default_str()->check(CLI::ExistingFile);
+  render->add_option("--scene", a->scene, "Scene mesh (.off/.ply, millimetres) instead of the rig's");
+  render->add_option("-o,--output", a->out, "Recording folder")->required();
+  render->callback([&ctx, a] {
+    ctx.action = [&ctx, a] {
+      sim::Rig rig = sim::load_rig(a->rig);
+      if (!a->scene.empty()) rig.scene.mesh = a->scene;
+      const auto t0 = std::chrono::steady_clock::now();
+      const sim::Renderer ren(rig, sim::load_scene(rig));
+      const Manifest m = sim::render_recording(ren, a->out, ctx.progress);
+      const double secs = seconds_since(t0);
+      std::size_t frames = 0;
+      for (const auto& v : m.views) frames += v.frames.size();
+      json j{{"rig", a->rig}, {"output", a->out}, {"views", m.views.size()}, {"frames", frames}, {"triangles", ren.scene().triangles.size()},
+             {"seconds", secs}};
+      j["summary"] = fmt::format("rendered {} views x {} frames ({} triangles) into {} in {:.2f} s", m.views.size(),
+                                 m.views.empty() ? 0 : m.views[0].frames.size(), ren.scene().triangles.size(), a->out, secs);
       return j;
     };
   });

@@ -1,0 +1,48 @@
+# The default virtual rig (scanpipe sim render / sim camera). Millimetres; the camera
+# frame is OpenCV's (x right, y down, z forward). Every key is optional.
+camera:
+  width: 1280
+  height: 1024
+  fx: 3000
+  fy: 3000
+  k1: -0.08           # Brown-Conrady, OpenCV's order
+  k2: 0.05
+  p1: 0.0005
+  p2: -0.0003
+  k3: 0.0
+  bit_depth: 8        # 8, 12 or 16
+  exposure: 1.0
+  gain: 1.0
+projector:
+  width: 1280
+  height: 800
+  fx: 2200
+  fy: 2200
+  pose:               # the projector in the camera frame
+    translation: [150, 0, 0]
+    rotation_deg: [0, -16.7, 0]
+  gamma: 1.0
+  black: 0.02         # limited contrast
+  white: 1.0
+  focus_distance: 480
+  defocus: 0.01       # blur sigma in projector pixels per mm from focus
+turntable:
+  axis_point: [0, 0, 500]
+  axis_direction: [0, -1, 0]
+  angles_deg: [0, 30, -30]
+scene:
+  mesh: builtin:part  # or an .off/.ply file (relative to this file)
+  albedo: 0.6
+  albedo_texture: 0.3
+  scale: 1.0
+noise:
+  read_sigma: 2.0     # gray levels of an 8-bit image
+  shot: 0.05
+  ambient: 0.05
+  seed: 1
+patterns:
+  gray_columns: true
+  gray_rows: false
+  inverse: true
+  phase_steps: 4
+  phase_period: 16

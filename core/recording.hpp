@@ -1,0 +1,66 @@
+#pragma once
+// Recordings: one folder per capture, written by the simulator and the rig's recorder and
+// read by the offline replay, so a replay decodes exactly what was projected.
+//
+//   DIR/manifest.json            what is below (format documented in the README)
+//   DIR/view_000/frame_000.png   lossless frames in projection order (8 or 16 bit)
+//   DIR/view_000/truth.ply       simulator only: per-pixel points, normals, projector coordinates
+//   DIR/view_000/mask.png        simulator only: 255 lit, 128 in shadow, 0 no surface
+//   DIR/scene.ply                simulator only: the scene mesh in its own frame (poses map it
+//                                into each view's camera frame)
+//
+// Calibration follows OpenCV: camera matrix K, distortion (k1, k2, p1, p2, k3), and the
+// projector's pose as stereoCalibrate gives it: x_projector = R x_camera + T (mm).
+#include <Eigen/Core>
+#include <array>
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "core/patterns.hpp"
+
+namespace scanpipe {
+
+struct DeviceCalibration {
+  int width = 0, height = 0;
+  Eigen::Matrix3d K = Eigen::Matrix3d::Identity();
+  std::array<double, 5> distortion{0, 0, 0, 0, 0};
+};
+
+struct RecordedFrame {
+  std::string file;       // relative to the recording folder
+  std::string pattern;    // frame_name() of the pattern shown
+  double exposure = 1.0;
+  double timestamp = 0;   // seconds since the recording started
+};
+
+struct RecordedView {
+  int id = 0;
+  double turntable_deg = 0;
+  Eigen::Matrix4d pose = Eigen::Matrix4d::Identity();  // scene frame -> camera frame
+  std::vector<RecordedFrame> frames;
+  std::string truth, mask;  // simulator ground truth (empty otherwise)
+};
+
+struct Manifest {
+  std::string software = "scanpipe 0.1.0";
+  std::string source = "simulator";  // or "camera"
+  int bit_depth = 8;
+  DeviceCalibration camera, projector;
+  Eigen::Matrix3d R = Eigen::Matrix3d::Identity();  // projector from camera
+  Eigen::Vector3d T = Eigen::Vector3d::Zero();
+  PatternSet patterns;
+  std::vector<RecordedView> views;
+  std::string scene;  // simulator: the scene mesh file
+  std::uint64_t seed = 0;
+};
+
+void write_manifest(const std::string& dir, const Manifest& m);
+// Throws Error naming manifest.json, the key and the problem.
+Manifest read_manifest(const std::string& dir);
+
+// Frames as 16-bit values of `bit_depth` bits (8-bit PNG for 8, 16-bit PNG otherwise).
+void write_frame(const std::string& path, const std::vector<std::uint16_t>& pixels, int width, int height, int bit_depth);
+std::vector<std::uint16_t> read_frame(const std::string& path, int& width, int& height);
+
+}  // namespace scanpipe
