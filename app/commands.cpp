@@ -5,6 +5,7 @@
 #include <filesystem>
 #include <iostream>
 #include <numbers>
+#include <thread>
 
 #include <fmt/format.h>
 
@@ -18,6 +19,7 @@
 #include "simplify/denoise.hpp"
 #include "simplify/metrics.hpp"
 #include "simplify/simplify.hpp"
+#include "sim/camera.hpp"
 #include "sim/record.hpp"
 #include "sim/render.hpp"
 #include "sim/rig.hpp"
@@ -476,6 +478,7 @@ void add_sim(CLI::App& app, Context& ctx) {
     std::string rig = "config/sim.yaml", scene, out;
   };
   auto a = std::make_shared<Args>();
+  add_sim_camera(sim, ctx);
   auto* render = sim->add_subcommand("render", "Render every view of the rig into a recording folder (frames, manifest, ground truth)");
   render->add_option("--rig", a->rig, "Rig file (YAML)")->capture_default_str()->check(CLI::ExistingFile);
   render->add_option("--scene", a->scene, "Scene mesh (.off/.ply, millimetres) instead of the rig's");
@@ -495,6 +498,50 @@ void add_sim(CLI::App& app, Context& ctx) {
       j["summary"] = fmt::format("rendered {} views x {} frames ({} triangles) into {} in {:.2f} s", m.views.size(),
                                  m.views.empty() ? 0 : m.views[0].frames.size(), ren.scene().triangles.size(), a->out, secs);
       return j;
+    };
+  });
+}
+
+void add_sim_camera(CLI::App* sim, Context& ctx) {
+  struct Args {
+    std::string rig = "config/sim.yaml", scene, address = "127.0.0.1", serial = "SCANPIPE-SIM";
+    double seconds = 0;
+  };
+  auto a = std::make_shared<Args>();
+  auto* cam = sim->add_subcommand("camera",
+      "Serve the rig as a GigE Vision camera (Aravis fake camera): each software trigger yields the next pattern "
+      "frame of the current view. Type 'view N' on stdin to switch views; EOF or Ctrl-C stops it");
+  cam->add_option("--rig", a->rig, "Rig file (YAML)")->capture_default_str()->check(CLI::ExistingFile);
+  cam->add_option("--scene", a->scene, "Scene mesh instead of the rig's");
+  cam->add_option("--address", a->address, "Interface address to serve on")->capture_default_str();
+  cam->add_option("--serial", a->serial, "Serial number the camera reports")->capture_default_str();
+  cam->add_option("--seconds", a->seconds, "Stop after this long (0: at EOF on stdin)")->check(CLI::NonNegativeNumber);
+  cam->callback([&ctx, a] {
+    ctx.action = [a] {
+      sim::Rig rig = sim::load_rig(a->rig);
+      if (!a->scene.empty()) rig.scene.mesh = a->scene;
+      const sim::Renderer ren(rig, sim::load_scene(rig));
+      sim::FakeCameraServer server(ren, a->address, a->serial);
+      std::fprintf(stderr, "serving %s on %s: %zu views, %zu frames each; 'view N' switches\n", a->serial.c_str(),
+                   a->address.c_str(), rig.turntable.angles_deg.size(), server.frames_per_view());
+      if (a->seconds > 0) {
+        std::this_thread::sleep_for(std::chrono::duration<double>(a->seconds));
+      } else {
+        std::string line;
+        while (std::getline(std::cin, line)) {
+          std::size_t v = 0;
+          if (std::sscanf(line.c_str(), "view %zu", &v) == 1) {
+            try {
+              server.select_view(v);
+              std::fprintf(stderr, "view %zu selected\n", v);
+            } catch (const Error& e) {
+              std::fprintf(stderr, "%s\n", e.what());
+            }
+          }
+        }
+      }
+      return json{{"served_frames", server.frames_served()}, {"address", a->address}, {"serial", a->serial},
+                  {"summary", fmt::format("served {} frames as {} on {}", server.frames_served(), a->serial, a->address)}};
     };
   });
 }
