@@ -188,7 +188,7 @@ std::vector<std::uint32_t> hierarchy_pauly(const PointCloud& cloud, const Hierar
 }
 
 double search_parameter_for_count(const std::function<std::size_t(double)>& count, std::size_t target,
-                                  double tol, double x, double slope_guess, int* evaluations) {
+                                  double tol, double x, double slope_guess, int* evaluations, double x_min, double x_max) {
   if (target == 0) throw Error("", "target", "must be at least 1 point");
   if (!(tol > 0 && tol < 1)) throw Error("", "tolerance", "must lie in (0, 1)");
   // A secant step in log-log space, kept inside the bracket found so far (bisection in
@@ -216,6 +216,9 @@ double search_parameter_for_count(const std::function<std::size_t(double)>& coun
     }
     double next = x * std::pow(static_cast<double>(target) / std::max(c, 1.0), 1.0 / slope);
     next = std::clamp(next, x / 4, x * 4);  // damped: a wild step can cost a slow run
+    if (x_min > 0) next = std::max(next, x_min);
+    if (x_max > 0) next = std::min(next, x_max);
+    if (next == x) break;  // pinned at a bound
     if (lo > 0 && hi > 0) {
       if (hi / lo < 1 + 1e-9) break;  // the count jumps over the target here
       if (!(next > lo && next < hi)) next = std::sqrt(lo * hi);

@@ -40,8 +40,10 @@ std::vector<std::uint32_t> hierarchy_pauly(const PointCloud& cloud, const Hierar
 // The search behind every target-count mode: finds a parameter x whose count(x) is within
 // `tolerance` of `target`, assuming count falls roughly as x^slope (slope < 0). Returns the
 // best x found and sets `evaluations`; throws Error when the tolerance is not reached.
+// The search stays within [x_min, x_max] when they are given (> 0).
 double search_parameter_for_count(const std::function<std::size_t(double)>& count, std::size_t target,
-                                  double tolerance, double x0, double slope, int* evaluations = nullptr);
+                                  double tolerance, double x0, double slope, int* evaluations = nullptr,
+                                  double x_min = 0, double x_max = 0);
 
 // Target-count forms (within `tolerance`, relative).
 std::vector<std::uint32_t> voxel_grid_to_count(const PointCloud& cloud, std::size_t target, double tolerance = 0.01);

@@ -625,7 +625,7 @@ SimplifyResult simplify_kmeans_to_count(const PointCloud& cloud, SimplifyOptions
         report(progress, "target search", std::min(1.0, ++evals / 8.0));
         return last.kept.size();
       },
-      target, tol, x0, -2.0, &evals);
+      target, tol, x0, -2.0, &evals, 0, bounding_box(cloud.positions).diagonal() / 8);
   if (search) {
     search->space_interval = dt;
     search->evaluations = evals;

@@ -39,8 +39,10 @@ struct SimplifyOptions {
   // equal ones; the closest marks where the normal changes).
   double seed_tie_tolerance = 1e-12;
   // Clusters larger than this find their most deviating pair by repeated farthest-normal
-  // sweeps instead of all pairs (O(m) instead of O(m^2)); 0 = always exact (paper mode).
-  std::size_t exact_deviation_limit = 0;
+  // sweeps instead of all pairs (O(m) instead of O(m^2)); 0 = always exact. Paper mode
+  // keeps the exact test up to 16384 members, far beyond any cluster a sensible DT makes
+  // (a target search can try absurd ones on the way).
+  std::size_t exact_deviation_limit = 16384;
 
   RefineMode refine = RefineMode::Paper;
   double delta = 1.0 / 3.0;                      // Eqs. 15-16
