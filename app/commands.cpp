@@ -476,17 +476,21 @@ void add_sim(CLI::App& app, Context& ctx) {
   sim->require_subcommand(1);
   struct Args {
     std::string rig = "config/sim.yaml", scene, out;
+    double scale = 0;
   };
   auto a = std::make_shared<Args>();
   add_sim_camera(sim, ctx);
   auto* render = sim->add_subcommand("render", "Render every view of the rig into a recording folder (frames, manifest, ground truth)");
   render->add_option("--rig", a->rig, "Rig file (YAML)")->capture_default_str()->check(CLI::ExistingFile);
-  render->add_option("--scene", a->scene, "Scene mesh (.off/.ply, millimetres) instead of the rig's");
+  render->add_option("--scene", a->scene, "Scene mesh (.off/.ply) instead of the rig's");
+  render->add_option("--scale", a->scale, "Mesh units to millimetres for --scene (CGAL's demo meshes are about 1 unit: try 100)")
+      ->check(CLI::PositiveNumber);
   render->add_option("-o,--output", a->out, "Recording folder")->required();
   render->callback([&ctx, a] {
     ctx.action = [&ctx, a] {
       sim::Rig rig = sim::load_rig(a->rig);
       if (!a->scene.empty()) rig.scene.mesh = a->scene;
+      if (a->scale > 0) rig.scene.scale = a->scale;
       const auto t0 = std::chrono::steady_clock::now();
       const sim::Renderer ren(rig, sim::load_scene(rig));
       const Manifest m = sim::render_recording(ren, a->out, ctx.progress);
@@ -523,7 +527,7 @@ void add_sim_camera(CLI::App* sim, Context& ctx) {
       const sim::Renderer ren(rig, sim::load_scene(rig));
       sim::FakeCameraServer server(ren, a->address, a->serial);
       std::fprintf(stderr, "serving %s on %s: %zu views, %zu frames each; 'view N' switches\n", a->serial.c_str(),
-                   a->address.c_str(), rig.turntable.angles_deg.size(), server.frames_per_view());
+                   a->address.c_str(), sim::view_count(rig), server.frames_per_view());
       if (a->seconds > 0) {
         std::this_thread::sleep_for(std::chrono::duration<double>(a->seconds));
       } else {

@@ -74,8 +74,8 @@ FakeCameraServer::~FakeCameraServer() {
 
 void FakeCameraServer::select_view(std::size_t view) {
   const Renderer& r = *state_->renderer;
-  if (view >= r.rig().turntable.angles_deg.size())
-    throw Error("", "view", fmt::format("{} is not a view of the rig (it has {})", view, r.rig().turntable.angles_deg.size()));
+  if (view >= view_count(r.rig()))
+    throw Error("", "view", fmt::format("{} is not a view of the rig (it has {})", view, view_count(r.rig())));
   const ViewGeometry g = r.geometry(view);
   const auto patterns = pattern_frames(r.rig().patterns);
   std::vector<std::vector<std::uint16_t>> frames;

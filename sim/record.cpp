@@ -61,14 +61,14 @@ Manifest render_recording(const Renderer& ren, const std::string& dir, const Pro
   const auto frames = pattern_frames(rig.patterns);
   const auto& c = rig.camera;
   const auto t0 = std::chrono::steady_clock::now();
-  const std::size_t views = rig.turntable.angles_deg.size();
+  const std::size_t views = view_count(rig);
   for (std::size_t v = 0; v < views; ++v) {
     const std::string vdir = fmt::format("view_{:03}", v);
     fs::create_directories(fs::path(dir) / vdir);
     const ViewGeometry g = ren.geometry(v);
     RecordedView rv;
     rv.id = static_cast<int>(v);
-    rv.turntable_deg = rig.turntable.angles_deg[v];
+    rv.turntable_deg = rig.free_views.camera_from_mesh.empty() ? rig.turntable.angles_deg[v] : 0.0;
     rv.pose = g.pose.matrix();
     for (std::size_t f = 0; f < frames.size(); ++f) {
       const auto img = ren.shade(g, frames[f], v, f);

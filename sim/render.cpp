@@ -135,7 +135,8 @@ std::vector<Eigen::Vector3d> transformed(const std::vector<Eigen::Vector3d>& v, 
 }
 
 // Möller-Trumbore from the origin along `dir`; t > 0 on a hit.
-bool intersect(const Eigen::Vector3d& dir, const Eigen::Vector3d& a, const Eigen::Vector3d& b, const Eigen::Vector3d& c, double& t) {
+bool intersect(const Eigen::Vector3d& dir, const Eigen::Vector3d& a, const Eigen::Vector3d& b, const Eigen::Vector3d& c, double& t,
+               double* bu = nullptr, double* bv = nullptr) {
   const Eigen::Vector3d e1 = b - a, e2 = c - a;
   const Eigen::Vector3d pv = dir.cross(e2);
   const double det = e1.dot(pv);
@@ -148,6 +149,8 @@ bool intersect(const Eigen::Vector3d& dir, const Eigen::Vector3d& a, const Eigen
   const double v = dir.dot(qv) * inv;
   if (v < -1e-9 || u + v > 1 + 1e-9) return false;
   t = e2.dot(qv) * inv;
+  if (bu) *bu = u;
+  if (bv) *bv = v;
   return t > 0;
 }
 }  // namespace
@@ -200,19 +203,27 @@ ViewGeometry Renderer::geometry(std::size_t view) const {
     const int i = static_cast<int>(std::lround(ui)), j = static_cast<int>(std::lround(vi));
     double best = std::numeric_limits<double>::infinity();
     std::int32_t tri = -1;
-    for (int dj = -1; dj <= 1; ++dj)
-      for (int di = -1; di <= 1; ++di) {
-        const std::int32_t t = cb.at(i + di, j + dj);
-        if (t < 0) continue;
-        double tt;
-        const auto& f = tris[static_cast<std::size_t>(t)];
-        if (intersect(ray, verts[f[0]], verts[f[1]], verts[f[2]], tt) && tt < best) {
-          best = tt;
-          tri = t;
-        }
+    auto test = [&](std::int32_t t) {
+      if (t < 0) return;
+      double tt;
+      const auto& f = tris[static_cast<std::size_t>(t)];
+      if (intersect(ray, verts[f[0]], verts[f[1]], verts[f[2]], tt) && tt < best) {
+        best = tt;
+        tri = t;
       }
+    };
+    // The triangle the rasterizer put under the ray nearly always holds its hit; only when
+    // it does not (the ray passes a triangle edge) are the 3 x 3 neighbours tried.
+    const std::int32_t centre_id = cb.at(i, j);
+    test(centre_id);
+    if (tri < 0)
+      for (int dj = -1; dj <= 1; ++dj)
+        for (int di = -1; di <= 1; ++di)
+          if (di || dj) test(cb.at(i + di, j + dj));
     if (tri < 0) return s;
     const auto& f = tris[static_cast<std::size_t>(tri)];
+    double bu = 0, bv = 0, tt = 0;
+    intersect(ray, verts[f[0]], verts[f[1]], verts[f[2]], tt, &bu, &bv);
     const Eigen::Vector3d p = best * ray;
     Eigen::Vector3d n = (verts[f[1]] - verts[f[0]]).cross(verts[f[2]] - verts[f[0]]).normalized();
     if (n.dot(-p) < 0) n = -n;
@@ -237,7 +248,13 @@ ViewGeometry Renderer::geometry(std::size_t view) const {
     s.lambert = static_cast<float>(std::max(0.0, n.dot(l)));
     const Eigen::Vector3d m = mesh_from_cam * p;
     const double tex = rig_.scene.albedo_texture;
-    s.albedo = static_cast<float>(rig_.scene.albedo * (1 + tex * std::sin(2 * std::numbers::pi * m.x() / 23) * std::sin(2 * std::numbers::pi * m.y() / 17)));
+    double albedo = rig_.scene.albedo;
+    const auto& colors = scene_.vertices.colors;
+    if (!colors.empty()) {  // per-vertex albedo: the colour's luminance, interpolated
+      auto lum = [&](std::uint32_t i) { return (0.2126 * colors[i][0] + 0.7152 * colors[i][1] + 0.0722 * colors[i][2]) / 255.0; };
+      albedo = (1 - bu - bv) * lum(f[0]) + bu * lum(f[1]) + bv * lum(f[2]);
+    }
+    s.albedo = static_cast<float>(albedo * (1 + tex * std::sin(2 * std::numbers::pi * m.x() / 23) * std::sin(2 * std::numbers::pi * m.y() / 17)));
     if (pr.defocus > 0 && pr.focus_distance > 0) s.blur = static_cast<float>(pr.defocus * std::abs(pp.z() - pr.focus_distance));
     return s;
   };
@@ -267,6 +284,29 @@ ViewGeometry Renderer::geometry(std::size_t view) const {
   return g;
 }
 
+namespace {
+// Standard normal deviates by inverting the CDF at the table's midpoints: a draw is one
+// table look-up by a random index, the same values on every machine, and exact enough
+// for sensor noise (65536 quantiles).
+constexpr std::size_t kNormalTable = 1 << 16;
+const std::vector<double>& normal_table() {
+  static const std::vector<double> t = [] {
+    std::vector<double> v(kNormalTable);
+    for (std::size_t i = 0; i < kNormalTable; ++i) {
+      const double p = (static_cast<double>(i) + 0.5) / kNormalTable;
+      double x = 0, lo = -9, hi = 9;
+      for (int it = 0; it < 60; ++it) {  // bisection on erf: simple and exact to 1e-15
+        x = 0.5 * (lo + hi);
+        if (0.5 * std::erfc(-x / std::sqrt(2.0)) < p) lo = x; else hi = x;
+      }
+      v[i] = x;
+    }
+    return v;
+  }();
+  return t;
+}
+}  // namespace
+
 std::vector<std::uint16_t> Renderer::shade(const ViewGeometry& g, const PatternFrame& frame, std::size_t view,
                                            std::size_t frame_index) const {
   const auto& cam = rig_.camera;
@@ -275,6 +315,7 @@ std::vector<std::uint16_t> Renderer::shade(const ViewGeometry& g, const PatternF
   const double full = std::pow(2.0, cam.bit_depth) - 1;
   const double scale = full / 255.0;  // noise is specified in 8-bit gray levels
   const bool along_v = frame.kind == FrameKind::GrayRow || frame.kind == FrameKind::GrayRowInverse || frame.kind == FrameKind::PhaseRow;
+  const bool linear = pr.gamma == 1.0;
   auto radiance = [&](const Sample& s) {
     if (!s.hit) return 0.0;
     double light = rig_.noise.ambient;
@@ -295,7 +336,7 @@ std::vector<std::uint16_t> Renderer::shade(const ViewGeometry& g, const PatternF
       } else {
         p = pattern_intensity(ps, frame, u, v);
       }
-      light += (pr.black + (pr.white - pr.black) * std::pow(p, pr.gamma)) * s.lambert;
+      light += (pr.black + (pr.white - pr.black) * (linear ? p : std::pow(p, pr.gamma))) * s.lambert;
     }
     return s.albedo * light;
   };
@@ -313,11 +354,13 @@ std::vector<std::uint16_t> Renderer::shade(const ViewGeometry& g, const PatternF
     // One generator per row, seeded by (seed, view, frame, row): the same bytes whatever
     // the thread count.
     Random rng(rig_.noise.seed * 0x9E3779B97F4A7C15ull ^ (view << 40) ^ (frame_index << 24) ^ static_cast<std::uint64_t>(v));
+    const double read2 = std::pow(rig_.noise.read_sigma * scale, 2), shot = rig_.noise.shot * scale;
+    const double exposure = full * cam.exposure * cam.gain;
     for (int u = 0; u < cam.width; ++u) {
       const std::size_t k = static_cast<std::size_t>(v) * cam.width + u;
-      const double x = full * cam.exposure * cam.gain * signal[k];
-      const double sigma = std::sqrt(std::pow(rig_.noise.read_sigma * scale, 2) + rig_.noise.shot * scale * std::max(0.0, x));
-      const double y = x + sigma * rng.gaussian();
+      const double x = exposure * signal[k];
+      const double sigma = shot > 0 ? std::sqrt(read2 + shot * std::max(0.0, x)) : std::sqrt(read2);
+      const double y = x + sigma * normal_table()[rng.next() & (kNormalTable - 1)];
       img[k] = static_cast<std::uint16_t>(std::clamp(std::round(y), 0.0, full));  // saturation and quantization
     }
   }

@@ -74,10 +74,19 @@ Rig load_rig(const std::string& path) {
   }
   const Reader r{path};
   Rig rig;
-  r.check_keys(root, "", {"camera", "projector", "turntable", "noise", "scene", "patterns"});
+  r.check_keys(root, "", {"camera", "projector", "turntable", "views", "noise", "scene", "patterns"});
   if (auto c = root["camera"]) {
-    r.check_keys(c, "camera.", {"width", "height", "fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3", "bit_depth", "exposure", "gain"});
+    r.check_keys(c, "camera.", {"preset", "width", "height", "fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3", "bit_depth", "exposure", "gain"});
     auto& m = rig.camera;
+    std::string preset;
+    r.get(c, "preset", "camera.", preset);  // common machine-vision sensors
+    if (preset == "1920x1200") {
+      m.width = 1920;
+      m.height = 1200;
+      m.fx = m.fy = 4500;
+    } else if (!preset.empty() && preset != "1280x1024") {
+      throw Error(path, "key camera.preset", fmt::format("'{}' is not a preset (1280x1024, 1920x1200)", preset));
+    }
     r.get(c, "width", "camera.", m.width);
     r.get(c, "height", "camera.", m.height);
     m.cx = (m.width - 1) / 2.0;
@@ -94,8 +103,17 @@ Rig load_rig(const std::string& path) {
     r.positive(m.exposure, "camera.exposure");
   }
   if (auto p = root["projector"]) {
-    r.check_keys(p, "projector.", {"width", "height", "fx", "fy", "cx", "cy", "pose", "gamma", "black", "white", "focus_distance", "defocus"});
+    r.check_keys(p, "projector.", {"preset", "width", "height", "fx", "fy", "cx", "cy", "pose", "gamma", "black", "white", "focus_distance", "defocus"});
     auto& m = rig.projector;
+    std::string preset;
+    r.get(p, "preset", "projector.", preset);  // common DLP engines
+    if (preset == "912x1140") {
+      m.width = 912;
+      m.height = 1140;
+      m.fx = m.fy = 1600;
+    } else if (!preset.empty() && preset != "1280x800") {
+      throw Error(path, "key projector.preset", fmt::format("'{}' is not a preset (1280x800, 912x1140)", preset));
+    }
     r.get(p, "width", "projector.", m.width);
     r.get(p, "height", "projector.", m.height);
     m.cx = (m.width - 1) / 2.0;
@@ -115,6 +133,12 @@ Rig load_rig(const std::string& path) {
     r.get(t, "angles_deg", "turntable.", rig.turntable.angles_deg);
     if (rig.turntable.angles_deg.empty()) throw Error(path, "key turntable.angles_deg", "needs at least one angle");
     if (!(rig.turntable.axis_direction.norm() > 0)) throw Error(path, "key turntable.axis_direction", "must not be zero");
+  }
+  if (auto v = root["views"]) {
+    if (!v.IsSequence() || v.size() == 0)
+      throw Error(path, fmt::format("line {}", v.Mark().line + 1), "key views: needs a list of poses");
+    for (std::size_t i = 0; i < v.size(); ++i)
+      rig.free_views.camera_from_mesh.push_back(pose_from(r, v[i], fmt::format("views[{}].", i)));
   }
   if (auto n = root["noise"]) {
     r.check_keys(n, "noise.", {"read_sigma", "shot", "ambient", "seed"});
@@ -156,7 +180,12 @@ Rig load_rig(const std::string& path) {
   return rig;
 }
 
+std::size_t view_count(const Rig& rig) {
+  return rig.free_views.camera_from_mesh.empty() ? rig.turntable.angles_deg.size() : rig.free_views.camera_from_mesh.size();
+}
+
 Eigen::Isometry3d view_pose(const Rig& rig, std::size_t view) {
+  if (!rig.free_views.camera_from_mesh.empty()) return rig.free_views.camera_from_mesh.at(view);
   const auto& t = rig.turntable;
   const double a = t.angles_deg.at(view) * std::numbers::pi / 180;
   Eigen::Isometry3d spin = Eigen::Isometry3d::Identity();

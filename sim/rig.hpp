@@ -35,6 +35,12 @@ struct Turntable {
   std::vector<double> angles_deg{0};
 };
 
+// Free-hand multi-view sets: explicit poses of the scene (mesh -> camera) instead of the
+// turntable's angles, when given.
+struct FreeViews {
+  std::vector<Eigen::Isometry3d> camera_from_mesh;
+};
+
 struct NoiseModel {
   double read_sigma = 2.0;   // gray levels of an 8-bit image (scaled for other depths)
   double shot = 0.0;         // variance per gray level of signal (signal-dependent)
@@ -54,6 +60,7 @@ struct Rig {
   CameraModel camera;
   ProjectorModel projector;
   Turntable turntable;
+  FreeViews free_views;
   NoiseModel noise;
   SceneSpec scene;
   PatternSet patterns;
@@ -63,7 +70,8 @@ struct Rig {
 // mesh paths are resolved against the rig file's folder.
 Rig load_rig(const std::string& path);
 
-// The pose of the scene (mesh frame -> camera frame) in view `view`.
+// The pose of the scene (mesh frame -> camera frame) in view `view`, and how many views.
 Eigen::Isometry3d view_pose(const Rig& rig, std::size_t view);
+std::size_t view_count(const Rig& rig);
 
 }  // namespace scanpipe::sim

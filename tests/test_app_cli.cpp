@@ -4,6 +4,7 @@
 #include <nlohmann/json.hpp>
 
 #include "core/io.hpp"
+#include "core/recording.hpp"
 #include "support.hpp"
 
 using namespace scanpipe;
@@ -146,4 +147,39 @@ TEST(Cli, EvalBaselinesAndDenoising) {
   EXPECT_LT(ej["relative"]["delta_avg"].get<double>(), 0.01);
   EXPECT_EQ(read_mesh(s.path("tri.ply")).triangles.size(), ej["triangles"].get<std::size_t>());
   EXPECT_EQ(run_scanpipe("simplify " + dense + " -o " + s.path("r.ply") + " --method random").exit_code, 2);
+}
+
+TEST(Cli, SimRenderWritesARecording) {
+  Scratch s;
+  write_text(s.path("rig.yaml"),
+             "camera: {width: 160, height: 128, fx: 400, fy: 400}\n"
+             "projector: {width: 128, height: 80, fx: 300, fy: 300, pose: {translation: [100, 0, 0], rotation_deg: [0, -11.3, 0]}}\n"
+             "turntable: {angles_deg: [0, 25]}\n"
+             "patterns: {phase_steps: 3, phase_period: 12}\n");
+  const RunResult r = run_scanpipe("--json sim render --rig " + s.path("rig.yaml") + " -o " + s.path("rec"));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const json j = json::parse(r.out);
+  EXPECT_EQ(j["views"], 2);
+  const Manifest m = read_manifest(s.path("rec"));
+  ASSERT_EQ(m.views.size(), 2u);
+  EXPECT_EQ(m.views[0].frames.size(), 2u + 2 * 7 + 3);  // white, black, 7 Gray bits with inverses, 3 phases
+  EXPECT_EQ(m.views[1].frames[0].pattern, "white");
+  EXPECT_NEAR(m.R(0, 0), std::cos(11.3 * 3.14159265358979 / 180), 1e-9);
+  int w = 0, h = 0;
+  const auto px = read_frame(s.path("rec") + "/" + m.views[1].frames[5].file, w, h);
+  EXPECT_EQ(w, 160);
+  EXPECT_EQ(h, 128);
+  EXPECT_EQ(px.size(), 160u * 128u);
+  const PointCloud truth = read_cloud(s.path("rec") + "/" + m.views[0].truth);
+  EXPECT_TRUE(truth.organized());
+  EXPECT_NE(truth.extra("proj_u"), nullptr);
+  EXPECT_GT(truth.size(), 1000u);
+  // A broken manifest is named, with its key.
+  write_text(s.path("rec") + "/manifest.json", "{\"format\": \"scanpipe-recording-1\", \"software\": 3}");
+  expect_error([&] { read_manifest(s.path("rec")); }, {"manifest.json", "key software"});
+  // A bad rig file is a clear error naming the key.
+  write_text(s.path("bad.yaml"), "camera: {bit_depth: 9}\n");
+  const RunResult bad = run_scanpipe("sim render --rig " + s.path("bad.yaml") + " -o " + s.path("rec2"));
+  EXPECT_EQ(bad.exit_code, 1);
+  EXPECT_NE(bad.err.find("camera.bit_depth"), std::string::npos) << bad.err;
 }

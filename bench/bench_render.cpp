@@ -1,0 +1,44 @@
+// Rendering speed of the virtual rig on one core: the geometry pass of a 1280 x 1024 view
+// of the built-in part (~113k triangles) and each further pattern frame, against two
+// baselines measured in the same run: encoding the frame as PNG (what recording it costs)
+// and a camera delivering frames at 30 fps (what the rig replaces).
+#include <omp.h>
+
+#include <cstdio>
+
+#include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
+
+#include "bench_common.hpp"
+#include "sim/render.hpp"
+
+using namespace scanpipe;
+
+int main() {
+  omp_set_num_threads(1);
+  sim::Rig rig;  // defaults: 1280 x 1024 camera, 1280 x 800 projector
+  rig.projector.camera_from_projector.translation() = Eigen::Vector3d(150, 0, 0);
+  rig.projector.camera_from_projector.linear() = Eigen::AngleAxisd(-0.29, Eigen::Vector3d::UnitY()).toRotationMatrix();
+  rig.camera.fx = rig.camera.fy = 3000;
+  rig.camera.k1 = -0.08;
+  const sim::Renderer ren(rig, sim::builtin_part());
+  sim::ViewGeometry g;
+  const double t_geom = bench::median_seconds(3, [&] { g = ren.geometry(0); });
+  const auto frames = pattern_frames(rig.patterns);
+  std::vector<std::uint16_t> img;
+  std::size_t f = 0;
+  const double t_shade = bench::median_seconds(9, [&] { img = ren.shade(g, frames[f % frames.size()], 0, f); ++f; });
+  cv::Mat m(rig.camera.height, rig.camera.width, CV_8U);
+  for (std::size_t i = 0; i < img.size(); ++i) m.data[i] = static_cast<std::uint8_t>(img[i]);
+  std::vector<std::uint8_t> png;
+  const double t_png = bench::median_seconds(5, [&] { cv::imencode(".png", m, png, {cv::IMWRITE_PNG_COMPRESSION, 1}); });
+  const double n = static_cast<double>(frames.size());
+  std::printf("1280 x 1024 view of the built-in part (%zu triangles), one thread, %zu pattern frames\n",
+              ren.scene().triangles.size(), frames.size());
+  std::printf("  geometry pass            %8.1f ms (target: well under 100 ms)\n", 1e3 * t_geom);
+  std::printf("  shading one frame        %8.1f ms (target: under 10 ms)\n", 1e3 * t_shade);
+  std::printf("  PNG encode of a frame    %8.1f ms   shading / PNG = %.2f\n", 1e3 * t_png, t_shade / t_png);
+  std::printf("  whole view               %8.1f ms   vs a 30 fps camera capturing it (%.0f ms): %.2fx faster\n",
+              1e3 * (t_geom + n * t_shade), 1e3 * n / 30, (n / 30) / (t_geom + n * t_shade));
+  return 0;
+}
