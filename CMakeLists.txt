@@ -43,6 +43,7 @@ set(SCANPIPE_DATA_DIR "${CMAKE_SOURCE_DIR}/data" CACHE PATH "Extracted CGAL demo
 add_subdirectory(core)
 add_subdirectory(simplify)
 add_subdirectory(sim)
+add_subdirectory(reconstruct)
 add_subdirectory(app)
 
 if(SCANPIPE_TESTS)

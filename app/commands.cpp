@@ -15,6 +15,7 @@
 #include "core/kdtree.hpp"
 #include "core/normals.hpp"
 #include "core/sampling.hpp"
+#include "reconstruct/reconstruct.hpp"
 #include "simplify/baselines.hpp"
 #include "simplify/denoise.hpp"
 #include "simplify/metrics.hpp"
@@ -546,6 +547,52 @@ void add_sim_camera(CLI::App* sim, Context& ctx) {
       }
       return json{{"served_frames", server.frames_served()}, {"address", a->address}, {"serial", a->serial},
                   {"summary", fmt::format("served {} frames as {} on {}", server.frames_served(), a->serial, a->address)}};
+    };
+  });
+}
+
+void add_reconstruct(CLI::App& app, Context& ctx) {
+  auto* sub = app.add_subcommand("reconstruct",
+      "Decode one recorded view (Gray code + phase shift) and triangulate it into an organized point cloud");
+  struct Args {
+    std::string dir, out;
+    std::size_t view = 0;
+    DecodeOptions decode;
+    OutputFormat format;
+  };
+  auto a = std::make_shared<Args>();
+  sub->add_option("VIEW_DIR", a->dir, "A recording folder, or one of its view_NNN folders")->required()->check(CLI::ExistingDirectory);
+  sub->add_option("-o,--output", a->out, "Output cloud (.ply, .pcd, .xyz)")->required();
+  sub->add_option("--view", a->view, "View of the recording (when VIEW_DIR is the recording)")->capture_default_str();
+  sub->add_option("--min-contrast", a->decode.min_contrast, "Shadow: white - black below this (8-bit gray levels)")
+      ->check(CLI::NonNegativeNumber)->capture_default_str();
+  sub->add_option("--min-modulation", a->decode.min_modulation, "Phase modulation below this is invalid (8-bit gray levels)")
+      ->check(CLI::NonNegativeNumber)->capture_default_str();
+  add_output_format(sub, a->format);
+  sub->callback([&ctx, a] {
+    ctx.action = [&ctx, a] {
+      namespace fs = std::filesystem;
+      format_from_path(a->out);
+      std::string rec = a->dir;
+      std::size_t view = a->view;
+      const std::string name = fs::path(a->dir).lexically_normal().filename().string();
+      if (!fs::exists(fs::path(a->dir) / "manifest.json") && name.rfind("view_", 0) == 0) {
+        rec = fs::path(a->dir).lexically_normal().parent_path().string();
+        view = static_cast<std::size_t>(std::stoul(name.substr(5)));
+      }
+      report(ctx.progress, "decode", 0);
+      const auto t0 = std::chrono::steady_clock::now();
+      const PointCloud c = reconstruct_view(rec, view, a->decode);
+      const double secs = seconds_since(t0);
+      write_cloud(a->out, c, a->format.options());
+      json j = describe(c);
+      j["recording"] = rec;
+      j["view"] = view;
+      j["output"] = a->out;
+      j["seconds"] = secs;
+      j["summary"] = fmt::format("view {} of {}: {} points ({} x {} pixels) in {:.2f} s -> {}", view, rec, c.size(), c.width,
+                                 c.height, secs, a->out);
+      return j;
     };
   });
 }

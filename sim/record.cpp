@@ -15,10 +15,7 @@ Manifest rig_manifest(const Rig& rig) {
   const auto& c = rig.camera;
   const auto& p = rig.projector;
   m.bit_depth = c.bit_depth;
-  m.camera.width = c.width;
-  m.camera.height = c.height;
-  m.camera.K << c.fx, 0, c.cx, 0, c.fy, c.cy, 0, 0, 1;
-  m.camera.distortion = {c.k1, c.k2, c.p1, c.p2, c.k3};
+  m.camera = calibration(c);
   m.projector.width = p.width;
   m.projector.height = p.height;
   m.projector.K << p.fx, 0, p.cx, 0, p.fy, p.cy, 0, 0, 1;

@@ -8,6 +8,7 @@
 #include <fmt/format.h>
 
 #include "core/error.hpp"
+#include "core/camera_model.hpp"
 #include "core/io.hpp"
 #include "core/random.hpp"
 
@@ -55,28 +56,18 @@ Mesh load_scene(const Rig& rig) {
   return m;
 }
 
-Eigen::Vector3d pixel_ray(const CameraModel& c, double u, double v) {
-  const double xd = (u - c.cx) / c.fx, yd = (v - c.cy) / c.fy;
-  double x = xd, y = yd;
-  for (int it = 0; it < 20; ++it) {
-    const double r2 = x * x + y * y;
-    const double radial = 1 + r2 * (c.k1 + r2 * (c.k2 + r2 * c.k3));
-    const double dx = 2 * c.p1 * x * y + c.p2 * (r2 + 2 * x * x);
-    const double dy = c.p1 * (r2 + 2 * y * y) + 2 * c.p2 * x * y;
-    x = (xd - dx) / radial;
-    y = (yd - dy) / radial;
-  }
-  return {x, y, 1};
+DeviceCalibration calibration(const CameraModel& c) {
+  DeviceCalibration d;
+  d.width = c.width;
+  d.height = c.height;
+  d.K << c.fx, 0, c.cx, 0, c.fy, c.cy, 0, 0, 1;
+  d.distortion = {c.k1, c.k2, c.p1, c.p2, c.k3};
+  return d;
 }
 
-Eigen::Vector2d project_point(const CameraModel& c, const Eigen::Vector3d& p) {
-  const double x = p.x() / p.z(), y = p.y() / p.z();
-  const double r2 = x * x + y * y;
-  const double radial = 1 + r2 * (c.k1 + r2 * (c.k2 + r2 * c.k3));
-  const double xd = x * radial + 2 * c.p1 * x * y + c.p2 * (r2 + 2 * x * x);
-  const double yd = y * radial + c.p1 * (r2 + 2 * y * y) + 2 * c.p2 * x * y;
-  return {c.fx * xd + c.cx, c.fy * yd + c.cy};
-}
+Eigen::Vector3d pixel_ray(const CameraModel& c, double u, double v) { return undistort_ray(calibration(c), u, v); }
+
+Eigen::Vector2d project_point(const CameraModel& c, const Eigen::Vector3d& p) { return project_distorted(calibration(c), p); }
 
 namespace {
 // A z-buffer of triangle ids over a pinhole image (ideal, undistorted coordinates).

@@ -11,6 +11,7 @@
 
 #include "core/patterns.hpp"
 #include "core/point_cloud.hpp"
+#include "core/recording.hpp"
 #include "sim/rig.hpp"
 
 namespace scanpipe::sim {
@@ -64,6 +65,7 @@ class Renderer {
 // fixed-point iteration as OpenCV's undistortPoints does), and the distorted pixel of a
 // camera-frame point.
 Eigen::Vector3d pixel_ray(const CameraModel& c, double u, double v);
+DeviceCalibration calibration(const CameraModel& c);
 Eigen::Vector2d project_point(const CameraModel& c, const Eigen::Vector3d& p);
 
 }  // namespace scanpipe::sim

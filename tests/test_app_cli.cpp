@@ -174,6 +174,14 @@ TEST(Cli, SimRenderWritesARecording) {
   EXPECT_TRUE(truth.organized());
   EXPECT_NE(truth.extra("proj_u"), nullptr);
   EXPECT_GT(truth.size(), 1000u);
+  // The recording decodes into an organized cloud.
+  const RunResult rec = run_scanpipe("--json reconstruct " + s.path("rec") + "/view_001 -o " + s.path("v1.ply"));
+  ASSERT_EQ(rec.exit_code, 0) << rec.err;
+  EXPECT_EQ(json::parse(rec.out)["view"], 1);
+  const PointCloud v1 = read_cloud(s.path("v1.ply"));
+  EXPECT_TRUE(v1.organized());
+  EXPECT_GT(v1.size(), 1000u);
+  EXPECT_TRUE(v1.has_normals());
   // A broken manifest is named, with its key.
   write_text(s.path("rec") + "/manifest.json", "{\"format\": \"scanpipe-recording-1\", \"software\": 3}");
   expect_error([&] { read_manifest(s.path("rec")); }, {"manifest.json", "key software"});

@@ -1,0 +1,127 @@
+// Decoding and triangulation scored against the simulator's ground truth.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <numbers>
+
+#include "reconstruct/reconstruct.hpp"
+#include "sim/record.hpp"
+#include "sim/render.hpp"
+#include "support.hpp"
+
+using namespace scanpipe;
+using namespace scanpipe::test;
+
+namespace {
+sim::Rig test_rig(double noise) {
+  sim::Rig r;
+  r.camera.width = 640;
+  r.camera.height = 512;
+  r.camera.fx = r.camera.fy = 1500;
+  r.camera.cx = 319.5;
+  r.camera.cy = 255.5;
+  r.camera.k1 = -0.05;
+  r.projector.width = 912;  // a DLP engine's width
+  r.projector.height = 570;
+  r.projector.fx = r.projector.fy = 1500;
+  r.projector.cx = 455.5;
+  r.projector.cy = 284.5;
+  r.projector.camera_from_projector.translation() = Eigen::Vector3d(150, 0, 0);
+  r.projector.camera_from_projector.linear() = Eigen::AngleAxisd(-std::atan2(150.0, 490.0), Eigen::Vector3d::UnitY()).toRotationMatrix();
+  r.patterns.width = 912;
+  r.patterns.height = 570;
+  r.patterns.phase_steps = 4;
+  r.patterns.phase_period = 16;
+  r.noise.read_sigma = noise;
+  r.scene.albedo = 0.7;
+  r.scene.albedo_texture = 0.25;
+  return r;
+}
+
+struct Score {
+  double valid_share = 0, column_rms = 0, outliers = 0, rms_mm = 0;
+  std::size_t lit = 0;
+};
+
+Score decode_and_score(const sim::Rig& rig) {
+  const sim::Renderer ren(rig, sim::builtin_part());
+  const sim::ViewGeometry g = ren.geometry(0);
+  Decoder dec(rig.patterns, rig.camera.width, rig.camera.height, rig.camera.bit_depth);
+  const auto frames = pattern_frames(rig.patterns);
+  for (std::size_t f = 0; f < frames.size(); ++f) {
+    const auto img = ren.shade(g, frames[f], 0, f);
+    dec.add(img.data());
+  }
+  const DecodedView d = dec.finish();
+  Score s;
+  double sum2 = 0, sum3 = 0;
+  std::size_t valid = 0, out = 0;
+  const Manifest m = sim::rig_manifest(rig);
+  const PointCloud cloud = triangulate(d, m);
+  for (std::size_t i = 0; i < g.centre.size(); ++i) {
+    const auto& t = g.centre[i];
+    // Lit pixels off silhouettes (a mixed pixel has no single true column).
+    if (!t.hit || !t.lit || t.lambert < 0.2) continue;
+    if (std::binary_search(g.edge_pixel.begin(), g.edge_pixel.end(), static_cast<std::uint32_t>(i))) continue;
+    ++s.lit;
+    if (std::isnan(d.column[i])) continue;
+    ++valid;
+    const double err = d.column[i] - t.projector.x();
+    if (std::abs(err) > 1) ++out;
+    else sum2 += err * err;
+  }
+  // 3D error on the same pixels (lit, off silhouettes), and the worst of all points.
+  std::vector<char> scored(g.centre.size(), 0);
+  for (std::size_t i = 0; i < g.centre.size(); ++i) {
+    const auto& t = g.centre[i];
+    scored[i] = t.hit && t.lit && t.lambert >= 0.2;
+  }
+  for (auto e : g.edge_pixel) scored[e] = 0;
+  std::size_t n3 = 0;
+  for (std::size_t k = 0; k < cloud.size(); ++k) {
+    const auto& px = cloud.pixels[k];
+    const std::size_t i = static_cast<std::size_t>(px.y()) * rig.camera.width + px.x();
+    if (!scored[i]) continue;
+    const double e2 = (cloud.positions[k] - g.centre[i].point.cast<double>()).squaredNorm();
+    if (e2 > 1.0) continue;  // counted as a column outlier above
+    sum3 += e2;
+    ++n3;
+  }
+  s.valid_share = static_cast<double>(valid) / static_cast<double>(s.lit);
+  s.column_rms = std::sqrt(sum2 / static_cast<double>(valid - out));
+  s.outliers = static_cast<double>(out) / static_cast<double>(valid);
+  s.rms_mm = std::sqrt(sum3 / static_cast<double>(n3));
+  return s;
+}
+}  // namespace
+
+TEST(Reconstruct, NoiselessDecodeIsExactToAFewHundredthsOfAPixel) {
+  const Score s = decode_and_score(test_rig(0.0));
+  std::printf("noiseless: %zu lit, valid %.4f, column RMS %.4f px, outliers %.5f, 3D RMS %.4f mm\n", s.lit, s.valid_share, s.column_rms, s.outliers, s.rms_mm);
+  EXPECT_GT(s.lit, 40000u);
+  EXPECT_GT(s.valid_share, 0.99);
+  EXPECT_LT(s.column_rms, 0.02);  // the target without noise
+  EXPECT_LT(s.outliers, 1e-4);
+  EXPECT_LT(s.rms_mm, 0.02);
+}
+
+TEST(Reconstruct, NoisyDecodeAndTriangulation) {
+  const Score s = decode_and_score(test_rig(2.0));
+  std::printf("sigma 2: %zu lit, valid %.4f, column RMS %.4f px, outliers %.5f, 3D RMS %.4f mm\n", s.lit, s.valid_share, s.column_rms, s.outliers, s.rms_mm);
+  EXPECT_GT(s.valid_share, 0.98);
+  EXPECT_LT(s.column_rms, 0.06);  // the target with 4 steps at sigma 2
+  EXPECT_LT(s.outliers, 1e-4);
+  EXPECT_LT(s.rms_mm, 0.1);
+}
+
+TEST(Reconstruct, DecoderRefusesExtraFramesAndEarlyFinish) {
+  const sim::Rig rig = test_rig(0);
+  Decoder dec(rig.patterns, 4, 4, 8);
+  std::vector<std::uint16_t> px(16, 100);
+  expect_error([&] { dec.finish(); }, {"0 of 26 frames"});
+  for (int i = 0; i < 26; ++i) dec.add(px.data());
+  expect_error([&] { dec.add(px.data()); }, {"more than the 26 frames"});
+  const DecodedView d = dec.finish();
+  EXPECT_EQ(d.valid(), 0u);  // flat frames: no contrast anywhere
+  EXPECT_EQ(d.reason[0], Invalid::Shadow);
+}
