@@ -44,6 +44,7 @@ add_subdirectory(core)
 add_subdirectory(simplify)
 add_subdirectory(sim)
 add_subdirectory(reconstruct)
+add_subdirectory(acquire)
 add_subdirectory(app)
 
 if(SCANPIPE_TESTS)

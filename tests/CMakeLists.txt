@@ -18,7 +18,7 @@ target_link_libraries(test_sim PRIVATE scanpipe_test_support scanpipe_sim GTest:
 gtest_discover_tests(test_sim DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
 
 add_executable(test_sim_camera test_sim_camera.cpp)
-target_link_libraries(test_sim_camera PRIVATE scanpipe_sim PkgConfig::ARAVIS GTest::gtest_main scanpipe_warnings)
+target_link_libraries(test_sim_camera PRIVATE scanpipe_test_support scanpipe_acquire scanpipe_reconstruct scanpipe_sim GTest::gtest_main scanpipe_warnings)
 gtest_discover_tests(test_sim_camera DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300 RUN_SERIAL TRUE)
 
 add_executable(test_reconstruct test_reconstruct.cpp)

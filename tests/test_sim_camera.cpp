@@ -1,15 +1,19 @@
-// A real GigE Vision client (Aravis) captures a simulated view over loopback.
+// The simulated rig on the wire: a GigE Vision client (acquire/'s GigeSource, on Aravis)
+// captures views from the fake camera over loopback; replay reads recordings back.
 #include <gtest/gtest.h>
 
-#include <arv.h>
+#include <cmath>
 
-#include <numbers>
-
+#include "acquire/acquire.hpp"
+#include "reconstruct/reconstruct.hpp"
 #include "sim/camera.hpp"
+#include "sim/record.hpp"
 #include "sim/render.hpp"
+#include "support.hpp"
 
 using namespace scanpipe;
 using namespace scanpipe::sim;
+using namespace scanpipe::test;
 
 namespace {
 Rig small_rig() {
@@ -31,84 +35,62 @@ Rig small_rig() {
   r.turntable.angles_deg = {0, 20};
   return r;
 }
-
-struct GErrorCheck {
-  GError* e = nullptr;
-  ~GErrorCheck() {
-    if (e) g_error_free(e);
-  }
-  void expect_ok(const char* what) {
-    ASSERT_EQ(e, nullptr) << what << ": " << (e ? e->message : "");
-  }
-};
 }  // namespace
 
 TEST(SimCamera, ClientReceivesTheRenderedFramesInOrder) {
   const Rig rig = small_rig();
   const Renderer ren(rig, builtin_part());
-  // Two fakes on one address collide (ARAVIS-NOTES.md): this is the only test that
-  // serves one, and CTest runs it alone (RUN_SERIAL); the serial check below proves it.
+  // Two fakes on one address collide (ARAVIS-NOTES.md): this suite alone serves one and
+  // CTest runs it alone (RUN_SERIAL); the serial check proves which camera answered.
   FakeCameraServer server(ren, "127.0.0.1", "SCANPIPE-TEST-1");
-  GErrorCheck err;
-  GInetAddress* addr = g_inet_address_new_from_string("127.0.0.1");
-  ArvDevice* device = arv_gv_device_new(addr, addr, &err.e);
-  g_object_unref(addr);
-  err.expect_ok("open device");
-  ArvCamera* cam = arv_camera_new_with_device(device, &err.e);
-  err.expect_ok("camera");
-  EXPECT_STREQ(arv_camera_get_device_serial_number(cam, &err.e), "SCANPIPE-TEST-1");  // not another test's fake
-  gint x, y, w, h;
-  arv_camera_get_region(cam, &x, &y, &w, &h, &err.e);
-  EXPECT_EQ(w, 320);
-  EXPECT_EQ(h, 240);
-  arv_camera_set_trigger(cam, "Software", &err.e);
-  err.expect_ok("trigger");
-  const guint payload = arv_camera_get_payload(cam, &err.e);
-  ArvStream* stream = arv_camera_create_stream(cam, nullptr, nullptr, &err.e);
-  err.expect_ok("stream");
-  if (g_object_class_find_property(G_OBJECT_GET_CLASS(stream), "frame-retention"))
-    g_object_set(stream, "frame-retention", static_cast<guint>(1000000), nullptr);
-  for (int i = 0; i < 4; ++i) arv_stream_push_buffer(stream, arv_buffer_new(payload, nullptr));
-  arv_camera_start_acquisition(cam, &err.e);
-  err.expect_ok("start");
-
+  GigeOptions o;
+  o.expected_serial = "SCANPIPE-TEST-1";
+  GigeSource camera(o);
   for (std::size_t view : {std::size_t{0}, std::size_t{1}}) {
     server.select_view(view);
     const std::size_t n = server.frames_per_view();
     ASSERT_GT(n, 20u);
+    Decoder dec(rig.patterns, rig.camera.width, rig.camera.height, rig.camera.bit_depth);
     for (std::size_t f = 0; f < n; ++f) {
-      ArvBuffer* buf = nullptr;
-      // One trigger, one frame; re-trigger on a lost one (loaded machines drop ~1 in 200).
-      for (int attempt = 0; attempt < 5 && !buf; ++attempt) {
-        arv_camera_software_trigger(cam, &err.e);
-        buf = arv_stream_timeout_pop_buffer(stream, 2000000);
-        if (buf && arv_buffer_get_status(buf) != ARV_BUFFER_STATUS_SUCCESS) {
-          arv_stream_push_buffer(stream, buf);
-          buf = nullptr;
-          ADD_FAILURE() << "frame " << f << " arrived damaged; a retry would skip a pattern";
-        }
-      }
-      ASSERT_NE(buf, nullptr) << "view " << view << " frame " << f;
-      size_t size = 0;
-      const auto* data = static_cast<const std::uint8_t*>(arv_buffer_get_data(buf, &size));
-      ASSERT_EQ(size, 320u * 240u);
-      const auto& want = server.frame(f);
-      std::size_t diff = 0;
-      for (std::size_t k = 0; k < size; ++k) diff += data[k] != want[k];
-      std::string match;  // on a mismatch: how far the frame is from each rendered one
-      if (diff) {
-        for (std::size_t g = 0; g < n; ++g) {
-          std::size_t d2 = 0;
-          for (std::size_t k = 0; k < size; ++k) d2 += data[k] != server.frame(g)[k];
-          match += std::to_string(g) + ":" + std::to_string(d2) + " ";
-        }
-      }
-      EXPECT_EQ(diff, 0u) << "view " << view << " frame " << f << " differs from the rendered frame; " << match;
-      arv_stream_push_buffer(stream, buf);
+      const Frame got = camera.next();
+      ASSERT_EQ(got.width, 320);
+      ASSERT_EQ(got.height, 240);
+      EXPECT_EQ(got.pixels, server.frame(f)) << "view " << view << " frame " << f << " differs from the rendered frame";
+      dec.add(got.pixels.data());
     }
+    // The captured view decodes like the rendered one: columns match the ground truth.
+    const DecodedView d = dec.finish();
+    const ViewGeometry g = ren.geometry(view);
+    double sum2 = 0;
+    std::size_t valid = 0;
+    for (std::size_t i = 0; i < g.centre.size(); ++i)
+      if (!std::isnan(d.column[i]) && g.centre[i].hit && std::abs(d.column[i] - g.centre[i].projector.x()) < 1) {
+        sum2 += std::pow(d.column[i] - g.centre[i].projector.x(), 2);
+        ++valid;
+      }
+    EXPECT_GT(valid, 5000u);
+    EXPECT_LT(std::sqrt(sum2 / static_cast<double>(valid)), 0.1);
   }
-  arv_camera_stop_acquisition(cam, &err.e);
-  g_object_unref(stream);
-  g_object_unref(cam);
-  EXPECT_EQ(server.frames_served(), 2 * server.frames_per_view());
+  EXPECT_EQ(server.frames_served(), 2 * server.frames_per_view() + camera.retriggers());
+  GigeOptions wrong;
+  wrong.expected_serial = "SOMEONE-ELSE";
+  expect_error([&] { GigeSource other(wrong); }, {"SCANPIPE-TEST-1 answered", "SOMEONE-ELSE"});
+}
+
+TEST(Replay, ReadsARecordingBackFrameByFrame) {
+  Scratch s;
+  Rig rig = small_rig();
+  rig.turntable.angles_deg = {10};
+  const Renderer ren(rig, builtin_part());
+  render_recording(ren, s.path("rec"));
+  ReplaySource replay(s.path("rec"), 0);
+  const ViewGeometry g = ren.geometry(0);
+  const auto frames = pattern_frames(rig.patterns);
+  for (std::size_t f = 0; f < frames.size(); ++f) {
+    const Frame got = replay.next();
+    EXPECT_EQ(got.index, f);
+    EXPECT_EQ(got.pixels, ren.shade(g, frames[f], 0, f)) << f;  // PNG is lossless
+  }
+  expect_error([&] { replay.next(); }, {"no more frames"});
+  expect_error([&] { ReplaySource(s.path("rec"), 3); }, {"3 is not a view"});
 }
