@@ -31,6 +31,7 @@ find_path(NANOFLANN_INCLUDE_DIR nanoflann.hpp REQUIRED)
 find_package(OpenCV 4 REQUIRED COMPONENTS core imgcodecs imgproc calib3d)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(ARAVIS REQUIRED IMPORTED_TARGET aravis-0.8)
+find_package(Ceres REQUIRED)
 
 # One warnings target shared by every library, test and tool of the project.
 add_library(scanpipe_warnings INTERFACE)
@@ -45,6 +46,7 @@ add_subdirectory(simplify)
 add_subdirectory(sim)
 add_subdirectory(reconstruct)
 add_subdirectory(acquire)
+add_subdirectory(registration)
 add_subdirectory(app)
 
 if(SCANPIPE_TESTS)

@@ -24,3 +24,7 @@ gtest_discover_tests(test_sim_camera DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300
 add_executable(test_reconstruct test_reconstruct.cpp)
 target_link_libraries(test_reconstruct PRIVATE scanpipe_test_support scanpipe_reconstruct scanpipe_sim GTest::gtest_main scanpipe_warnings)
 gtest_discover_tests(test_reconstruct DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
+
+add_executable(test_registration test_registration.cpp)
+target_link_libraries(test_registration PRIVATE scanpipe_test_support scanpipe_registration GTest::gtest_main scanpipe_warnings)
+gtest_discover_tests(test_registration DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
