@@ -23,7 +23,8 @@ int main() {
   rig.camera.k1 = -0.08;
   const sim::Renderer ren(rig, sim::builtin_part());
   sim::ViewGeometry g;
-  const double t_geom = bench::median_seconds(3, [&] { g = ren.geometry(0); });
+  const double t_first = bench::median_seconds(1, [&] { ren.geometry(0, g); });
+  const double t_geom = bench::median_seconds(5, [&] { ren.geometry(0, g); });  // later views reuse memory
   const auto frames = pattern_frames(rig.patterns);
   std::vector<std::uint16_t> img;
   std::size_t f = 0;
@@ -35,7 +36,7 @@ int main() {
   const double n = static_cast<double>(frames.size());
   std::printf("1280 x 1024 view of the built-in part (%zu triangles), one thread, %zu pattern frames\n",
               ren.scene().triangles.size(), frames.size());
-  std::printf("  geometry pass            %8.1f ms (target: well under 100 ms)\n", 1e3 * t_geom);
+  std::printf("  geometry pass            %8.1f ms (target: well under 100 ms; the first view, allocating: %.1f ms)\n", 1e3 * t_geom, 1e3 * t_first);
   std::printf("  shading one frame        %8.1f ms (target: under 10 ms)\n", 1e3 * t_shade);
   std::printf("  PNG encode of a frame    %8.1f ms   shading / PNG = %.2f\n", 1e3 * t_png, t_shade / t_png);
   std::printf("  whole view               %8.1f ms   vs a 30 fps camera capturing it (%.0f ms): %.2fx faster\n",

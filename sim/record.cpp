@@ -59,10 +59,11 @@ Manifest render_recording(const Renderer& ren, const std::string& dir, const Pro
   const auto& c = rig.camera;
   const auto t0 = std::chrono::steady_clock::now();
   const std::size_t views = view_count(rig);
+  ViewGeometry g;
   for (std::size_t v = 0; v < views; ++v) {
     const std::string vdir = fmt::format("view_{:03}", v);
     fs::create_directories(fs::path(dir) / vdir);
-    const ViewGeometry g = ren.geometry(v);
+    ren.geometry(v, g);
     RecordedView rv;
     rv.id = static_cast<int>(v);
     rv.turntable_deg = rig.free_views.camera_from_mesh.empty() ? rig.turntable.angles_deg[v] : 0.0;

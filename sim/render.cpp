@@ -146,7 +146,14 @@ bool intersect(const Eigen::Vector3d& dir, const Eigen::Vector3d& a, const Eigen
 }
 }  // namespace
 
-Renderer::Renderer(const Rig& rig, Mesh scene) : rig_(rig), scene_(std::move(scene)) {
+struct Renderer::Scratch {
+  std::mutex mutex;
+  IdBuffer camera, projector;
+};
+
+Renderer::~Renderer() = default;
+
+Renderer::Renderer(const Rig& rig, Mesh scene) : rig_(rig), scene_(std::move(scene)), scratch_(std::make_unique<Scratch>()) {
   const auto& c = rig_.camera;
   rays_.resize(static_cast<std::size_t>(c.width) * c.height);
   for (int v = 0; v < c.height; ++v)
@@ -154,9 +161,19 @@ Renderer::Renderer(const Rig& rig, Mesh scene) : rig_(rig), scene_(std::move(sce
 }
 
 ViewGeometry Renderer::geometry(std::size_t view) const {
+  ViewGeometry g;
+  geometry(view, g);
+  return g;
+}
+
+void Renderer::geometry(std::size_t view, ViewGeometry& g) const {
   const auto& cam = rig_.camera;
   const auto& pr = rig_.projector;
-  ViewGeometry g;
+  std::lock_guard lock(scratch_->mutex);
+  IdBuffer& cb = scratch_->camera;
+  IdBuffer& pb = scratch_->projector;
+  g.edge_pixel.clear();
+  g.edge_samples.clear();
   g.width = cam.width;
   g.height = cam.height;
   g.pose = view_pose(rig_, view);
@@ -164,7 +181,6 @@ ViewGeometry Renderer::geometry(std::size_t view) const {
   const auto& tris = scene_.triangles;
 
   // Camera id buffer over the ideal image that the distorted pixels look through.
-  IdBuffer cb;
   double umin = 1e300, umax = -1e300, vmin = 1e300, vmax = -1e300;
   for (const auto& r : rays_) {
     umin = std::min(umin, cam.fx * r.x() + cam.cx);
@@ -181,7 +197,6 @@ ViewGeometry Renderer::geometry(std::size_t view) const {
   // Projector depth buffer for shadows.
   const Eigen::Isometry3d proj_from_cam = pr.camera_from_projector.inverse();
   const auto pverts = transformed(verts, proj_from_cam);
-  IdBuffer pb;
   pb.w = pr.width;
   pb.h = pr.height;
   rasterize(pb, pverts, tris, pr.fx, pr.fy, pr.cx, pr.cy);
@@ -194,13 +209,16 @@ ViewGeometry Renderer::geometry(std::size_t view) const {
     const int i = static_cast<int>(std::lround(ui)), j = static_cast<int>(std::lround(vi));
     double best = std::numeric_limits<double>::infinity();
     std::int32_t tri = -1;
+    double bu = 0, bv = 0;
     auto test = [&](std::int32_t t) {
       if (t < 0) return;
-      double tt;
+      double tt, u1, v1;
       const auto& f = tris[static_cast<std::size_t>(t)];
-      if (intersect(ray, verts[f[0]], verts[f[1]], verts[f[2]], tt) && tt < best) {
+      if (intersect(ray, verts[f[0]], verts[f[1]], verts[f[2]], tt, &u1, &v1) && tt < best) {
         best = tt;
         tri = t;
+        bu = u1;
+        bv = v1;
       }
     };
     // The triangle the rasterizer put under the ray nearly always holds its hit; only when
@@ -213,8 +231,6 @@ ViewGeometry Renderer::geometry(std::size_t view) const {
           if (di || dj) test(cb.at(i + di, j + dj));
     if (tri < 0) return s;
     const auto& f = tris[static_cast<std::size_t>(tri)];
-    double bu = 0, bv = 0, tt = 0;
-    intersect(ray, verts[f[0]], verts[f[1]], verts[f[2]], tt, &bu, &bv);
     const Eigen::Vector3d p = best * ray;
     Eigen::Vector3d n = (verts[f[1]] - verts[f[0]]).cross(verts[f[2]] - verts[f[0]]).normalized();
     if (n.dot(-p) < 0) n = -n;
@@ -250,7 +266,7 @@ ViewGeometry Renderer::geometry(std::size_t view) const {
     return s;
   };
 
-  g.centre.resize(rays_.size());
+  g.centre.resize(rays_.size());  // reused memory when `g` held a view
   const long n = static_cast<long>(rays_.size());
 #pragma omp parallel for schedule(dynamic, 4096)
   for (long k = 0; k < n; ++k) g.centre[static_cast<std::size_t>(k)] = sample(rays_[static_cast<std::size_t>(k)]);
@@ -272,17 +288,42 @@ ViewGeometry Renderer::geometry(std::size_t view) const {
       for (double dv : {-0.25, 0.25})
         for (double du : {-0.25, 0.25}) g.edge_samples.push_back(sample(pixel_ray(cam, u + du, v + dv)));
     }
-  return g;
+  // The per-view part of shading, once for all frames.
+  const auto& ps = rig_.patterns;
+  const double ambient = rig_.noise.ambient;
+  g.terms.resize(g.centre.size() + g.edge_samples.size());
+  const long nt = static_cast<long>(g.terms.size());
+#pragma omp parallel for schedule(static)
+  for (long k = 0; k < nt; ++k) {
+    const std::size_t i = static_cast<std::size_t>(k);
+    const Sample& s = i < g.centre.size() ? g.centre[i] : g.edge_samples[i - g.centre.size()];
+    ShadeTerm& t = g.terms[i];
+    t = ShadeTerm{};
+    if (!s.hit) continue;
+    t.base = static_cast<float>(s.albedo * ambient);
+    t.gain = s.lit ? s.albedo * s.lambert : 0.0f;
+    t.u = s.projector.x() + 0.5f;
+    t.v = s.projector.y() + 0.5f;
+    t.blur = s.blur > 0.05f ? s.blur : 0.0f;
+    if (ps.phase_steps > 0) {
+      const double w = 2 * std::numbers::pi / ps.phase_period;
+      t.cu = static_cast<float>(std::cos(w * t.u));
+      t.su = static_cast<float>(std::sin(w * t.u));
+      t.cv = static_cast<float>(std::cos(w * t.v));
+      t.sv = static_cast<float>(std::sin(w * t.v));
+      t.att_u = t.att_v = static_cast<float>(std::exp(-2 * std::pow(std::numbers::pi * t.blur / ps.phase_period, 2)));
+    }
+  }
 }
 
 namespace {
 // Standard normal deviates by inverting the CDF at the table's midpoints: a draw is one
-// table look-up by a random index, the same values on every machine, and exact enough
-// for sensor noise (65536 quantiles).
-constexpr std::size_t kNormalTable = 1 << 16;
-const std::vector<double>& normal_table() {
-  static const std::vector<double> t = [] {
-    std::vector<double> v(kNormalTable);
+// look-up by a random index, the same values on every machine. 4096 quantiles (16 KiB,
+// in L1 cache) are plenty for sensor noise that is then quantized to gray levels.
+constexpr std::size_t kNormalTable = 1 << 12;
+const std::vector<float>& normal_table() {
+  static const std::vector<float> t = [] {
+    std::vector<float> v(kNormalTable);
     for (std::size_t i = 0; i < kNormalTable; ++i) {
       const double p = (static_cast<double>(i) + 0.5) / kNormalTable;
       double x = 0, lo = -9, hi = 9;
@@ -290,7 +331,7 @@ const std::vector<double>& normal_table() {
         x = 0.5 * (lo + hi);
         if (0.5 * std::erfc(-x / std::sqrt(2.0)) < p) lo = x; else hi = x;
       }
-      v[i] = x;
+      v[i] = static_cast<float>(x);
     }
     return v;
   }();
@@ -305,54 +346,66 @@ std::vector<std::uint16_t> Renderer::shade(const ViewGeometry& g, const PatternF
   const auto& ps = rig_.patterns;
   const double full = std::pow(2.0, cam.bit_depth) - 1;
   const double scale = full / 255.0;  // noise is specified in 8-bit gray levels
-  const bool along_v = frame.kind == FrameKind::GrayRow || frame.kind == FrameKind::GrayRowInverse || frame.kind == FrameKind::PhaseRow;
   const bool linear = pr.gamma == 1.0;
-  auto radiance = [&](const Sample& s) {
-    if (!s.hit) return 0.0;
-    double light = rig_.noise.ambient;
-    if (s.lit) {
-      // Pattern coordinates put pixel u's centre at u + 0.5 (core/patterns.hpp); the blur
-      // of a defocused projector averages the pattern across the stripes.
-      const double u = s.projector.x() + 0.5, v = s.projector.y() + 0.5;
-      double p = 0;
-      if (s.blur > 0.05f) {
-        const double offs[5] = {-2, -1, 0, 1, 2}, wts[5] = {0.054, 0.242, 0.399, 0.242, 0.054};
-        double wsum = 0;
-        for (int k = 0; k < 5; ++k) {
-          const double o = offs[k] * s.blur;
-          p += wts[k] * pattern_intensity(ps, frame, along_v ? u : u + o, along_v ? v + o : v);
-          wsum += wts[k];
-        }
-        p /= wsum;
-      } else {
-        p = pattern_intensity(ps, frame, u, v);
-      }
-      light += (pr.black + (pr.white - pr.black) * (linear ? p : std::pow(p, pr.gamma))) * s.lambert;
-    }
-    return s.albedo * light;
+  const float black = static_cast<float>(pr.black), range = static_cast<float>(pr.white - pr.black);
+  const FrameKind kind = frame.kind;
+  const bool gray_u = kind == FrameKind::GrayColumn || kind == FrameKind::GrayColumnInverse;
+  const bool gray_v = kind == FrameKind::GrayRow || kind == FrameKind::GrayRowInverse;
+  const bool inverse = kind == FrameKind::GrayColumnInverse || kind == FrameKind::GrayRowInverse;
+  const int extent = gray_v ? ps.height : ps.width;
+  const int shift = gray_bits(extent) - 1 - frame.index;
+  const double step = ps.phase_steps > 0 ? 2 * std::numbers::pi * frame.index / ps.phase_steps : 0;
+  const float ck = static_cast<float>(std::cos(step)), sk = static_cast<float>(std::sin(step));
+  auto bit = [&](float x) {
+    const int c = std::clamp(static_cast<int>(std::floor(x)), 0, extent - 1);
+    const float b = static_cast<float>((gray_code(static_cast<std::uint32_t>(c)) >> shift) & 1u);
+    return inverse ? 1.0f - b : b;
   };
-  std::vector<double> signal(g.centre.size());
-  for (std::size_t k = 0; k < g.centre.size(); ++k) signal[k] = radiance(g.centre[k]);
+  // The pattern at a sample: exact for the sinusoid under gaussian defocus (it only
+  // attenuates), a 5-tap gaussian average across the sharp Gray stripes.
+  auto pattern = [&](const ShadeTerm& t) -> float {
+    switch (kind) {
+      case FrameKind::White: return 1.0f;
+      case FrameKind::Black: return 0.0f;
+      case FrameKind::PhaseColumn: return 0.5f + 0.5f * t.att_u * (t.cu * ck + t.su * sk);
+      case FrameKind::PhaseRow: return 0.5f + 0.5f * t.att_v * (t.cv * ck + t.sv * sk);
+      default: break;
+    }
+    const float x = gray_u ? t.u : t.v;
+    if (t.blur <= 0.05f) return bit(x);
+    return 0.054f * bit(x - 2 * t.blur) + 0.242f * bit(x - t.blur) + 0.399f * bit(x) + 0.242f * bit(x + t.blur) +
+           0.054f * bit(x + 2 * t.blur);
+  };
+  auto radiance = [&](const ShadeTerm& t) -> float {
+    if (t.base == 0 && t.gain == 0) return 0.0f;
+    const float p = pattern(t);
+    return t.base + t.gain * (black + range * (linear ? p : static_cast<float>(std::pow(p, pr.gamma))));
+  };
+  const std::size_t n = g.centre.size();
+  std::vector<float> signal(n);
+  for (std::size_t k = 0; k < n; ++k) signal[k] = radiance(g.terms[k]);
   for (std::size_t e = 0; e < g.edge_pixel.size(); ++e) {
-    double s = 0;
-    for (int q = 0; q < 4; ++q) s += radiance(g.edge_samples[4 * e + q]);
+    float s = 0;
+    for (std::size_t q = 0; q < 4; ++q) s += radiance(g.terms[n + 4 * e + q]);
     signal[g.edge_pixel[e]] = s / 4;
   }
-  std::vector<std::uint16_t> img(signal.size());
+  std::vector<std::uint16_t> img(n);
   const long rows = cam.height;
+  const double read2 = std::pow(rig_.noise.read_sigma * scale, 2), shot = rig_.noise.shot * scale;
+  const double read = std::sqrt(read2);
+  const double exposure = full * cam.exposure * cam.gain;
+  const float* table = normal_table().data();
 #pragma omp parallel for schedule(static)
   for (long v = 0; v < rows; ++v) {
     // One generator per row, seeded by (seed, view, frame, row): the same bytes whatever
     // the thread count.
     Random rng(rig_.noise.seed * 0x9E3779B97F4A7C15ull ^ (view << 40) ^ (frame_index << 24) ^ static_cast<std::uint64_t>(v));
-    const double read2 = std::pow(rig_.noise.read_sigma * scale, 2), shot = rig_.noise.shot * scale;
-    const double exposure = full * cam.exposure * cam.gain;
     for (int u = 0; u < cam.width; ++u) {
       const std::size_t k = static_cast<std::size_t>(v) * cam.width + u;
       const double x = exposure * signal[k];
-      const double sigma = shot > 0 ? std::sqrt(read2 + shot * std::max(0.0, x)) : std::sqrt(read2);
-      const double y = x + sigma * normal_table()[rng.next() & (kNormalTable - 1)];
-      img[k] = static_cast<std::uint16_t>(std::clamp(std::round(y), 0.0, full));  // saturation and quantization
+      const double sigma = shot > 0 ? std::sqrt(read2 + shot * std::max(0.0, x)) : read;
+      const double y = x + sigma * table[rng.next() & (kNormalTable - 1)];
+      img[k] = static_cast<std::uint16_t>(std::clamp(y + 0.5, 0.0, full));  // saturation and quantization (y >= 0 here)
     }
   }
   return img;

@@ -7,6 +7,8 @@
 // with camera response, saturation, read and shot noise and quantization. Pixels on
 // silhouettes are supersampled 2 x 2, so they mix surface and background like real ones.
 #include <cstdint>
+#include <memory>
+#include <mutex>
 #include <vector>
 
 #include "core/patterns.hpp"
@@ -35,21 +37,35 @@ struct Sample {
   bool lit = false;           // the projector sees the point (not in shadow)
 };
 
+// What the shading pass needs of a sample, precomputed once per view so that each frame
+// costs a few multiply-adds per pixel: light = base + gain * projector(pattern).
+struct ShadeTerm {
+  float base = 0, gain = 0;   // albedo * ambient; albedo * lambert when lit (else 0)
+  float u = 0, v = 0;         // pattern coordinates (pixel centres at +0.5)
+  float cu = 0, su = 0, cv = 0, sv = 0;  // cos/sin of the fringe phase along u and v
+  float blur = 0;             // defocus sigma in projector pixels
+  float att_u = 1, att_v = 1; // the blur's attenuation of the fringes, exp(-2 pi^2 s^2 / p^2)
+};
+
 struct ViewGeometry {
   int width = 0, height = 0;
   std::vector<Sample> centre;            // one per pixel: the ground truth
   std::vector<std::uint32_t> edge_pixel; // pixels supersampled 2 x 2 ...
   std::vector<Sample> edge_samples;      // ... four samples each, in that order
+  std::vector<ShadeTerm> terms;          // centre samples, then edge samples
   Eigen::Isometry3d pose;                // mesh -> camera
 };
 
 class Renderer {
  public:
   Renderer(const Rig& rig, Mesh scene_mm);
+  ~Renderer();
   const Rig& rig() const { return rig_; }
   const Mesh& scene() const { return scene_; }
 
   ViewGeometry geometry(std::size_t view) const;
+  // The same into `g`, reusing its memory (rendering many views, no fresh page faults).
+  void geometry(std::size_t view, ViewGeometry& g) const;
   // One frame as camera values (0 .. 2^bit_depth - 1), deterministic for (seed, view, frame).
   std::vector<std::uint16_t> shade(const ViewGeometry& g, const PatternFrame& frame, std::size_t view,
                                    std::size_t frame_index) const;
@@ -59,6 +75,8 @@ class Renderer {
   Rig rig_;
   Mesh scene_;
   std::vector<Eigen::Vector3d> rays_;  // per pixel centre: the undistorted ray direction (z = 1)
+  struct Scratch;                      // z-buffers kept between views (one geometry pass at a time)
+  std::unique_ptr<Scratch> scratch_;
 };
 
 // The undistorted ray (x, y, 1) of a distorted pixel (u, v) (Brown-Conrady, inverted by
