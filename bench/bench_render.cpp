@@ -28,7 +28,7 @@ int main() {
   const auto frames = pattern_frames(rig.patterns);
   std::vector<std::uint16_t> img;
   std::size_t f = 0;
-  const double t_shade = bench::median_seconds(9, [&] { img = ren.shade(g, frames[f % frames.size()], 0, f); ++f; });
+  const double t_shade = bench::median_seconds(9, [&] { ren.shade(g, frames[f % frames.size()], 0, f, img); ++f; });
   cv::Mat m(rig.camera.height, rig.camera.width, CV_8U);
   for (std::size_t i = 0; i < img.size(); ++i) m.data[i] = static_cast<std::uint8_t>(img[i]);
   std::vector<std::uint8_t> png;

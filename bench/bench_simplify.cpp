@@ -142,7 +142,8 @@ struct Cloud {
 }  // namespace
 
 int main(int argc, char** argv) {
-  const bool quick = argc > 1 && std::string(argv[1]) == "--quick";
+  const std::string arg = argc > 1 ? argv[1] : "";
+  const bool quick = arg == "--quick", speed_only = arg == "--speed";
   omp_set_num_threads(2);
   auto sampled = [](const char* mesh, std::size_t n) { return sample_mesh(read_mesh(bench::data_file(mesh)), {n, 1, 0.0}); };
   std::vector<Cloud> clouds{{"fandisk", "CAD", sampled("meshes/fandisk.off", 103570)},
@@ -153,6 +154,7 @@ int main(int argc, char** argv) {
   json out = json::array();
   std::printf("Equal-count comparison (k-means searched to the target within 1%%, the others within 2%%), NT = %.2f, 2 threads\n", nt);
   for (const auto& cl : clouds) {
+    if (speed_only) break;
     for (double share : {0.10, 0.03}) {
       const std::size_t target = static_cast<std::size_t>(std::lround(share * static_cast<double>(cl.points.size())));
       std::printf("\n%s (%s), %zu points -> %zu (%.0f%%)\n", cl.name.c_str(), cl.kind.c_str(), cl.points.size(), target, share * 100);
@@ -201,7 +203,12 @@ int main(int argc, char** argv) {
     double vparam = 0, hparam = 0;
     auto ms = methods(nt);
     ms[2].to_count(cl.points, target, vparam);
-    ms[5].to_count(cl.points, target, hparam);
+    try {
+      ms[5].to_count(cl.points, target, hparam);
+    } catch (const Error& e) {  // CGAL's integer cluster size may not reach the count: time it near
+      hparam = std::max(1.0, std::round(static_cast<double>(cl.points.size()) / static_cast<double>(target)));
+      std::printf("  (CGAL hierarchy on %s timed at size %.0f: %s)\n", cl.name.c_str(), hparam, e.what());
+    }
     const double t_voxel = bench::median_seconds(3, [&] { voxel_grid(cl.points, vparam); });
     const double t_cgal_h = bench::median_seconds(3, [&] { ms[5].run(cl.points, hparam); });
     for (bool paper : {false, true}) {

@@ -68,8 +68,9 @@ Manifest render_recording(const Renderer& ren, const std::string& dir, const Pro
     rv.id = static_cast<int>(v);
     rv.turntable_deg = rig.free_views.camera_from_mesh.empty() ? rig.turntable.angles_deg[v] : 0.0;
     rv.pose = g.pose.matrix();
+    std::vector<std::uint16_t> img;
     for (std::size_t f = 0; f < frames.size(); ++f) {
-      const auto img = ren.shade(g, frames[f], v, f);
+      ren.shade(g, frames[f], v, f, img);
       const std::string file = fmt::format("{}/frame_{:03}.png", vdir, f);
       write_frame((fs::path(dir) / file).string(), img, c.width, c.height, c.bit_depth);
       rv.frames.push_back({file, frame_name(frames[f]), c.exposure,

@@ -271,33 +271,47 @@ void Renderer::geometry(std::size_t view, ViewGeometry& g) const {
 #pragma omp parallel for schedule(dynamic, 4096)
   for (long k = 0; k < n; ++k) g.centre[static_cast<std::size_t>(k)] = sample(rays_[static_cast<std::size_t>(k)]);
 
-  // Silhouettes and occlusion steps: where a neighbour differs in hit or depth by > 1 mm.
-  for (int v = 0; v < cam.height; ++v)
-    for (int u = 0; u < cam.width; ++u) {
-      const Sample& s = g.centre[static_cast<std::size_t>(v) * cam.width + u];
+  // Silhouettes and occlusion steps: where a neighbour differs in hit or depth by > 1 mm
+  // (tested on a compact depth image: -1 where no surface).
+  const int W = cam.width, H = cam.height;
+  std::vector<float> depth(g.centre.size());
+  for (std::size_t k = 0; k < depth.size(); ++k) depth[k] = g.centre[k].hit ? g.centre[k].point.z() : -1.0f;
+  for (int v = 0; v < H; ++v)
+    for (int u = 0; u < W; ++u) {
+      const float z = depth[static_cast<std::size_t>(v) * W + u];
       bool edge = false;
-      for (int dv = -1; dv <= 1 && !edge; ++dv)
+      for (int dv = -1; dv <= 1 && !edge; ++dv) {
+        const int y = v + dv;
+        if (y < 0 || y >= H) continue;
         for (int du = -1; du <= 1 && !edge; ++du) {
-          const int x = u + du, y = v + dv;
-          if (x < 0 || y < 0 || x >= cam.width || y >= cam.height) continue;
-          const Sample& t = g.centre[static_cast<std::size_t>(y) * cam.width + x];
-          edge = t.hit != s.hit || (s.hit && std::abs(t.point.z() - s.point.z()) > 1.0f);
+          const int x = u + du;
+          if (x < 0 || x >= W) continue;
+          const float t = depth[static_cast<std::size_t>(y) * W + x];
+          edge = (t < 0) != (z < 0) || (z >= 0 && std::abs(t - z) > 1.0f);
         }
+      }
       if (!edge) continue;
-      g.edge_pixel.push_back(static_cast<std::uint32_t>(v * cam.width + u));
+      g.edge_pixel.push_back(static_cast<std::uint32_t>(v * W + u));
       for (double dv : {-0.25, 0.25})
         for (double du : {-0.25, 0.25}) g.edge_samples.push_back(sample(pixel_ray(cam, u + du, v + dv)));
     }
   // The per-view part of shading, once for all frames.
   const auto& ps = rig_.patterns;
   const double ambient = rig_.noise.ambient;
-  g.terms.resize(g.centre.size() + g.edge_samples.size());
+  g.term_of.assign(g.centre.size(), -1);
+  std::size_t hits = 0;
+  for (std::size_t k = 0; k < g.centre.size(); ++k)
+    if (g.centre[k].hit) g.term_of[k] = static_cast<std::int32_t>(hits++);
+  g.terms.resize(hits + g.edge_samples.size());
+  std::vector<const Sample*> of_term(g.terms.size());
+  for (std::size_t k = 0; k < g.centre.size(); ++k)
+    if (g.term_of[k] >= 0) of_term[static_cast<std::size_t>(g.term_of[k])] = &g.centre[k];
+  for (std::size_t e = 0; e < g.edge_samples.size(); ++e) of_term[hits + e] = &g.edge_samples[e];
   const long nt = static_cast<long>(g.terms.size());
 #pragma omp parallel for schedule(static)
   for (long k = 0; k < nt; ++k) {
-    const std::size_t i = static_cast<std::size_t>(k);
-    const Sample& s = i < g.centre.size() ? g.centre[i] : g.edge_samples[i - g.centre.size()];
-    ShadeTerm& t = g.terms[i];
+    const Sample& s = *of_term[static_cast<std::size_t>(k)];
+    ShadeTerm& t = g.terms[static_cast<std::size_t>(k)];
     t = ShadeTerm{};
     if (!s.hit) continue;
     t.base = static_cast<float>(s.albedo * ambient);
@@ -341,6 +355,13 @@ const std::vector<float>& normal_table() {
 
 std::vector<std::uint16_t> Renderer::shade(const ViewGeometry& g, const PatternFrame& frame, std::size_t view,
                                            std::size_t frame_index) const {
+  std::vector<std::uint16_t> img;
+  shade(g, frame, view, frame_index, img);
+  return img;
+}
+
+void Renderer::shade(const ViewGeometry& g, const PatternFrame& frame, std::size_t view, std::size_t frame_index,
+                     std::vector<std::uint16_t>& img) const {
   const auto& cam = rig_.camera;
   const auto& pr = rig_.projector;
   const auto& ps = rig_.patterns;
@@ -382,33 +403,59 @@ std::vector<std::uint16_t> Renderer::shade(const ViewGeometry& g, const PatternF
     return t.base + t.gain * (black + range * (linear ? p : static_cast<float>(std::pow(p, pr.gamma))));
   };
   const std::size_t n = g.centre.size();
-  std::vector<float> signal(n);
-  for (std::size_t k = 0; k < n; ++k) signal[k] = radiance(g.terms[k]);
+  const std::size_t first_edge = g.terms.size() - g.edge_samples.size();
+  // Supersampled silhouette pixels: their mean radiance, looked up by a sorted index.
+  std::vector<float> edge_signal(g.edge_pixel.size());
   for (std::size_t e = 0; e < g.edge_pixel.size(); ++e) {
     float s = 0;
-    for (std::size_t q = 0; q < 4; ++q) s += radiance(g.terms[n + 4 * e + q]);
-    signal[g.edge_pixel[e]] = s / 4;
+    for (std::size_t q = 0; q < 4; ++q) s += radiance(g.terms[first_edge + 4 * e + q]);
+    edge_signal[e] = s / 4;
   }
-  std::vector<std::uint16_t> img(n);
+  img.resize(n);  // every pixel is written below
+  std::uint16_t* const out = img.data();  // raw pointers: no reload of the vectors inside the loop
+  const std::int32_t* const term_of = g.term_of.data();
+  const ShadeTerm* const terms = g.terms.data();
+  const std::uint32_t* const edge_begin = g.edge_pixel.data();
+  const std::uint32_t* const edge_end = edge_begin + g.edge_pixel.size();
+  const float* const edge_values = edge_signal.data();
+  const int width = cam.width;
   const long rows = cam.height;
   const double read2 = std::pow(rig_.noise.read_sigma * scale, 2), shot = rig_.noise.shot * scale;
-  const double read = std::sqrt(read2);
-  const double exposure = full * cam.exposure * cam.gain;
+  const float read = static_cast<float>(std::sqrt(read2));
+  const float exposure = static_cast<float>(full * cam.exposure * cam.gain);
   const float* table = normal_table().data();
+  const float top = static_cast<float>(full);
 #pragma omp parallel for schedule(static)
   for (long v = 0; v < rows; ++v) {
     // One generator per row, seeded by (seed, view, frame, row): the same bytes whatever
     // the thread count.
     Random rng(rig_.noise.seed * 0x9E3779B97F4A7C15ull ^ (view << 40) ^ (frame_index << 24) ^ static_cast<std::uint64_t>(v));
-    for (int u = 0; u < cam.width; ++u) {
-      const std::size_t k = static_cast<std::size_t>(v) * cam.width + u;
-      const double x = exposure * signal[k];
-      const double sigma = shot > 0 ? std::sqrt(read2 + shot * std::max(0.0, x)) : read;
-      const double y = x + sigma * table[rng.next() & (kNormalTable - 1)];
-      img[k] = static_cast<std::uint16_t>(std::clamp(y + 0.5, 0.0, full));  // saturation and quantization (y >= 0 here)
+    const std::size_t row = static_cast<std::size_t>(v) * static_cast<std::size_t>(width);
+    const std::uint32_t* e = std::lower_bound(edge_begin, edge_end, static_cast<std::uint32_t>(row));
+    std::uint64_t bits = 0;  // five 12-bit table indices per 64-bit draw
+    int left = 0;
+    for (int u = 0; u < width; ++u) {
+      const std::size_t k = row + static_cast<std::size_t>(u);
+      float signal;
+      if (e != edge_end && *e == k) {
+        signal = edge_values[e - edge_begin];
+        ++e;
+      } else {
+        const std::int32_t t = term_of[k];
+        signal = t < 0 ? 0.0f : radiance(terms[t]);
+      }
+      const float x = exposure * signal;
+      const float sigma = shot > 0 ? static_cast<float>(std::sqrt(read2 + shot * std::max(0.0f, x))) : read;
+      if (left == 0) {
+        bits = rng.next();
+        left = 5;
+      }
+      const float y = x + sigma * table[bits & (kNormalTable - 1)];
+      bits >>= 12;
+      --left;
+      out[k] = static_cast<std::uint16_t>(std::clamp(y + 0.5f, 0.0f, top));  // saturation and quantization
     }
   }
-  return img;
 }
 
 }  // namespace scanpipe::sim

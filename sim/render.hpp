@@ -52,7 +52,8 @@ struct ViewGeometry {
   std::vector<Sample> centre;            // one per pixel: the ground truth
   std::vector<std::uint32_t> edge_pixel; // pixels supersampled 2 x 2 ...
   std::vector<Sample> edge_samples;      // ... four samples each, in that order
-  std::vector<ShadeTerm> terms;          // centre samples, then edge samples
+  std::vector<std::int32_t> term_of;     // per pixel: its centre sample's term, -1 if no surface
+  std::vector<ShadeTerm> terms;          // centre samples that hit (compact), then all edge samples
   Eigen::Isometry3d pose;                // mesh -> camera
 };
 
@@ -69,6 +70,9 @@ class Renderer {
   // One frame as camera values (0 .. 2^bit_depth - 1), deterministic for (seed, view, frame).
   std::vector<std::uint16_t> shade(const ViewGeometry& g, const PatternFrame& frame, std::size_t view,
                                    std::size_t frame_index) const;
+  // The same into `image`, reusing its memory.
+  void shade(const ViewGeometry& g, const PatternFrame& frame, std::size_t view, std::size_t frame_index,
+             std::vector<std::uint16_t>& image) const;
 
  private:
   Sample trace(const Eigen::Vector3d& ray, const std::vector<Eigen::Vector3d>& verts, std::int32_t tri) const;
