@@ -568,6 +568,8 @@ void add_reconstruct(CLI::App& app, Context& ctx) {
       ->check(CLI::NonNegativeNumber)->capture_default_str();
   sub->add_option("--min-modulation", a->decode.min_modulation, "Phase modulation below this is invalid (8-bit gray levels)")
       ->check(CLI::NonNegativeNumber)->capture_default_str();
+  sub->add_option("--gamma", a->decode.gamma, "Projector response exponent to undo before phase decoding")
+      ->check(CLI::PositiveNumber)->capture_default_str();
   add_output_format(sub, a->format);
   sub->callback([&ctx, a] {
     ctx.action = [&ctx, a] {

@@ -30,6 +30,12 @@ Decoder::Decoder(const PatternSet& patterns, int width, int height, int bit_dept
   code_.assign(n, 0);
   sin_.assign(n, 0);
   cos_.assign(n, 0);
+  if (set_.gray_rows) {
+    code_row_.assign(n, 0);
+    sin_row_.assign(n, 0);
+    cos_row_.assign(n, 0);
+  }
+  if (!(o.gamma > 0)) throw Error("", "gamma", "must be positive");
   saturated_.assign(n, 0);
 }
 
@@ -42,36 +48,52 @@ void Decoder::add(const std::uint16_t* px) {
     case FrameKind::White: std::copy(px, px + n, white_.begin()); break;
     case FrameKind::Black: std::copy(px, px + n, black_.begin()); break;
     case FrameKind::GrayColumn:
+    case FrameKind::GrayRow: {
+      auto& code = f.kind == FrameKind::GrayColumn ? code_ : code_row_;
       if (set_.inverse) {
         std::copy(px, px + n, prev_.begin());  // decided when its inverse arrives
       } else {
 #pragma omp parallel for schedule(static)
         for (long i = 0; i < n; ++i) {
           const double mid = 0.5 * (white_[i] + black_[i]);
-          code_[i] = (code_[i] << 1) | (px[i] > mid ? 1u : 0u);
+          code[i] = (code[i] << 1) | (px[i] > mid ? 1u : 0u);
         }
       }
       break;
+    }
     case FrameKind::GrayColumnInverse:
+    case FrameKind::GrayRowInverse: {
+      auto& code = f.kind == FrameKind::GrayColumnInverse ? code_ : code_row_;
 #pragma omp parallel for schedule(static)
-      for (long i = 0; i < n; ++i) {
-        code_[i] = (code_[i] << 1) | (prev_[i] > px[i] ? 1u : 0u);
-      }
+      for (long i = 0; i < n; ++i) code[i] = (code[i] << 1) | (prev_[i] > px[i] ? 1u : 0u);
       break;
-    case FrameKind::PhaseColumn: {
+    }
+    case FrameKind::PhaseColumn:
+    case FrameKind::PhaseRow: {
+      auto& sn = f.kind == FrameKind::PhaseColumn ? sin_ : sin_row_;
+      auto& cs = f.kind == FrameKind::PhaseColumn ? cos_ : cos_row_;
       const double a = 2 * std::numbers::pi * f.index / set_.phase_steps;
       const float s = static_cast<float>(std::sin(a)), c = static_cast<float>(std::cos(a));
+      const bool gamma = opt_.gamma != 1.0;
+      const double inv_gamma = 1.0 / opt_.gamma;
 #pragma omp parallel for schedule(static)
       for (long i = 0; i < n; ++i) {
-        sin_[i] += s * static_cast<float>(px[i]);
-        cos_[i] += c * static_cast<float>(px[i]);
+        float value = static_cast<float>(px[i]);
+        if (gamma) {
+          // Undo the projector's response between the black and white references, so the
+          // fringes are sinusoids again.
+          const double range = static_cast<double>(white_[i]) - black_[i];
+          if (range > 0) {
+            const double t = std::clamp((px[i] - static_cast<double>(black_[i])) / range, 0.0, 1.0);
+            value = static_cast<float>(black_[i] + range * std::pow(t, inv_gamma));
+          }
+        }
+        sn[i] += s * value;
+        cs[i] += c * value;
         saturated_[i] |= px[i] >= sat;
       }
       break;
     }
-    case FrameKind::GrayRow:
-    case FrameKind::GrayRowInverse:
-    case FrameKind::PhaseRow: break;  // rows are not decoded yet: columns triangulate alone
   }
 }
 
@@ -85,6 +107,7 @@ DecodedView Decoder::finish() const {
   d.quality.assign(n, 0);
   d.intensity.resize(n);
   d.reason.assign(n, Invalid::None);
+  if (set_.gray_rows) d.row.assign(n, std::numeric_limits<float>::quiet_NaN());
   const double period = set_.phase_period;
   const double N = set_.phase_steps;
   const long nn = static_cast<long>(n);
@@ -108,19 +131,27 @@ DecodedView Decoder::finish() const {
       d.reason[i] = Invalid::LowModulation;
       continue;
     }
-    double phi = std::atan2(sin_[i], cos_[i]);
-    if (phi < 0) phi += 2 * std::numbers::pi;
-    const double frac = phi / (2 * std::numbers::pi) * period;  // position within the fringe
-    const double gray_col = gray_decode(code_[i]);               // stripe u covers [u, u+1)
-    // The fringe order that puts the phase position nearest the stripe's centre: a Gray
-    // code off by one stripe at an edge then costs nothing.
-    const double order = std::round((gray_col + 0.5 - frac) / period);
-    const double x = order * period + frac;
-    if (std::abs(x - (gray_col + 0.5)) > 1.0 || x < 0 || x > set_.width) {
+    // The coordinate along one axis: the Gray stripe, refined by the phase when shifted.
+    auto coordinate = [&](std::uint32_t code, double sn, double cs, bool phase, int extent) {
+      const double stripe = gray_decode(code);  // stripe u covers [u, u+1)
+      if (!phase) return stripe + 0.5;
+      double phi = std::atan2(sn, cs);
+      if (phi < 0) phi += 2 * std::numbers::pi;
+      const double frac = phi / (2 * std::numbers::pi) * period;  // position within the fringe
+      // The fringe order that puts the phase position nearest the stripe's centre: a Gray
+      // code off by one stripe at an edge then costs nothing.
+      const double order = std::round((stripe + 0.5 - frac) / period);
+      const double x = order * period + frac;
+      return std::abs(x - (stripe + 0.5)) > 1.0 || x < 0 || x > extent ? std::numeric_limits<double>::quiet_NaN() : x;
+    };
+    const double x = coordinate(code_[i], sin_[i], cos_[i], true, set_.width);
+    const double y = set_.gray_rows ? coordinate(code_row_[i], sin_row_[i], cos_row_[i], set_.phase_rows, set_.height) : 0.0;
+    if (std::isnan(x) || std::isnan(y)) {
       d.reason[i] = Invalid::Disagree;
       continue;
     }
     d.column[i] = static_cast<float>(x - 0.5);  // OpenCV convention: column centres at integers
+    if (set_.gray_rows) d.row[i] = static_cast<float>(y - 0.5);
   }
   if (opt_.consistency_check) {
     // Mixed pixels at silhouettes decode to columns unrelated to their neighbours'.
@@ -140,6 +171,7 @@ DecodedView Decoder::finish() const {
           }
         if (agree < 3) {
           d.column[i] = std::numeric_limits<float>::quiet_NaN();
+          if (!d.row.empty()) d.row[i] = std::numeric_limits<float>::quiet_NaN();
           d.reason[i] = Invalid::Isolated;
         }
       }
@@ -161,12 +193,23 @@ PointCloud triangulate(const DecodedView& v, const Manifest& m, const Triangulat
       if (std::isnan(v.column[i])) continue;
       // Column u's plane in the projector frame: fx X - (u - cx) Z = 0; in the camera
       // frame (x_p = R x_c + T): (R^T n) . x_c + n . T = 0; the ray is x_c = t r.
-      const Eigen::Vector3d n(fx, 0, -(v.column[i] - cx));
       const Eigen::Vector3d r = undistort_ray(m.camera, x, y);
-      const double den = (Rt * n).dot(r);
-      if (std::abs(den) < 1e-12) continue;
-      const double t = -n.dot(m.T) / den;
-      const Eigen::Vector3d p = t * r;
+      Eigen::Vector3d p;
+      if (!v.row.empty()) {
+        // Least squares between the two rays: camera t r, projector C + s d (camera frame).
+        const Eigen::Vector3d C = -Rt * m.T;
+        const Eigen::Vector3d d = Rt * Eigen::Vector3d((v.column[i] - cx) / fx, (v.row[i] - m.projector.K(1, 2)) / m.projector.K(1, 1), 1);
+        const double a = r.dot(r), b = r.dot(d), c = d.dot(d), e = r.dot(C), f = d.dot(C);
+        const double det = a * c - b * b;
+        if (std::abs(det) < 1e-12) continue;
+        const double t = (e * c - b * f) / det, s = (b * e - a * f) / det;
+        p = 0.5 * (t * r + (C + s * d));
+      } else {
+        const Eigen::Vector3d n(fx, 0, -(v.column[i] - cx));
+        const double den = (Rt * n).dot(r);
+        if (std::abs(den) < 1e-12) continue;
+        p = (-n.dot(m.T) / den) * r;
+      }
       if (!(p.z() > o.min_depth && p.z() < o.max_depth)) continue;
       c.positions.push_back(p);
       c.pixels.emplace_back(x, y);

@@ -17,6 +17,7 @@ struct DecodeOptions {
   double noise_sigma = 2;        // quality = modulation / noise_sigma
   bool consistency_check = true; // drop pixels that disagree with their 3 x 3 neighbourhood
   double max_neighbour_jump = 1.5; // projector pixels
+  double gamma = 1.0;            // projector response exponent to undo (a measured or configured curve)
 };
 
 // Why a pixel has no column (0 = valid).
@@ -25,6 +26,7 @@ enum class Invalid : std::uint8_t { None = 0, Shadow, LowModulation, Saturated, 
 struct DecodedView {
   int width = 0, height = 0;
   std::vector<float> column;      // projector column, OpenCV convention (centre of column 0 at 0); NaN if invalid
+  std::vector<float> row;         // projector row when rows were projected (else empty); NaN if invalid
   std::vector<float> quality;     // phase modulation over noise
   std::vector<float> intensity;   // the white frame
   std::vector<Invalid> reason;
@@ -50,8 +52,8 @@ class Decoder {
   std::vector<PatternFrame> frames_;
   std::size_t next_ = 0;
   std::vector<std::uint16_t> white_, black_, prev_;
-  std::vector<std::uint32_t> code_;
-  std::vector<float> sin_, cos_;
+  std::vector<std::uint32_t> code_, code_row_;
+  std::vector<float> sin_, cos_, sin_row_, cos_row_;
   std::vector<std::uint8_t> saturated_;
 };
 
@@ -60,7 +62,9 @@ struct TriangulateOptions {
 };
 
 // Intersects each valid pixel's undistorted camera ray with its column's plane through
-// the projector (undistorted pinhole): positions, intensity, quality, source pixels.
+// the projector (undistorted pinhole), or, when rows were decoded too, takes the least-
+// squares point between the camera ray and the projector ray (the midpoint of their
+// common perpendicular): positions, intensity, quality, source pixels.
 PointCloud triangulate(const DecodedView& view, const Manifest& calibration, const TriangulateOptions& options = {});
 
 // Decodes and triangulates view `view` of a recording folder, with grid normals.

@@ -39,14 +39,14 @@ sim::Rig test_rig(double noise) {
 }
 
 struct Score {
-  double valid_share = 0, column_rms = 0, outliers = 0, rms_mm = 0;
+  double valid_share = 0, column_rms = 0, outliers = 0, rms_mm = 0, row_rms = 0;
   std::size_t lit = 0;
 };
 
-Score decode_and_score(const sim::Rig& rig) {
+Score decode_and_score(const sim::Rig& rig, const DecodeOptions& options = {}) {
   const sim::Renderer ren(rig, sim::builtin_part());
   const sim::ViewGeometry g = ren.geometry(0);
-  Decoder dec(rig.patterns, rig.camera.width, rig.camera.height, rig.camera.bit_depth);
+  Decoder dec(rig.patterns, rig.camera.width, rig.camera.height, rig.camera.bit_depth, options);
   const auto frames = pattern_frames(rig.patterns);
   for (std::size_t f = 0; f < frames.size(); ++f) {
     const auto img = ren.shade(g, frames[f], 0, f);
@@ -54,7 +54,7 @@ Score decode_and_score(const sim::Rig& rig) {
   }
   const DecodedView d = dec.finish();
   Score s;
-  double sum2 = 0, sum3 = 0;
+  double sum2 = 0, sum3 = 0, sum_row = 0;
   std::size_t valid = 0, out = 0;
   const Manifest m = sim::rig_manifest(rig);
   const PointCloud cloud = triangulate(d, m);
@@ -69,6 +69,7 @@ Score decode_and_score(const sim::Rig& rig) {
     const double err = d.column[i] - t.projector.x();
     if (std::abs(err) > 1) ++out;
     else sum2 += err * err;
+    if (!d.row.empty()) sum_row += std::pow(d.row[i] - t.projector.y(), 2);
   }
   // 3D error on the same pixels (lit, off silhouettes), and the worst of all points.
   std::vector<char> scored(g.centre.size(), 0);
@@ -91,6 +92,7 @@ Score decode_and_score(const sim::Rig& rig) {
   s.column_rms = std::sqrt(sum2 / static_cast<double>(valid - out));
   s.outliers = static_cast<double>(out) / static_cast<double>(valid);
   s.rms_mm = std::sqrt(sum3 / static_cast<double>(n3));
+  s.row_rms = std::sqrt(sum_row / static_cast<double>(valid));
   return s;
 }
 }  // namespace
@@ -124,4 +126,30 @@ TEST(Reconstruct, DecoderRefusesExtraFramesAndEarlyFinish) {
   const DecodedView d = dec.finish();
   EXPECT_EQ(d.valid(), 0u);  // flat frames: no contrast anywhere
   EXPECT_EQ(d.reason[0], Invalid::Shadow);
+}
+
+TEST(Reconstruct, RowsAndLeastSquaresTriangulation) {
+  sim::Rig rig = test_rig(2.0);
+  rig.patterns.gray_rows = true;
+  rig.patterns.phase_rows = true;
+  const Score s = decode_and_score(rig);
+  std::printf("rows: valid %.4f, column RMS %.4f px, row RMS %.4f px, 3D RMS %.4f mm\n", s.valid_share, s.column_rms, s.row_rms, s.rms_mm);
+  EXPECT_GT(s.valid_share, 0.98);
+  EXPECT_LT(s.row_rms, 0.1);
+  EXPECT_LT(s.rms_mm, 0.1);
+}
+
+TEST(Reconstruct, GammaCorrectionRestoresTheSinusoid) {
+  // 16-bit frames: at 8 bits the quantization of the dark end, stretched by the inverse
+  // curve, costs more than the curve itself (measured: 0.020 px uncorrected, 0.034 px corrected).
+  sim::Rig rig = test_rig(0.0);
+  rig.camera.bit_depth = 16;
+  rig.projector.gamma = 2.2;
+  const Score raw = decode_and_score(rig);
+  DecodeOptions o;
+  o.gamma = 2.2;
+  const Score fixed = decode_and_score(rig, o);
+  std::printf("gamma 2.2: column RMS %.4f px uncorrected, %.4f px corrected\n", raw.column_rms, fixed.column_rms);
+  EXPECT_GT(raw.column_rms, 3 * fixed.column_rms);
+  EXPECT_LT(fixed.column_rms, 0.03);
 }
