@@ -7,6 +7,7 @@
 #include "reconstruct/reconstruct.hpp"
 #include "sim/record.hpp"
 #include "sim/render.hpp"
+#include "sim_support.hpp"
 #include "support.hpp"
 
 using namespace scanpipe;
@@ -14,22 +15,9 @@ using namespace scanpipe::test;
 
 namespace {
 sim::Rig test_rig(double noise) {
-  sim::Rig r;
-  r.camera.width = 640;
-  r.camera.height = 512;
-  r.camera.fx = r.camera.fy = 1500;
-  r.camera.cx = 319.5;
-  r.camera.cy = 255.5;
+  // A 912-column projector, as a DLP engine, 150 mm beside a 640 x 512 camera.
+  sim::Rig r = rig_of(640, 512, 1500, 912, 570, 1500, 150, 490);
   r.camera.k1 = -0.05;
-  r.projector.width = 912;  // a DLP engine's width
-  r.projector.height = 570;
-  r.projector.fx = r.projector.fy = 1500;
-  r.projector.cx = 455.5;
-  r.projector.cy = 284.5;
-  r.projector.camera_from_projector.translation() = Eigen::Vector3d(150, 0, 0);
-  r.projector.camera_from_projector.linear() = Eigen::AngleAxisd(-std::atan2(150.0, 490.0), Eigen::Vector3d::UnitY()).toRotationMatrix();
-  r.patterns.width = 912;
-  r.patterns.height = 570;
   r.patterns.phase_steps = 4;
   r.patterns.phase_period = 16;
   r.noise.read_sigma = noise;

@@ -6,6 +6,7 @@
 
 #include "sim/render.hpp"
 #include "sim/rig.hpp"
+#include "sim_support.hpp"
 #include "support.hpp"
 
 using namespace scanpipe;
@@ -23,22 +24,7 @@ Mesh square(double half = 200, double z = 0) {
 }
 
 Rig small_rig() {
-  Rig r;
-  r.camera.width = 320;
-  r.camera.height = 256;
-  r.camera.fx = r.camera.fy = 600;
-  r.camera.cx = 159.5;
-  r.camera.cy = 127.5;
-  r.projector.width = 320;
-  r.projector.height = 200;
-  r.projector.fx = r.projector.fy = 450;
-  r.projector.cx = 159.5;
-  r.projector.cy = 99.5;
-  // 100 mm to the right, turned to look at the plate centre.
-  r.projector.camera_from_projector.translation() = Eigen::Vector3d(100, 0, 0);
-  r.projector.camera_from_projector.linear() = Eigen::AngleAxisd(-std::atan2(100.0, 500.0), Eigen::Vector3d::UnitY()).toRotationMatrix();
-  r.patterns.width = 320;
-  r.patterns.height = 200;
+  Rig r = rig_of(320, 256, 600, 320, 200, 450);
   r.noise.read_sigma = 2;
   r.noise.ambient = 0.1;
   return r;

@@ -9,6 +9,7 @@
 #include "sim/camera.hpp"
 #include "sim/record.hpp"
 #include "sim/render.hpp"
+#include "sim_support.hpp"
 #include "support.hpp"
 
 using namespace scanpipe;
@@ -17,21 +18,7 @@ using namespace scanpipe::test;
 
 namespace {
 Rig small_rig() {
-  Rig r;
-  r.camera.width = 320;
-  r.camera.height = 240;
-  r.camera.fx = r.camera.fy = 700;
-  r.camera.cx = 159.5;
-  r.camera.cy = 119.5;
-  r.projector.width = 256;
-  r.projector.height = 160;
-  r.projector.fx = r.projector.fy = 500;
-  r.projector.cx = 127.5;
-  r.projector.cy = 79.5;
-  r.projector.camera_from_projector.translation() = Eigen::Vector3d(100, 0, 0);
-  r.projector.camera_from_projector.linear() = Eigen::AngleAxisd(-std::atan2(100.0, 500.0), Eigen::Vector3d::UnitY()).toRotationMatrix();
-  r.patterns.width = 256;
-  r.patterns.height = 160;
+  Rig r = rig_of(320, 240, 700, 256, 160, 500);
   r.turntable.angles_deg = {0, 20};
   return r;
 }
