@@ -453,7 +453,9 @@ void Renderer::shade(const ViewGeometry& g, const PatternFrame& frame, std::size
       const float y = x + sigma * table[bits & (kNormalTable - 1)];
       bits >>= 12;
       --left;
-      out[k] = static_cast<std::uint16_t>(std::clamp(y + 0.5f, 0.0f, top));  // saturation and quantization
+      // Saturation and quantization (min/max on values: std::clamp's references cost a
+      // store-to-load round trip per pixel here).
+      out[k] = static_cast<std::uint16_t>(std::min(std::max(y + 0.5f, 0.0f), top));
     }
   }
 }
