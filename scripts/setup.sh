@@ -8,7 +8,7 @@ cd "$(dirname "$0")/.."
 packages=(
   build-essential cmake ninja-build ccache pkg-config
   libeigen3-dev libnanoflann-dev libcli11-dev nlohmann-json3-dev libyaml-cpp-dev
-  libspdlog-dev libfmt-dev libgtest-dev
+  libfmt-dev libgtest-dev
   libopencv-dev libaravis-dev aravis-tools libusb-1.0-0-dev libceres-dev
   libcgal-demo
 )
