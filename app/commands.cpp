@@ -15,6 +15,7 @@
 #include "core/kdtree.hpp"
 #include "core/normals.hpp"
 #include "core/sampling.hpp"
+#include "reconstruct/calibrate.hpp"
 #include "reconstruct/reconstruct.hpp"
 #include "simplify/baselines.hpp"
 #include "simplify/denoise.hpp"
@@ -555,7 +556,7 @@ void add_reconstruct(CLI::App& app, Context& ctx) {
   auto* sub = app.add_subcommand("reconstruct",
       "Decode one recorded view (Gray code + phase shift) and triangulate it into an organized point cloud");
   struct Args {
-    std::string dir, out;
+    std::string dir, out, calib;
     std::size_t view = 0;
     DecodeOptions decode;
     OutputFormat format;
@@ -564,6 +565,7 @@ void add_reconstruct(CLI::App& app, Context& ctx) {
   sub->add_option("VIEW_DIR", a->dir, "A recording folder, or one of its view_NNN folders")->required()->check(CLI::ExistingDirectory);
   sub->add_option("-o,--output", a->out, "Output cloud (.ply, .pcd, .xyz)")->required();
   sub->add_option("--view", a->view, "View of the recording (when VIEW_DIR is the recording)")->capture_default_str();
+  sub->add_option("--calib", a->calib, "Calibration (from scanpipe calibrate) instead of the recording's")->check(CLI::ExistingFile);
   sub->add_option("--min-contrast", a->decode.min_contrast, "Shadow: white - black below this (8-bit gray levels)")
       ->check(CLI::NonNegativeNumber)->capture_default_str();
   sub->add_option("--min-modulation", a->decode.min_modulation, "Phase modulation below this is invalid (8-bit gray levels)")
@@ -584,7 +586,9 @@ void add_reconstruct(CLI::App& app, Context& ctx) {
       }
       report(ctx.progress, "decode", 0);
       const auto t0 = std::chrono::steady_clock::now();
-      const PointCloud c = reconstruct_view(rec, view, a->decode);
+      Manifest calibration;
+      if (!a->calib.empty()) read_calibration(a->calib, calibration);
+      const PointCloud c = reconstruct_view(rec, view, a->decode, a->calib.empty() ? nullptr : &calibration);
       const double secs = seconds_since(t0);
       write_cloud(a->out, c, a->format.options());
       json j = describe(c);
@@ -594,6 +598,40 @@ void add_reconstruct(CLI::App& app, Context& ctx) {
       j["seconds"] = secs;
       j["summary"] = fmt::format("view {} of {}: {} points ({} x {} pixels) in {:.2f} s -> {}", view, rec, c.size(), c.width,
                                  c.height, secs, a->out);
+      return j;
+    };
+  });
+}
+
+void add_calibrate(CLI::App& app, Context& ctx) {
+  auto* sub = app.add_subcommand("calibrate",
+      "Calibrate camera and projector from a recording of a checkerboard under structured light (Moreno & Taubin 2012)");
+  struct Args {
+    std::string dir, out;
+    CalibrationOptions opt;
+  };
+  auto a = std::make_shared<Args>();
+  sub->add_option("DIR", a->dir, "A recording of board views (Gray code and phase rows too)")->required()->check(CLI::ExistingDirectory);
+  sub->add_option("-o,--output", a->out, "calib.yaml (OpenCV FileStorage)")->required();
+  sub->add_option("--corners-x", a->opt.corners_x, "Inner corners across the board")->check(CLI::Range(2, 100))->capture_default_str();
+  sub->add_option("--corners-y", a->opt.corners_y, "Inner corners down the board")->check(CLI::Range(2, 100))->capture_default_str();
+  sub->add_option("--square", a->opt.square, "Square size, mm")->check(CLI::PositiveNumber)->capture_default_str();
+  sub->add_flag("--projector-distortion", a->opt.projector_distortion, "Estimate radial distortion of the projector");
+  sub->callback([&ctx, a] {
+    ctx.action = [&ctx, a] {
+      report(ctx.progress, "calibrate", 0);
+      const CalibrationResult r = calibrate_recording(a->dir, a->opt);
+      write_calibration(a->out, r);
+      const auto& c = r.calibration;
+      json j{{"recording", a->dir}, {"output", a->out}, {"views", r.views},
+             {"camera", {{"fx", c.camera.K(0, 0)}, {"fy", c.camera.K(1, 1)}, {"cx", c.camera.K(0, 2)}, {"cy", c.camera.K(1, 2)}, {"rms_px", r.camera_rms}}},
+             {"projector", {{"fx", c.projector.K(0, 0)}, {"fy", c.projector.K(1, 1)}, {"cx", c.projector.K(0, 2)}, {"cy", c.projector.K(1, 2)}, {"rms_px", r.projector_rms}}},
+             {"baseline_mm", c.T.norm()}, {"stereo_rms_px", r.stereo_rms}};
+      j["summary"] = fmt::format(
+          "{} views: camera fx {:.2f} fy {:.2f} (reprojection RMS {:.3f} px), projector fx {:.2f} fy {:.2f} (RMS {:.3f} px), "
+          "baseline {:.2f} mm (stereo RMS {:.3f} px) -> {}",
+          r.views, c.camera.K(0, 0), c.camera.K(1, 1), r.camera_rms, c.projector.K(0, 0), c.projector.K(1, 1), r.projector_rms,
+          c.T.norm(), r.stereo_rms, a->out);
       return j;
     };
   });

@@ -32,6 +32,7 @@ void add_simplify(CLI::App& app, Context& ctx);
 void add_eval(CLI::App& app, Context& ctx);
 void add_sim(CLI::App& app, Context& ctx);
 void add_reconstruct(CLI::App& app, Context& ctx);
+void add_calibrate(CLI::App& app, Context& ctx);
 void add_sim_camera(CLI::App* sim, Context& ctx);
 
 // Prints a result for a person (used when --json is not given).

@@ -85,6 +85,7 @@ int main(int argc, char** argv) {
   scanpipe::app::add_eval(app, ctx);
   scanpipe::app::add_sim(app, ctx);
   scanpipe::app::add_reconstruct(app, ctx);
+  scanpipe::app::add_calibrate(app, ctx);
 
   try {
     app.parse(argc, argv);

@@ -219,7 +219,7 @@ PointCloud triangulate(const DecodedView& v, const Manifest& m, const Triangulat
   return c;
 }
 
-PointCloud reconstruct_view(const std::string& recording, std::size_t view, const DecodeOptions& o) {
+PointCloud reconstruct_view(const std::string& recording, std::size_t view, const DecodeOptions& o, const Manifest* calibration) {
   const Manifest m = read_manifest(recording);
   if (view >= m.views.size()) throw Error(recording, "view", fmt::format("{} is not a view of the recording ({} views)", view, m.views.size()));
   Decoder dec(m.patterns, m.camera.width, m.camera.height, m.bit_depth, o);
@@ -230,7 +230,7 @@ PointCloud reconstruct_view(const std::string& recording, std::size_t view, cons
       throw Error(f.file, "", fmt::format("{} x {} frame in a {} x {} recording", w, h, m.camera.width, m.camera.height));
     dec.add(px.data());
   }
-  PointCloud c = triangulate(dec.finish(), m);
+  PointCloud c = triangulate(dec.finish(), calibration ? *calibration : m);
   if (c.size() >= 3) estimate_normals(c, NormalOptions{});
   return c;
 }

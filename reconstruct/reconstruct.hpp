@@ -67,7 +67,9 @@ struct TriangulateOptions {
 // common perpendicular): positions, intensity, quality, source pixels.
 PointCloud triangulate(const DecodedView& view, const Manifest& calibration, const TriangulateOptions& options = {});
 
-// Decodes and triangulates view `view` of a recording folder, with grid normals.
-PointCloud reconstruct_view(const std::string& recording, std::size_t view, const DecodeOptions& options = {});
+// Decodes and triangulates view `view` of a recording folder, with grid normals; with
+// `calibration`, its camera/projector model replaces the recording's.
+PointCloud reconstruct_view(const std::string& recording, std::size_t view, const DecodeOptions& options = {},
+                            const Manifest* calibration = nullptr);
 
 }  // namespace scanpipe

@@ -48,10 +48,20 @@ Mesh builtin_part() {
   return m;
 }
 
+Mesh builtin_board(int columns, int rows, double square) {
+  // A white margin of one square around the pattern, so the outer corners are detectable.
+  const double hw = (columns / 2.0 + 1) * square, hh = (rows / 2.0 + 1) * square;
+  Mesh m;
+  m.vertices.positions = {{-hw, -hh, 0}, {hw, -hh, 0}, {hw, hh, 0}, {-hw, hh, 0}};
+  m.triangles = {{0, 1, 2}, {0, 2, 3}};
+  return m;
+}
+
 Mesh load_scene(const Rig& rig) {
-  Mesh m = rig.scene.mesh == "builtin:part" ? builtin_part() : read_mesh(rig.scene.mesh);
-  if (rig.scene.mesh.rfind("builtin:", 0) == 0 && rig.scene.mesh != "builtin:part")
-    throw Error("", "scene.mesh", fmt::format("unknown built-in scene '{}' (there is builtin:part)", rig.scene.mesh));
+  const std::string& name = rig.scene.mesh;
+  if (name.rfind("builtin:", 0) == 0 && name != "builtin:part" && name != "builtin:board")
+    throw Error("", "scene.mesh", fmt::format("unknown built-in scene '{}' (there are builtin:part and builtin:board)", name));
+  Mesh m = name == "builtin:part" ? builtin_part() : name == "builtin:board" ? builtin_board() : read_mesh(name);
   for (auto& p : m.vertices.positions) p *= rig.scene.scale;
   return m;
 }
@@ -260,6 +270,11 @@ void Renderer::geometry(std::size_t view, ViewGeometry& g) const {
     if (!colors.empty()) {  // per-vertex albedo: the colour's luminance, interpolated
       auto lum = [&](std::uint32_t i) { return (0.2126 * colors[i][0] + 0.7152 * colors[i][1] + 0.0722 * colors[i][2]) / 255.0; };
       albedo = (1 - bu - bv) * lum(f[0]) + bu * lum(f[1]) + bv * lum(f[2]);
+    }
+    const double sq = rig_.scene.checker;
+    if (sq > 0) {  // black squares of the board: 10 x 8 squares centred on the origin
+      const int i = static_cast<int>(std::floor(m.x() / sq + 5)), j = static_cast<int>(std::floor(m.y() / sq + 4));
+      if (i >= 0 && i < 10 && j >= 0 && j < 8 && (i + j) % 2 == 0) albedo *= 0.15;
     }
     s.albedo = static_cast<float>(albedo * (1 + tex * std::sin(2 * std::numbers::pi * m.x() / 23) * std::sin(2 * std::numbers::pi * m.y() / 17)));
     if (pr.defocus > 0 && pr.focus_distance > 0) s.blur = static_cast<float>(pr.defocus * std::abs(pp.z() - pr.focus_distance));

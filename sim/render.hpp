@@ -22,7 +22,11 @@ namespace scanpipe::sim {
 // and a through-hole with an open border), about 100 x 70 mm, facing the camera (-z).
 Mesh builtin_part();
 
-// The scene the rig names: the built-in part or a mesh file scaled to millimetres.
+// A flat calibration board, `columns` x `rows` squares of `square` mm, centred, facing -z
+// (render it with scene.checker = square for the black and white squares).
+Mesh builtin_board(int columns = 10, int rows = 8, double square = 15);
+
+// The scene the rig names: the built-in part or board, or a mesh file scaled to millimetres.
 Mesh load_scene(const Rig& rig);
 
 // One camera sample of the surface.

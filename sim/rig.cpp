@@ -150,7 +150,8 @@ Rig load_rig(const std::string& path) {
       throw Error(path, "key noise", "read_sigma, shot and ambient must not be negative");
   }
   if (auto s = root["scene"]) {
-    r.check_keys(s, "scene.", {"mesh", "albedo", "albedo_texture", "scale", "pose"});
+    r.check_keys(s, "scene.", {"mesh", "albedo", "albedo_texture", "checker", "scale", "pose"});
+    r.get(s, "checker", "scene.", rig.scene.checker);
     r.get(s, "mesh", "scene.", rig.scene.mesh);
     r.get(s, "albedo", "scene.", rig.scene.albedo);
     r.get(s, "albedo_texture", "scene.", rig.scene.albedo_texture);

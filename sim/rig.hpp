@@ -52,6 +52,7 @@ struct SceneSpec {
   std::string mesh = "builtin:part";  // or a .off/.ply file
   double albedo = 0.8;
   double albedo_texture = 0.0;        // amplitude of a smooth albedo pattern (0 = uniform)
+  double checker = 0.0;               // checkerboard squares of this size (mm, mesh frame); 0 = none
   double scale = 1.0;                 // mesh units to millimetres
   Eigen::Isometry3d turntable_from_mesh = Eigen::Isometry3d::Identity();
 };

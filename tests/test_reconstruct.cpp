@@ -4,6 +4,7 @@
 #include <cmath>
 #include <numbers>
 
+#include "reconstruct/calibrate.hpp"
 #include "reconstruct/reconstruct.hpp"
 #include "sim/record.hpp"
 #include "sim/render.hpp"
@@ -140,4 +141,51 @@ TEST(Reconstruct, GammaCorrectionRestoresTheSinusoid) {
   std::printf("gamma 2.2: column RMS %.4f px uncorrected, %.4f px corrected\n", raw.column_rms, fixed.column_rms);
   EXPECT_GT(raw.column_rms, 3 * fixed.column_rms);
   EXPECT_LT(fixed.column_rms, 0.03);
+}
+
+TEST(Calibrate, RecoversTheRigFromBoardViews) {
+  // A board seen in six poses by a 640 x 512 camera; the rig is recovered from the frames.
+  sim::Rig rig = rig_of(640, 512, 1300, 912, 570, 1100, 150, 500);
+  rig.camera.k1 = -0.05;
+  rig.scene.mesh = "builtin:board";
+  rig.scene.checker = 15;
+  rig.noise.read_sigma = 1.0;
+  rig.noise.ambient = 0.1;
+  rig.patterns.gray_rows = rig.patterns.phase_rows = true;
+  const double d = std::numbers::pi / 180;
+  // Strong tilts constrain the focal lengths (a fronto-parallel board cannot).
+  for (auto [t, r] : {std::pair{Eigen::Vector3d(0, 0, 500), Eigen::Vector3d(0, 0, 0)},
+                      {Eigen::Vector3d(20, -10, 520), Eigen::Vector3d(30, 0, 5)},
+                      {Eigen::Vector3d(-15, 10, 480), Eigen::Vector3d(-25, 25, 0)},
+                      {Eigen::Vector3d(10, 15, 540), Eigen::Vector3d(5, -30, -5)},
+                      {Eigen::Vector3d(-10, -15, 470), Eigen::Vector3d(-30, -10, 10)},
+                      {Eigen::Vector3d(0, 5, 510), Eigen::Vector3d(15, 30, 0)},
+                      {Eigen::Vector3d(5, 0, 490), Eigen::Vector3d(-20, -25, -10)},
+                      {Eigen::Vector3d(-5, 5, 530), Eigen::Vector3d(25, -20, 15)}}) {
+    Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+    T.linear() = (Eigen::AngleAxisd(r.z() * d, Eigen::Vector3d::UnitZ()) * Eigen::AngleAxisd(r.y() * d, Eigen::Vector3d::UnitY()) *
+                  Eigen::AngleAxisd(r.x() * d, Eigen::Vector3d::UnitX())).toRotationMatrix();
+    T.translation() = t;
+    rig.free_views.camera_from_mesh.push_back(T);
+  }
+  Scratch s;
+  const sim::Renderer ren(rig, sim::load_scene(rig));
+  sim::render_recording(ren, s.path("board"));
+  const CalibrationResult r = calibrate_recording(s.path("board"));
+  const auto& c = r.calibration;
+  std::printf("calibration: %d views, camera fx %.2f fy %.2f (rms %.3f), projector fx %.2f fy %.2f (rms %.3f), baseline %.3f mm\n",
+              r.views, c.camera.K(0, 0), c.camera.K(1, 1), r.camera_rms, c.projector.K(0, 0), c.projector.K(1, 1), r.projector_rms, c.T.norm());
+  EXPECT_GE(r.views, 7);
+  EXPECT_NEAR(c.camera.K(0, 0), 1300, 0.005 * 1300);  // the 0.5%
+  EXPECT_NEAR(c.camera.K(1, 1), 1300, 0.005 * 1300);
+  EXPECT_NEAR(c.projector.K(0, 0), 1100, 0.005 * 1100);
+  EXPECT_NEAR(c.projector.K(1, 1), 1100, 0.005 * 1100);
+  EXPECT_NEAR(c.T.norm(), 150, 0.5);  // baseline within 0.5 mm
+  write_calibration(s.path("calib.yaml"), r);
+  Manifest back;
+  read_calibration(s.path("calib.yaml"), back);
+  EXPECT_NEAR((back.T - c.T).norm(), 0, 1e-9);
+  EXPECT_NEAR((back.camera.K - c.camera.K).norm(), 0, 1e-9);
+  write_text(s.path("bad.yaml"), "%YAML:1.0\n---\ncamera_width: 640\n");
+  expect_error([&] { read_calibration(s.path("bad.yaml"), back); }, {"bad.yaml", "camera_height"});
 }
