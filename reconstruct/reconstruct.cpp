@@ -155,7 +155,8 @@ DecodedView Decoder::finish() const {
   }
   if (opt_.consistency_check) {
     // Mixed pixels at silhouettes decode to columns unrelated to their neighbours'.
-    std::vector<float> col = d.column;
+    const std::vector<float> col = d.column;
+#pragma omp parallel for schedule(static)
     for (int y = 0; y < h_; ++y)
       for (int x = 0; x < w_; ++x) {
         const std::size_t i = static_cast<std::size_t>(y) * w_ + x;
@@ -182,22 +183,26 @@ DecodedView Decoder::finish() const {
 PointCloud triangulate(const DecodedView& v, const Manifest& m, const TriangulateOptions& o) {
   if (m.camera.width != v.width || m.camera.height != v.height)
     throw Error("", "camera", fmt::format("calibration is {} x {}, the view {} x {}", m.camera.width, m.camera.height, v.width, v.height));
-  PointCloud c;
-  c.width = v.width;
-  c.height = v.height;
   const double fx = m.projector.K(0, 0), cx = m.projector.K(0, 2);
   const Eigen::Matrix3d Rt = m.R.transpose();
-  for (int y = 0; y < v.height; ++y)
+  const Eigen::Vector3d C = -Rt * m.T;  // projector centre in the camera frame
+  // Rows in parallel, each into its own buffer, joined in row order (deterministic).
+  struct Row {
+    std::vector<Eigen::Vector3d> p;
+    std::vector<Eigen::Vector2i> px;
+    std::vector<double> intensity, quality;
+  };
+  std::vector<Row> rows(static_cast<std::size_t>(v.height));
+#pragma omp parallel for schedule(dynamic, 8)
+  for (int y = 0; y < v.height; ++y) {
+    Row& out = rows[static_cast<std::size_t>(y)];
     for (int x = 0; x < v.width; ++x) {
       const std::size_t i = static_cast<std::size_t>(y) * v.width + x;
       if (std::isnan(v.column[i])) continue;
-      // Column u's plane in the projector frame: fx X - (u - cx) Z = 0; in the camera
-      // frame (x_p = R x_c + T): (R^T n) . x_c + n . T = 0; the ray is x_c = t r.
       const Eigen::Vector3d r = undistort_ray(m.camera, x, y);
       Eigen::Vector3d p;
       if (!v.row.empty()) {
         // Least squares between the two rays: camera t r, projector C + s d (camera frame).
-        const Eigen::Vector3d C = -Rt * m.T;
         const Eigen::Vector3d d = Rt * Eigen::Vector3d((v.column[i] - cx) / fx, (v.row[i] - m.projector.K(1, 2)) / m.projector.K(1, 1), 1);
         const double a = r.dot(r), b = r.dot(d), c = d.dot(d), e = r.dot(C), f = d.dot(C);
         const double det = a * c - b * b;
@@ -205,17 +210,29 @@ PointCloud triangulate(const DecodedView& v, const Manifest& m, const Triangulat
         const double t = (e * c - b * f) / det, s = (b * e - a * f) / det;
         p = 0.5 * (t * r + (C + s * d));
       } else {
+        // Column u's plane in the projector frame: fx X - (u - cx) Z = 0; in the camera
+        // frame (x_p = R x_c + T): (R^T n) . x_c + n . T = 0; the ray is x_c = t r.
         const Eigen::Vector3d n(fx, 0, -(v.column[i] - cx));
         const double den = (Rt * n).dot(r);
         if (std::abs(den) < 1e-12) continue;
         p = (-n.dot(m.T) / den) * r;
       }
       if (!(p.z() > o.min_depth && p.z() < o.max_depth)) continue;
-      c.positions.push_back(p);
-      c.pixels.emplace_back(x, y);
-      c.intensity.push_back(v.intensity[i]);
-      c.quality.push_back(v.quality[i]);
+      out.p.push_back(p);
+      out.px.emplace_back(x, y);
+      out.intensity.push_back(v.intensity[i]);
+      out.quality.push_back(v.quality[i]);
     }
+  }
+  PointCloud c;
+  c.width = v.width;
+  c.height = v.height;
+  for (auto& r : rows) {
+    c.positions.insert(c.positions.end(), r.p.begin(), r.p.end());
+    c.pixels.insert(c.pixels.end(), r.px.begin(), r.px.end());
+    c.intensity.insert(c.intensity.end(), r.intensity.begin(), r.intensity.end());
+    c.quality.insert(c.quality.end(), r.quality.begin(), r.quality.end());
+  }
   return c;
 }
 

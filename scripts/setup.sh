@@ -12,8 +12,8 @@ packages=(
   libopencv-dev libaravis-dev aravis-tools libusb-1.0-0-dev libceres-dev
   libcgal-demo
 )
-# Benchmark-only peers (CGAL's normal estimation and simplification): SCANPIPE_BENCH=1.
-if [[ "${SCANPIPE_BENCH:-0}" == 1 ]]; then packages+=(libcgal-dev libtbb-dev); fi
+# Benchmark-only peers (CGAL, OpenCV's structured_light module): SCANPIPE_BENCH=1.
+if [[ "${SCANPIPE_BENCH:-0}" == 1 ]]; then packages+=(libcgal-dev libtbb-dev libopencv-contrib-dev); fi
 
 as_root() { if [[ $(id -u) -eq 0 ]]; then "$@"; else sudo "$@"; fi; }
 

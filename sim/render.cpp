@@ -377,13 +377,7 @@ std::vector<std::uint16_t> Renderer::shade(const ViewGeometry& g, const PatternF
 
 void Renderer::shade(const ViewGeometry& g, const PatternFrame& frame, std::size_t view, std::size_t frame_index,
                      std::vector<std::uint16_t>& img) const {
-  const auto& cam = rig_.camera;
-  const auto& pr = rig_.projector;
   const auto& ps = rig_.patterns;
-  const double full = std::pow(2.0, cam.bit_depth) - 1;
-  const double scale = full / 255.0;  // noise is specified in 8-bit gray levels
-  const bool linear = pr.gamma == 1.0;
-  const float black = static_cast<float>(pr.black), range = static_cast<float>(pr.white - pr.black);
   const FrameKind kind = frame.kind;
   const bool gray_u = kind == FrameKind::GrayColumn || kind == FrameKind::GrayColumnInverse;
   const bool gray_v = kind == FrameKind::GrayRow || kind == FrameKind::GrayRowInverse;
@@ -412,6 +406,37 @@ void Renderer::shade(const ViewGeometry& g, const PatternFrame& frame, std::size
     return 0.054f * bit(x - 2 * t.blur) + 0.242f * bit(x - t.blur) + 0.399f * bit(x) + 0.242f * bit(x + t.blur) +
            0.054f * bit(x + 2 * t.blur);
   };
+  expose(g, view, frame_index, img, pattern);
+}
+
+void Renderer::shade_image(const ViewGeometry& g, const std::vector<std::uint8_t>& image, int width, int height, std::size_t view,
+                           std::size_t frame_index, std::vector<std::uint16_t>& img) const {
+  if (image.size() != static_cast<std::size_t>(width) * static_cast<std::size_t>(height))
+    throw Error("", "projector image", fmt::format("{} bytes for {} x {}", image.size(), width, height));
+  // Nearest projector pixel; under defocus a 3 x 3 gaussian of the neighbourhood.
+  auto at = [&](float u, float v) {
+    const int x = std::clamp(static_cast<int>(std::floor(u)), 0, width - 1), y = std::clamp(static_cast<int>(std::floor(v)), 0, height - 1);
+    return image[static_cast<std::size_t>(y) * static_cast<std::size_t>(width) + static_cast<std::size_t>(x)] / 255.0f;
+  };
+  auto pattern = [&](const ShadeTerm& t) -> float {
+    if (t.blur <= 0.05f) return at(t.u, t.v);
+    float sum = 0;
+    for (int dy = -1; dy <= 1; ++dy)
+      for (int dx = -1; dx <= 1; ++dx) sum += (dx == 0 ? 0.5f : 0.25f) * (dy == 0 ? 0.5f : 0.25f) * at(t.u + dx * t.blur, t.v + dy * t.blur);
+    return sum;
+  };
+  expose(g, view, frame_index, img, pattern);
+}
+
+template <typename Pattern>
+void Renderer::expose(const ViewGeometry& g, std::size_t view, std::size_t frame_index, std::vector<std::uint16_t>& img,
+                      const Pattern& pattern) const {
+  const auto& cam = rig_.camera;
+  const auto& pr = rig_.projector;
+  const double full = std::pow(2.0, cam.bit_depth) - 1;
+  const double scale = full / 255.0;  // noise is specified in 8-bit gray levels
+  const bool linear = pr.gamma == 1.0;
+  const float black = static_cast<float>(pr.black), range = static_cast<float>(pr.white - pr.black);
   auto radiance = [&](const ShadeTerm& t) -> float {
     if (t.base == 0 && t.gain == 0) return 0.0f;
     const float p = pattern(t);

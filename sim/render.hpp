@@ -77,9 +77,16 @@ class Renderer {
   // The same into `image`, reusing its memory.
   void shade(const ViewGeometry& g, const PatternFrame& frame, std::size_t view, std::size_t frame_index,
              std::vector<std::uint16_t>& image) const;
+  // A frame of any projector image (8-bit, width x height, row-major): patterns of other
+  // tools, such as OpenCV's structured_light module, through the same rig.
+  void shade_image(const ViewGeometry& g, const std::vector<std::uint8_t>& projector_image, int width, int height,
+                   std::size_t view, std::size_t frame_index, std::vector<std::uint16_t>& image) const;
 
  private:
-  Sample trace(const Eigen::Vector3d& ray, const std::vector<Eigen::Vector3d>& verts, std::int32_t tri) const;
+  // Light, camera response, noise and quantization for a pattern (ShadeTerm -> [0, 1]).
+  template <typename Pattern>
+  void expose(const ViewGeometry& g, std::size_t view, std::size_t frame_index, std::vector<std::uint16_t>& image,
+              const Pattern& pattern) const;
   Rig rig_;
   Mesh scene_;
   std::vector<Eigen::Vector3d> rays_;  // per pixel centre: the undistorted ray direction (z = 1)

@@ -1,0 +1,141 @@
+// Decoding plus triangulation of one simulated 1280 x 1024 view against OpenCV's
+// structured_light module in the same run: OpenCV's GrayCodePattern (getProjPixel per
+// pixel, then the same ray-plane triangulation at the integer column's centre) versus
+// scanpipe's Gray code + 4-step phase decoder. Both patterns are rendered by the same rig:
+// noise sigma 2 gray levels, textured albedo 0.2-0.9, slight projector defocus.
+#include <omp.h>
+
+#include <cmath>
+#include <cstdio>
+
+#include <opencv2/core.hpp>
+#include <opencv2/structured_light.hpp>
+
+#include "bench_common.hpp"
+#include "reconstruct/reconstruct.hpp"
+#include "sim/record.hpp"
+#include "sim/render.hpp"
+
+using namespace scanpipe;
+
+namespace {
+struct Score {
+  double valid = 0, column_rms = 0, outliers = 0, rms_mm = 0;
+};
+
+Score score(const sim::ViewGeometry& g, const std::vector<float>& column, const PointCloud& cloud, int width) {
+  std::size_t lit = 0, valid = 0, out = 0, n3 = 0;
+  double s2 = 0, s3 = 0;
+  std::vector<char> use(g.centre.size(), 0);
+  for (std::size_t i = 0; i < g.centre.size(); ++i) {
+    const auto& t = g.centre[i];
+    use[i] = t.hit && t.lit && t.lambert > 0.2f;
+  }
+  for (auto e : g.edge_pixel) use[e] = 0;
+  for (std::size_t i = 0; i < g.centre.size(); ++i) {
+    if (!use[i]) continue;
+    ++lit;
+    if (std::isnan(column[i])) continue;
+    ++valid;
+    const double e = column[i] - g.centre[i].projector.x();
+    if (std::abs(e) > 1) ++out;
+    else s2 += e * e;
+  }
+  for (std::size_t k = 0; k < cloud.size(); ++k) {
+    const std::size_t i = static_cast<std::size_t>(cloud.pixels[k].y()) * static_cast<std::size_t>(width) + static_cast<std::size_t>(cloud.pixels[k].x());
+    if (!use[i]) continue;
+    const double e2 = (cloud.positions[k] - g.centre[i].point.cast<double>()).squaredNorm();
+    if (e2 < 1) {
+      s3 += e2;
+      ++n3;
+    }
+  }
+  return {static_cast<double>(valid) / static_cast<double>(lit), std::sqrt(s2 / static_cast<double>(valid - out)),
+          static_cast<double>(out) / static_cast<double>(valid), std::sqrt(s3 / static_cast<double>(n3))};
+}
+}  // namespace
+
+int main() {
+  sim::Rig rig;  // 1280 x 1024 camera, 1280 x 800 projector
+  rig.camera.fx = rig.camera.fy = 3000;
+  rig.projector.fx = rig.projector.fy = 2200;
+  rig.projector.camera_from_projector.translation() = Eigen::Vector3d(150, 0, 0);
+  rig.projector.camera_from_projector.linear() = Eigen::AngleAxisd(-0.29, Eigen::Vector3d::UnitY()).toRotationMatrix();
+  rig.projector.focus_distance = 480;
+  rig.projector.defocus = 0.01;
+  rig.scene.albedo = 0.55;             // 0.2 .. 0.9 with the texture
+  rig.scene.albedo_texture = 0.35 / 0.55;
+  rig.noise.read_sigma = 2;
+  const sim::Renderer ren(rig, sim::builtin_part());
+  sim::ViewGeometry g;
+  ren.geometry(0, g);
+  const Manifest m = sim::rig_manifest(rig);
+  const int W = rig.camera.width, H = rig.camera.height;
+  omp_set_num_threads(2);
+
+  // scanpipe: Gray code with inverses + 4-step phase shift, period 16.
+  const auto frames = pattern_frames(rig.patterns);
+  std::vector<std::vector<std::uint16_t>> ours(frames.size());
+  for (std::size_t f = 0; f < frames.size(); ++f) ren.shade(g, frames[f], 0, f, ours[f]);
+  DecodedView d;
+  PointCloud c_ours;
+  const double t_ours = bench::median_seconds(5, [&] {
+    Decoder dec(rig.patterns, W, H, 8);
+    for (const auto& f : ours) dec.add(f.data());
+    d = dec.finish();
+    c_ours = triangulate(d, m);
+  });
+  const Score s_ours = score(g, d.column, c_ours, W);
+
+  // OpenCV: its Gray code patterns (with inverses) and white/black references.
+  auto cvp = cv::structured_light::GrayCodePattern::create(rig.projector.width, rig.projector.height);
+  std::vector<cv::Mat> patterns;
+  cvp->generate(patterns);
+  cv::Mat white(rig.projector.height, rig.projector.width, CV_8U, cv::Scalar(255)), black(rig.projector.height, rig.projector.width, CV_8U, cv::Scalar(0));
+  cvp->getImagesForShadowMasks(black, white);
+  std::vector<cv::Mat> captured;
+  auto render = [&](const cv::Mat& p, std::size_t index) {
+    std::vector<std::uint8_t> img(p.begin<std::uint8_t>(), p.end<std::uint8_t>());
+    std::vector<std::uint16_t> out;
+    ren.shade_image(g, img, p.cols, p.rows, 0, 1000 + index, out);
+    cv::Mat m8(H, W, CV_8U);
+    for (std::size_t i = 0; i < out.size(); ++i) m8.data[i] = static_cast<std::uint8_t>(out[i]);
+    return m8;
+  };
+  for (std::size_t i = 0; i < patterns.size(); ++i) captured.push_back(render(patterns[i], i));
+  const cv::Mat cam_white = render(white, 900), cam_black = render(black, 901);
+  DecodedView o;
+  o.width = W;
+  o.height = H;
+  PointCloud c_cv;
+  const double t_cv = bench::median_seconds(3, [&] {
+    o.column.assign(static_cast<std::size_t>(W) * H, std::numeric_limits<float>::quiet_NaN());
+    o.intensity.assign(o.column.size(), 0);
+    o.quality.assign(o.column.size(), 0);
+    o.reason.assign(o.column.size(), Invalid::None);
+#pragma omp parallel for schedule(dynamic, 16)
+    for (int y = 0; y < H; ++y)
+      for (int x = 0; x < W; ++x) {
+        const std::size_t i = static_cast<std::size_t>(y) * W + x;
+        // OpenCV's own shadow mask: white - black above its black threshold.
+        if (cam_white.at<std::uint8_t>(y, x) - cam_black.at<std::uint8_t>(y, x) <= 40) {
+          o.reason[i] = Invalid::Shadow;
+          continue;
+        }
+        cv::Point p;
+        if (!cvp->getProjPixel(captured, x, y, p)) o.column[i] = static_cast<float>(p.x);  // false means "decoded"
+        else o.reason[i] = Invalid::Disagree;
+      }
+    c_cv = triangulate(o, m);
+  });
+  const Score s_cv = score(g, o.column, c_cv, W);
+
+  std::printf("decode + triangulate one 1280 x 1024 view, 2 threads; sigma 2, albedo 0.2-0.9, defocus\n");
+  std::printf("  %-34s %9s %10s %12s %10s %9s\n", "method", "ms", "valid lit", "column RMS", "outliers", "3D RMS");
+  std::printf("  %-34s %9.1f %9.2f%% %9.4f px %9.4f%% %6.4f mm\n", "OpenCV GrayCodePattern::getProjPixel", 1e3 * t_cv, 100 * s_cv.valid,
+              s_cv.column_rms, 100 * s_cv.outliers, s_cv.rms_mm);
+  std::printf("  %-34s %9.1f %9.2f%% %9.4f px %9.4f%% %6.4f mm\n", "scanpipe Gray + 4-step phase", 1e3 * t_ours, 100 * s_ours.valid,
+              s_ours.column_rms, 100 * s_ours.outliers, s_ours.rms_mm);
+  std::printf("  speed: scanpipe %.1fx faster (%zu frames vs OpenCV's %zu + 2)\n", t_cv / t_ours, frames.size(), patterns.size());
+  return 0;
+}
