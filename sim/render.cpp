@@ -472,6 +472,11 @@ void Renderer::expose(const ViewGeometry& g, std::size_t view, std::size_t frame
     Random rng(rig_.noise.seed * 0x9E3779B97F4A7C15ull ^ (view << 40) ^ (frame_index << 24) ^ static_cast<std::uint64_t>(v));
     const std::size_t row = static_cast<std::size_t>(v) * static_cast<std::size_t>(width);
     const std::uint32_t* e = std::lower_bound(edge_begin, edge_end, static_cast<std::uint32_t>(row));
+    // Thread-local copies: OpenMP shares the outer constants through pointers, which the
+    // pixel loop would otherwise reload at every pixel.
+    const float top_l = top, exposure_l = exposure, read_l = read;
+    std::uint16_t* const out_l = out;
+    const std::int32_t* const term_of_l = term_of;
     std::uint64_t bits = 0;  // five 12-bit table indices per 64-bit draw
     int left = 0;
     for (int u = 0; u < width; ++u) {
@@ -481,11 +486,11 @@ void Renderer::expose(const ViewGeometry& g, std::size_t view, std::size_t frame
         signal = edge_values[e - edge_begin];
         ++e;
       } else {
-        const std::int32_t t = term_of[k];
+        const std::int32_t t = term_of_l[k];
         signal = t < 0 ? 0.0f : radiance(terms[t]);
       }
-      const float x = exposure * signal;
-      const float sigma = shot > 0 ? static_cast<float>(std::sqrt(read2 + shot * std::max(0.0f, x))) : read;
+      const float x = exposure_l * signal;
+      const float sigma = shot > 0 ? static_cast<float>(std::sqrt(read2 + shot * std::max(0.0f, x))) : read_l;
       if (left == 0) {
         bits = rng.next();
         left = 5;
@@ -495,7 +500,7 @@ void Renderer::expose(const ViewGeometry& g, std::size_t view, std::size_t frame
       --left;
       // Saturation and quantization (min/max on values: std::clamp's references cost a
       // store-to-load round trip per pixel here).
-      out[k] = static_cast<std::uint16_t>(std::min(std::max(y + 0.5f, 0.0f), top));
+      out_l[k] = static_cast<std::uint16_t>(std::min(std::max(y + 0.5f, 0.0f), top_l));
     }
   }
 }
