@@ -24,18 +24,8 @@ CalibrationResult calibrate_recording(const std::string& dir, const CalibrationO
   std::vector<std::vector<cv::Point2f>> cam_pts, proj_pts;
   const double to8 = 255.0 / (std::pow(2.0, m.bit_depth) - 1);
   for (std::size_t v = 0; v < m.views.size(); ++v) {
-    DecodedView d;
     std::vector<std::uint16_t> white;
-    {
-      Decoder dec(m.patterns, m.camera.width, m.camera.height, m.bit_depth);
-      for (std::size_t f = 0; f < m.views[v].frames.size(); ++f) {
-        int w = 0, h = 0;
-        auto px = read_frame((std::filesystem::path(dir) / m.views[v].frames[f].file).string(), w, h);
-        if (f == 0) white = px;
-        dec.add(px.data());
-      }
-      d = dec.finish();
-    }
+    const DecodedView d = decode_recorded_view(dir, m, v, {}, &white);
     cv::Mat img(m.camera.height, m.camera.width, CV_8U);
     for (std::size_t i = 0; i < white.size(); ++i) img.data[i] = static_cast<std::uint8_t>(std::min(255.0, white[i] * to8));
     std::vector<cv::Point2f> corners;

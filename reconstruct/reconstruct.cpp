@@ -236,18 +236,25 @@ PointCloud triangulate(const DecodedView& v, const Manifest& m, const Triangulat
   return c;
 }
 
-PointCloud reconstruct_view(const std::string& recording, std::size_t view, const DecodeOptions& o, const Manifest* calibration) {
-  const Manifest m = read_manifest(recording);
+DecodedView decode_recorded_view(const std::string& recording, const Manifest& m, std::size_t view, const DecodeOptions& o,
+                                 std::vector<std::uint16_t>* white) {
   if (view >= m.views.size()) throw Error(recording, "view", fmt::format("{} is not a view of the recording ({} views)", view, m.views.size()));
   Decoder dec(m.patterns, m.camera.width, m.camera.height, m.bit_depth, o);
-  for (const auto& f : m.views[view].frames) {
+  const auto& frames = m.views[view].frames;
+  for (std::size_t f = 0; f < frames.size(); ++f) {
     int w = 0, h = 0;
-    const auto px = read_frame((std::filesystem::path(recording) / f.file).string(), w, h);
+    auto px = read_frame((std::filesystem::path(recording) / frames[f].file).string(), w, h);
     if (w != m.camera.width || h != m.camera.height)
-      throw Error(f.file, "", fmt::format("{} x {} frame in a {} x {} recording", w, h, m.camera.width, m.camera.height));
+      throw Error(frames[f].file, "", fmt::format("{} x {} frame in a {} x {} recording", w, h, m.camera.width, m.camera.height));
     dec.add(px.data());
+    if (f == 0 && white) *white = std::move(px);  // the set starts with the white reference
   }
-  PointCloud c = triangulate(dec.finish(), calibration ? *calibration : m);
+  return dec.finish();
+}
+
+PointCloud reconstruct_view(const std::string& recording, std::size_t view, const DecodeOptions& o, const Manifest* calibration) {
+  const Manifest m = read_manifest(recording);
+  PointCloud c = triangulate(decode_recorded_view(recording, m, view, o), calibration ? *calibration : m);
   if (c.size() >= 3) estimate_normals(c, NormalOptions{});
   return c;
 }

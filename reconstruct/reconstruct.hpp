@@ -67,6 +67,11 @@ struct TriangulateOptions {
 // common perpendicular): positions, intensity, quality, source pixels.
 PointCloud triangulate(const DecodedView& view, const Manifest& calibration, const TriangulateOptions& options = {});
 
+// Decodes view `view` of a recording whose manifest is `m`, frame by frame; `white`, when
+// given, receives the white reference frame.
+DecodedView decode_recorded_view(const std::string& recording, const Manifest& m, std::size_t view,
+                                 const DecodeOptions& options = {}, std::vector<std::uint16_t>* white = nullptr);
+
 // Decodes and triangulates view `view` of a recording folder, with grid normals; with
 // `calibration`, its camera/projector model replaces the recording's.
 PointCloud reconstruct_view(const std::string& recording, std::size_t view, const DecodeOptions& options = {},
