@@ -163,11 +163,12 @@ struct Renderer::Scratch {
 
 Renderer::~Renderer() = default;
 
-Renderer::Renderer(const Rig& rig, Mesh scene) : rig_(rig), scene_(std::move(scene)), scratch_(std::make_unique<Scratch>()) {
+Renderer::Renderer(const Rig& rig, Mesh scene)
+    : rig_(rig), scene_(std::move(scene)), camera_(calibration(rig.camera)), scratch_(std::make_unique<Scratch>()) {
   const auto& c = rig_.camera;
   rays_.resize(static_cast<std::size_t>(c.width) * c.height);
   for (int v = 0; v < c.height; ++v)
-    for (int u = 0; u < c.width; ++u) rays_[static_cast<std::size_t>(v) * c.width + u] = pixel_ray(c, u, v);
+    for (int u = 0; u < c.width; ++u) rays_[static_cast<std::size_t>(v) * c.width + u] = undistort_ray(camera_, u, v);
 }
 
 ViewGeometry Renderer::geometry(std::size_t view) const {
@@ -308,7 +309,7 @@ void Renderer::geometry(std::size_t view, ViewGeometry& g) const {
       if (!edge) continue;
       g.edge_pixel.push_back(static_cast<std::uint32_t>(v * W + u));
       for (double dv : {-0.25, 0.25})
-        for (double du : {-0.25, 0.25}) g.edge_samples.push_back(sample(pixel_ray(cam, u + du, v + dv)));
+        for (double du : {-0.25, 0.25}) g.edge_samples.push_back(sample(undistort_ray(camera_, u + du, v + dv)));
     }
   // The per-view part of shading, once for all frames.
   const auto& ps = rig_.patterns;

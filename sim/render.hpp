@@ -89,6 +89,7 @@ class Renderer {
               const Pattern& pattern) const;
   Rig rig_;
   Mesh scene_;
+  DeviceCalibration camera_;           // the camera model in the form the ray functions take
   std::vector<Eigen::Vector3d> rays_;  // per pixel centre: the undistorted ray direction (z = 1)
   struct Scratch;                      // z-buffers kept between views (one geometry pass at a time)
   std::unique_ptr<Scratch> scratch_;

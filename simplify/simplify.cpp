@@ -561,8 +561,8 @@ SimplifyResult simplify_kmeans(const PointCloud& cloud, const SimplifyOptions& o
   std::vector<std::vector<std::uint32_t>> kept(init.size());
   std::vector<int> depth(init.size(), 0);
   const long ni = static_cast<long>(init.size());
-  // Cluster each seed belongs to, to tell "a neighbouring centroid" from one's own.
-  std::vector<std::uint32_t> seed_origin(b.origin.begin(), b.origin.end());
+  // b.origin: the initial cluster each seed belongs to, to tell "a neighbouring centroid"
+  // from one's own.
 #pragma omp parallel
   {
     std::vector<std::pair<std::uint32_t, double>> hits;
@@ -580,7 +580,7 @@ SimplifyResult simplify_kmeans(const PointCloud& cloud, const SimplifyOptions& o
       auto near_other = [&](std::uint32_t s) {
         seed_tree.radius(pts[s], o.delta * o.space_interval, hits, false);
         for (const auto& h : hits)
-          if (seed_origin[h.first] != c) return true;
+          if (b.origin[h.first] != c) return true;
         return false;
       };
       refine(pts, lv, o, near_other, kept[c]);
