@@ -295,6 +295,5 @@ void append_text_record(std::string& out, const std::vector<Column>& cols, std::
   }
 }
 
-bool finite_position(const PointCloud& c, std::size_t i) { return c.positions[i].allFinite(); }
 
 }  // namespace scanpipe::detail

@@ -57,7 +57,5 @@ void append_text_record(std::string& out, const std::vector<Column>& cols, std::
 void set_value(const Column& c, std::size_t i, double v);
 double get_value(const Column& c, std::size_t i);
 
-// Rejects NaN or infinite positions: they are not allowed anywhere in a cloud.
-bool finite_position(const PointCloud& cloud, std::size_t i);
 
 }  // namespace scanpipe::detail

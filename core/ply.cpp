@@ -132,7 +132,7 @@ void add_polygon(Mesh& m, const std::vector<long long>& idx, std::size_t nverts,
 void check_positions(const PointCloud& c, const std::string& file, std::size_t first_line, bool ascii,
                      std::size_t body, std::size_t record) {
   for (std::size_t i = 0; i < c.size(); ++i)
-    if (!finite_position(c, i))
+    if (!c.positions[i].allFinite())
       throw Error(file, ascii ? line_at(first_line + i) : byte_at(body + i * record),
                   fmt::format("vertex {} has a NaN or infinite coordinate", i));
 }

@@ -21,7 +21,7 @@ struct DecodeOptions {
 };
 
 // Why a pixel has no column (0 = valid).
-enum class Invalid : std::uint8_t { None = 0, Shadow, LowModulation, Saturated, Disagree, Isolated, Unseen };
+enum class Invalid : std::uint8_t { None = 0, Shadow, LowModulation, Saturated, Disagree, Isolated };
 
 struct DecodedView {
   int width = 0, height = 0;
