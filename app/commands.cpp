@@ -554,7 +554,7 @@ void add_sim_camera(CLI::App* sim, Context& ctx) {
 
 void add_reconstruct(CLI::App& app, Context& ctx) {
   auto* sub = app.add_subcommand("reconstruct",
-      "Decode one recorded view (Gray code + phase shift) and triangulate it into an organized point cloud");
+      "Decode one recorded view (phase shifting unwrapped by the Gray code or heterodyne beats, as its pattern set says) and triangulate it into an organized point cloud");
   struct Args {
     std::string dir, out, calib;
     std::size_t view = 0;

@@ -6,6 +6,7 @@
 #include <omp.h>
 
 #include <cmath>
+#include <chrono>
 #include <cstdio>
 
 #include <opencv2/core.hpp>
@@ -77,15 +78,65 @@ int main() {
   const auto frames = pattern_frames(rig.patterns);
   std::vector<std::vector<std::uint16_t>> ours(frames.size());
   for (std::size_t f = 0; f < frames.size(); ++f) ren.shade(g, frames[f], 0, f, ours[f]);
+  // As an 8-bit (Mono8) camera delivers them.
+  std::vector<std::vector<std::uint8_t>> ours8(frames.size());
+  for (std::size_t f = 0; f < frames.size(); ++f) ours8[f].assign(ours[f].begin(), ours[f].end());
+  // One calibration's ray table and one decoder serve view after view, as on the rig:
+  // their set-up is timed apart from the per-view work.
+  RayTable rays;
+  const double t_table = bench::median_seconds(1, [&] { rays = ray_table(m); });
+  Decoder dec(rig.patterns, W, H, 8);
   DecodedView d;
   PointCloud c_ours;
-  const double t_ours = bench::median_seconds(5, [&] {
-    Decoder dec(rig.patterns, W, H, 8);
-    for (const auto& f : ours) dec.add(f.data());
-    d = dec.finish();
-    c_ours = triangulate(d, m);
+  double t_fold = 0, t_finish = 0, t_tri = 0;
+  const double t_ours = bench::median_seconds(9, [&] {
+    const auto t0 = std::chrono::steady_clock::now();
+    dec.restart();
+    for (const auto& f : ours8) dec.add(f.data());
+    const auto t1 = std::chrono::steady_clock::now();
+    dec.finish(d);
+    const auto t2 = std::chrono::steady_clock::now();
+    triangulate(d, rays, c_ours);
+    const auto t3 = std::chrono::steady_clock::now();
+    t_fold = std::chrono::duration<double>(t1 - t0).count();
+    t_finish = std::chrono::duration<double>(t2 - t1).count();
+    t_tri = std::chrono::duration<double>(t3 - t2).count();
   });
   const Score s_ours = score(g, d.column, c_ours, W);
+  const double t_ours16 = bench::median_seconds(5, [&] {
+    dec.restart();
+    for (const auto& f : ours) dec.add(f.data());
+    dec.finish(d);
+    triangulate(d, rays, c_ours);
+  });
+  // The first view of a fresh decoder and cloud (allocation and page faults included).
+  const double t_cold = bench::median_seconds(1, [&] {
+    Decoder fresh(rig.patterns, W, H, 8);
+    for (const auto& f : ours) fresh.add(f.data());
+    PointCloud c = triangulate(fresh.finish(), rays);
+  });
+
+  // scanpipe, heterodyne: 4 steps at periods 16, 18 and 18.25 (beats 144 and 1314), no Gray code.
+  sim::Rig het_rig = rig;
+  het_rig.patterns.gray_columns = false;
+  het_rig.patterns.heterodyne_periods = {18, 18.25};
+  const sim::Renderer het_ren(het_rig, sim::builtin_part());
+  const auto het_frames = pattern_frames(het_rig.patterns);
+  std::vector<std::vector<std::uint8_t>> het(het_frames.size());
+  for (std::size_t f = 0; f < het_frames.size(); ++f) {
+    const auto img = het_ren.shade(g, het_frames[f], 0, f);
+    het[f].assign(img.begin(), img.end());
+  }
+  Decoder het_dec(het_rig.patterns, W, H, 8);
+  DecodedView het_d;
+  PointCloud c_het;
+  const double t_het = bench::median_seconds(9, [&] {
+    het_dec.restart();
+    for (const auto& f : het) het_dec.add(f.data());
+    het_dec.finish(het_d);
+    triangulate(het_d, rays, c_het);
+  });
+  const Score s_het = score(g, het_d.column, c_het, W);
 
   // OpenCV: its Gray code patterns (with inverses) and white/black references.
   auto cvp = cv::structured_light::GrayCodePattern::create(rig.projector.width, rig.projector.height);
@@ -136,6 +187,12 @@ int main() {
               s_cv.column_rms, 100 * s_cv.outliers, s_cv.rms_mm);
   std::printf("  %-34s %9.1f %9.2f%% %9.4f px %9.4f%% %6.4f mm\n", "scanpipe Gray + 4-step phase", 1e3 * t_ours, 100 * s_ours.valid,
               s_ours.column_rms, 100 * s_ours.outliers, s_ours.rms_mm);
+  std::printf("  %-34s %9.1f  (the same frames in 16-bit buffers)\n", "scanpipe, 16-bit input", 1e3 * t_ours16);
+  std::printf("  %-34s %9.1f %9.2f%% %9.4f px %9.4f%% %6.4f mm\n", "scanpipe heterodyne 16/18/18.25", 1e3 * t_het, 100 * s_het.valid,
+              s_het.column_rms, 100 * s_het.outliers, s_het.rms_mm);
   std::printf("  speed: scanpipe %.1fx faster (%zu frames vs OpenCV's %zu + 2)\n", t_cv / t_ours, frames.size(), patterns.size());
+  std::printf("  scanpipe per view (last run): folding %zu frames %.1f ms (%.2f ms a frame), finish %.1f ms, triangulation %.1f ms\n",
+              frames.size(), 1e3 * t_fold, 1e3 * t_fold / static_cast<double>(frames.size()), 1e3 * t_finish, 1e3 * t_tri);
+  std::printf("  once per calibration: ray table %.1f ms; a fresh decoder's first view %.1f ms\n", 1e3 * t_table, 1e3 * t_cold);
   return 0;
 }

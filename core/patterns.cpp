@@ -28,8 +28,46 @@ void validate(const PatternSet& s) {
     throw Error("", "patterns.phase_steps", fmt::format("must be 0 or 3..12, got {}", s.phase_steps));
   if (s.phase_steps > 0 && !(s.phase_period >= 2))
     throw Error("", "patterns.phase_period", fmt::format("must be at least 2 projector pixels, got {}", s.phase_period));
-  if (!s.gray_columns && !s.gray_rows) throw Error("", "patterns.gray_columns", "a set needs Gray code columns or rows");
-  if (s.phase_rows && !s.gray_rows) throw Error("", "patterns.phase_rows", "row phase shifting needs Gray code rows to unwrap it");
+  const bool heterodyne = !s.heterodyne_periods.empty();
+  if (heterodyne) {
+    if (s.phase_steps == 0) throw Error("", "patterns.heterodyne_periods", "heterodyne phase shifting needs phase_steps 3..12");
+    if (s.heterodyne_periods.size() > 7)
+      throw Error("", "patterns.heterodyne_periods", fmt::format("at most 7 further periods, got {}", s.heterodyne_periods.size()));
+    double last = s.phase_period;
+    for (std::size_t i = 0; i < s.heterodyne_periods.size(); ++i) {
+      const double p = s.heterodyne_periods[i];
+      if (!(p > last))
+        throw Error("", fmt::format("patterns.heterodyne_periods[{}]", i),
+                    fmt::format("{} must be longer than the period before it ({})", p, last));
+      last = p;
+    }
+    const double span = heterodyne_levels(s).front().period;
+    const int extent = s.phase_rows ? std::max(s.width, s.height) : s.width;
+    if (span < extent)
+      throw Error("", "patterns.heterodyne_periods",
+                  fmt::format("the longest beat is {:.1f} projector pixels, shorter than the {} it must unwrap", span, extent));
+  }
+  if (!s.gray_columns && !s.gray_rows && !heterodyne)
+    throw Error("", "patterns.gray_columns", "a set needs Gray code columns or rows, or heterodyne periods");
+  if (s.phase_rows && !s.gray_rows && !heterodyne)
+    throw Error("", "patterns.phase_rows", "row phase shifting needs Gray code rows or heterodyne periods to unwrap it");
+}
+
+double frame_period(const PatternSet& s, const PatternFrame& f) {
+  return f.period == 0 ? s.phase_period : s.heterodyne_periods[static_cast<std::size_t>(f.period - 1)];
+}
+
+std::vector<HeterodyneLevel> heterodyne_levels(const PatternSet& s) {
+  std::vector<HeterodyneLevel> levels;
+  double a = s.phase_period;
+  for (std::size_t i = 0; i < s.heterodyne_periods.size(); ++i) {
+    const double b = s.heterodyne_periods[i];
+    levels.push_back({a * b / (b - a), static_cast<int>(i), static_cast<int>(i) + 1});
+    a = b;
+  }
+  std::stable_sort(levels.begin(), levels.end(), [](const auto& x, const auto& y) { return x.period > y.period; });
+  levels.push_back({s.phase_period, 0, -1});
+  return levels;
 }
 
 std::vector<PatternFrame> pattern_frames(const PatternSet& s) {
@@ -43,9 +81,13 @@ std::vector<PatternFrame> pattern_frames(const PatternSet& s) {
   };
   if (s.gray_columns) gray(FrameKind::GrayColumn, FrameKind::GrayColumnInverse, s.width);
   if (s.gray_rows) gray(FrameKind::GrayRow, FrameKind::GrayRowInverse, s.height);
-  for (int k = 0; k < s.phase_steps; ++k) f.push_back({FrameKind::PhaseColumn, k});
-  if (s.phase_rows)
-    for (int k = 0; k < s.phase_steps; ++k) f.push_back({FrameKind::PhaseRow, k});
+  const int periods = 1 + static_cast<int>(s.heterodyne_periods.size());
+  auto phase = [&](FrameKind k) {
+    for (int p = 0; p < periods; ++p)
+      for (int i = 0; i < s.phase_steps; ++i) f.push_back({k, i, p});
+  };
+  phase(FrameKind::PhaseColumn);
+  if (s.phase_rows) phase(FrameKind::PhaseRow);
   return f;
 }
 
@@ -57,7 +99,7 @@ double pattern_intensity(const PatternSet& s, const PatternFrame& fr, double u, 
   };
   // The sinusoid's phase at coordinate x: 2 pi x / period, shifted by 2 pi k / N per step.
   auto phase = [&](double x, int k) {
-    return 0.5 + 0.5 * std::cos(2 * std::numbers::pi * (x / s.phase_period - static_cast<double>(k) / s.phase_steps));
+    return 0.5 + 0.5 * std::cos(2 * std::numbers::pi * (x / frame_period(s, fr) - static_cast<double>(k) / s.phase_steps));
   };
   switch (fr.kind) {
     case FrameKind::White: return 1.0;
@@ -90,8 +132,8 @@ std::string frame_name(const PatternFrame& f) {
     case FrameKind::GrayColumnInverse: return fmt::format("gray-col-{:02}-inv", f.index);
     case FrameKind::GrayRow: return fmt::format("gray-row-{:02}", f.index);
     case FrameKind::GrayRowInverse: return fmt::format("gray-row-{:02}-inv", f.index);
-    case FrameKind::PhaseColumn: return fmt::format("phase-col-{}", f.index);
-    case FrameKind::PhaseRow: return fmt::format("phase-row-{}", f.index);
+    case FrameKind::PhaseColumn: return f.period ? fmt::format("phase-col-f{}-{}", f.period, f.index) : fmt::format("phase-col-{}", f.index);
+    case FrameKind::PhaseRow: return f.period ? fmt::format("phase-row-f{}-{}", f.period, f.index) : fmt::format("phase-row-{}", f.index);
   }
   return "?";
 }

@@ -89,7 +89,8 @@ void write_manifest(const std::string& dir, const Manifest& m) {
          {"projector_from_camera", {{"R", matrix(m.R)}, {"T", {m.T.x(), m.T.y(), m.T.z()}}}},
          {"patterns",
           {{"width", p.width}, {"height", p.height}, {"gray_columns", p.gray_columns}, {"gray_rows", p.gray_rows},
-           {"inverse", p.inverse}, {"phase_steps", p.phase_steps}, {"phase_period", p.phase_period}, {"phase_rows", p.phase_rows}}},
+           {"inverse", p.inverse}, {"phase_steps", p.phase_steps}, {"phase_period", p.phase_period}, {"phase_rows", p.phase_rows},
+           {"heterodyne_periods", p.heterodyne_periods}}},
          {"views", views}};
   if (!m.scene.empty()) j["scene"] = m.scene;
   const std::string path = (std::filesystem::path(dir) / "manifest.json").string();
@@ -130,6 +131,7 @@ Manifest read_manifest(const std::string& dir) {
   s.phase_steps = r.get<int>(p, "phase_steps", "patterns.");
   s.phase_period = r.get<double>(p, "phase_period", "patterns.");
   s.phase_rows = r.get<bool>(p, "phase_rows", "patterns.");
+  if (p.contains("heterodyne_periods")) s.heterodyne_periods = r.get<std::vector<double>>(p, "heterodyne_periods", "patterns.");
   try {
     validate(s);
   } catch (const Error& e) {

@@ -1,7 +1,8 @@
 #pragma once
 // Structured-light reconstruction of one view: decode the frames into projector columns
-// (Gray code unwrapping N-step phase), then triangulate each camera ray with its
-// column's plane, giving an organized cloud (one point per valid camera pixel).
+// (N-step phase unwrapped by the Gray code or by multi-frequency heterodyne beats), then
+// triangulate each camera ray with its column's plane, giving an organized cloud (one
+// point per valid camera pixel).
 #include <cstdint>
 #include <vector>
 
@@ -33,29 +34,57 @@ struct DecodedView {
   std::size_t valid() const;
 };
 
+// atan2(sum_sin, sum_cos) in [0, 2 pi) as the decoder computes it (a polynomial, not libm).
+float wrapped_phase(float sum_sin, float sum_cos);
+
 // Folds frames in as they arrive, in projection order: bit planes and phase sums, so the
-// decode completes right after the last frame.
+// decode completes right after the last frame. One decoder serves view after view
+// (restart()), keeping its buffers: no allocation per view.
 class Decoder {
  public:
   Decoder(const PatternSet& patterns, int width, int height, int bit_depth, const DecodeOptions& options = {});
   // The next frame of the set (throws Error if more frames arrive than the set has).
   void add(const std::uint16_t* pixels);
+  // The same for 8-bit cameras (Mono8), half the memory traffic (bit_depth 8 only).
+  void add(const std::uint8_t* pixels);
   std::size_t frames_added() const { return next_; }
   bool complete() const { return next_ == frames_.size(); }
+  // Ready for the next view's first frame.
+  void restart() { next_ = 0; }
   DecodedView finish() const;
+  // The same into `view`, reusing its memory.
+  void finish(DecodedView& view) const;
 
  private:
   PatternSet set_;
   int w_, h_;
+  int periods_;  // phase_period and the heterodyne periods
   double full_, to8_;
   DecodeOptions opt_;
   std::vector<PatternFrame> frames_;
   std::size_t next_ = 0;
+  template <typename Pixel>
+  void fold(const Pixel* pixels, std::vector<Pixel>& previous);
+  int bit_depth_;
   std::vector<std::uint16_t> white_, black_, prev_;
-  std::vector<std::uint32_t> code_, code_row_;
-  std::vector<float> sin_, cos_, sin_row_, cos_row_;
+  std::vector<std::uint8_t> prev8_;  // the last Gray frame awaiting its inverse
+  std::vector<std::uint16_t> code_[2];              // Gray code so far, columns and rows
+  std::vector<std::vector<float>> sin_[2], cos_[2]; // phase sums per axis and period
   std::vector<std::uint8_t> saturated_;
 };
+
+// What triangulation needs of a calibration, computed once and used for every view:
+// each camera pixel's undistorted ray and the two terms of its intersection with any
+// projector column plane (the per-pixel distortion inversion is the costly part).
+struct RayTable {
+  int width = 0, height = 0;
+  std::vector<float> x, y;  // the ray (x, y, 1) of each pixel
+  std::vector<float> a, b;  // R.row(0) . ray and R.row(2) . ray (R: projector from camera)
+  Eigen::Matrix3d R = Eigen::Matrix3d::Identity();
+  Eigen::Vector3d T = Eigen::Vector3d::Zero();
+  double fx = 1, fy = 1, cx = 0, cy = 0;  // projector pinhole
+};
+RayTable ray_table(const Manifest& calibration);
 
 struct TriangulateOptions {
   double min_depth = 10, max_depth = 1e5;  // mm
@@ -66,6 +95,9 @@ struct TriangulateOptions {
 // squares point between the camera ray and the projector ray (the midpoint of their
 // common perpendicular): positions, intensity, quality, source pixels.
 PointCloud triangulate(const DecodedView& view, const Manifest& calibration, const TriangulateOptions& options = {});
+PointCloud triangulate(const DecodedView& view, const RayTable& rays, const TriangulateOptions& options = {});
+// The same into `cloud`, reusing its memory.
+void triangulate(const DecodedView& view, const RayTable& rays, PointCloud& cloud, const TriangulateOptions& options = {});
 
 // Decodes view `view` of a recording whose manifest is `m`, frame by frame; `white`, when
 // given, receives the white reference frame.

@@ -387,6 +387,13 @@ void Renderer::shade(const ViewGeometry& g, const PatternFrame& frame, std::size
   const int shift = gray_bits(extent) - 1 - frame.index;
   const double step = ps.phase_steps > 0 ? 2 * std::numbers::pi * frame.index / ps.phase_steps : 0;
   const float ck = static_cast<float>(std::cos(step)), sk = static_cast<float>(std::sin(step));
+  // Heterodyne periods other than phase_period: the fringe computed per sample (the
+  // precomputed terms hold phase_period's).
+  const bool other_period = (kind == FrameKind::PhaseColumn || kind == FrameKind::PhaseRow) && frame.period != 0;
+  const double period = other_period ? frame_period(ps, frame) : ps.phase_period;
+  const float omega = static_cast<float>(2 * std::numbers::pi / period), shift_phase = static_cast<float>(step);
+  const float blur_decay = static_cast<float>(-2 * std::pow(std::numbers::pi / period, 2));
+  auto fringe = [&](float x, float blur) { return 0.5f + 0.5f * std::exp(blur_decay * blur * blur) * std::cos(omega * x - shift_phase); };
   auto bit = [&](float x) {
     const int c = std::clamp(static_cast<int>(std::floor(x)), 0, extent - 1);
     const float b = static_cast<float>((gray_code(static_cast<std::uint32_t>(c)) >> shift) & 1u);
@@ -398,8 +405,8 @@ void Renderer::shade(const ViewGeometry& g, const PatternFrame& frame, std::size
     switch (kind) {
       case FrameKind::White: return 1.0f;
       case FrameKind::Black: return 0.0f;
-      case FrameKind::PhaseColumn: return 0.5f + 0.5f * t.att_u * (t.cu * ck + t.su * sk);
-      case FrameKind::PhaseRow: return 0.5f + 0.5f * t.att_v * (t.cv * ck + t.sv * sk);
+      case FrameKind::PhaseColumn: return other_period ? fringe(t.u, t.blur) : 0.5f + 0.5f * t.att_u * (t.cu * ck + t.su * sk);
+      case FrameKind::PhaseRow: return other_period ? fringe(t.v, t.blur) : 0.5f + 0.5f * t.att_v * (t.cv * ck + t.sv * sk);
       default: break;
     }
     const float x = gray_u ? t.u : t.v;

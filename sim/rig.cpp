@@ -162,7 +162,7 @@ Rig load_rig(const std::string& path) {
       rig.scene.mesh = (std::filesystem::path(path).parent_path() / rig.scene.mesh).string();
   }
   if (auto p = root["patterns"]) {
-    r.check_keys(p, "patterns.", {"gray_columns", "gray_rows", "inverse", "phase_steps", "phase_period", "phase_rows"});
+    r.check_keys(p, "patterns.", {"gray_columns", "gray_rows", "inverse", "phase_steps", "phase_period", "phase_rows", "heterodyne_periods"});
     auto& s = rig.patterns;
     r.get(p, "gray_columns", "patterns.", s.gray_columns);
     r.get(p, "gray_rows", "patterns.", s.gray_rows);
@@ -170,6 +170,7 @@ Rig load_rig(const std::string& path) {
     r.get(p, "phase_steps", "patterns.", s.phase_steps);
     r.get(p, "phase_period", "patterns.", s.phase_period);
     r.get(p, "phase_rows", "patterns.", s.phase_rows);
+    r.get(p, "heterodyne_periods", "patterns.", s.heterodyne_periods);
   }
   rig.patterns.width = rig.projector.width;
   rig.patterns.height = rig.projector.height;

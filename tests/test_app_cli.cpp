@@ -191,3 +191,28 @@ TEST(Cli, SimRenderWritesARecording) {
   EXPECT_EQ(bad.exit_code, 1);
   EXPECT_NE(bad.err.find("camera.bit_depth"), std::string::npos) << bad.err;
 }
+
+TEST(Cli, HeterodyneRecordingRoundTripsAndReconstructs) {
+  Scratch s;
+  const std::string rig =
+      "camera: {width: 160, height: 128, fx: 400, fy: 400}\n"
+      "projector: {width: 128, height: 80, fx: 300, fy: 300, pose: {translation: [100, 0, 0], rotation_deg: [0, -11.3, 0]}}\n"
+      "turntable: {angles_deg: [0]}\n";
+  // Periods 12 and 13.2 beat at 132 projector columns, enough for 128.
+  write_text(s.path("rig.yaml"), rig + "patterns: {gray_columns: false, phase_steps: 4, phase_period: 12, heterodyne_periods: [13.2]}\n");
+  const RunResult r = run_scanpipe("sim render --rig " + s.path("rig.yaml") + " -o " + s.path("rec"));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const Manifest m = read_manifest(s.path("rec"));
+  EXPECT_EQ(m.patterns.heterodyne_periods, std::vector<double>{13.2});
+  ASSERT_EQ(m.views[0].frames.size(), 2u + 2 * 4);
+  EXPECT_EQ(m.views[0].frames.back().pattern, "phase-col-f1-3");
+  const RunResult rec = run_scanpipe("--json reconstruct " + s.path("rec") + "/view_000 -o " + s.path("v0.ply"));
+  ASSERT_EQ(rec.exit_code, 0) << rec.err;
+  EXPECT_GT(read_cloud(s.path("v0.ply")).size(), 1000u);
+  // 12 and 14 beat at 84: too short to unwrap 128 columns, refused with the key.
+  write_text(s.path("bad.yaml"), rig + "patterns: {gray_columns: false, heterodyne_periods: [14], phase_period: 12}\n");
+  const RunResult bad = run_scanpipe("sim render --rig " + s.path("bad.yaml") + " -o " + s.path("rec2"));
+  EXPECT_EQ(bad.exit_code, 1);
+  EXPECT_NE(bad.err.find("patterns.heterodyne_periods"), std::string::npos) << bad.err;
+  EXPECT_NE(bad.err.find("84.0"), std::string::npos) << bad.err;
+}

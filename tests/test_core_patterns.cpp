@@ -81,3 +81,56 @@ TEST(Patterns, BadSetsNameTheField) {
   s.width = 0;
   expect_error([&] { pattern_frames(s); }, {"patterns.width"});
 }
+
+TEST(Patterns, HeterodyneFramesAndBeats) {
+  PatternSet s;  // 1280 columns
+  s.gray_columns = false;
+  s.phase_period = 16;
+  s.heterodyne_periods = {18, 18.25};
+  const auto f = pattern_frames(s);
+  ASSERT_EQ(f.size(), 2u + 3 * 4);  // white, black, 4 steps at each of 3 periods
+  EXPECT_EQ(f[2].period, 0);
+  EXPECT_EQ(f[6].period, 1);
+  EXPECT_EQ(f[13].period, 2);
+  EXPECT_EQ(frame_name(f[2]), "phase-col-0");
+  EXPECT_EQ(frame_name(f[7]), "phase-col-f1-1");
+  EXPECT_DOUBLE_EQ(frame_period(s, f[13]), 18.25);
+  // Beats 16*18/2 = 144 and 18*18.25/0.25 = 1314, coarse to fine, then the period itself.
+  const auto levels = heterodyne_levels(s);
+  ASSERT_EQ(levels.size(), 3u);
+  EXPECT_DOUBLE_EQ(levels[0].period, 1314);
+  EXPECT_EQ(levels[0].a, 1);
+  EXPECT_EQ(levels[0].b, 2);
+  EXPECT_DOUBLE_EQ(levels[1].period, 144);
+  EXPECT_DOUBLE_EQ(levels[2].period, 16);
+  EXPECT_EQ(levels[2].b, -1);
+  // Each period's phase difference is the beat's phase: at u, 2 pi u (1/a - 1/b).
+  const double u = 1000.3;
+  auto phase = [&](int period) {
+    double sn = 0, cs = 0;
+    for (int k = 0; k < 4; ++k) {
+      const double I = pattern_intensity(s, {FrameKind::PhaseColumn, k, period}, u, 0);
+      sn += I * std::sin(2 * std::numbers::pi * k / 4);
+      cs += I * std::cos(2 * std::numbers::pi * k / 4);
+    }
+    return std::atan2(sn, cs);
+  };
+  const double beat = std::remainder(phase(1) - phase(2), 2 * std::numbers::pi);
+  EXPECT_NEAR(beat, std::remainder(2 * std::numbers::pi * u / 1314, 2 * std::numbers::pi), 1e-9);
+}
+
+TEST(Patterns, BadHeterodyneSetsNameTheField) {
+  PatternSet s;
+  s.gray_columns = false;
+  expect_error([&] { pattern_frames(s); }, {"patterns.gray_columns", "heterodyne"});
+  s.heterodyne_periods = {18, 17};
+  expect_error([&] { pattern_frames(s); }, {"patterns.heterodyne_periods[1]", "longer than the period before it"});
+  s.heterodyne_periods = {18};  // one beat of 144: too short for 1280 columns
+  expect_error([&] { pattern_frames(s); }, {"patterns.heterodyne_periods", "144.0", "1280"});
+  s.heterodyne_periods = {16.2};  // beat 1296 covers the width...
+  EXPECT_NO_THROW(pattern_frames(s));
+  s.phase_rows = true;  // ... and rows, 800
+  EXPECT_NO_THROW(pattern_frames(s));
+  s.phase_steps = 0;
+  expect_error([&] { pattern_frames(s); }, {"patterns.heterodyne_periods", "phase_steps"});
+}

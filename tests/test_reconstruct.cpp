@@ -105,6 +105,102 @@ TEST(Reconstruct, NoisyDecodeAndTriangulation) {
   EXPECT_LT(s.rms_mm, 0.1);
 }
 
+TEST(Reconstruct, WrappedPhaseMatchesAtan2) {
+  double worst = 0;
+  for (int k = 0; k < 20000; ++k) {
+    const double a = 2 * std::numbers::pi * k / 20000.0;
+    for (double r : {1e-3, 1.0, 350.0}) {
+      const float y = static_cast<float>(r * std::sin(a)), x = static_cast<float>(r * std::cos(a));
+      double ref = std::atan2(static_cast<double>(y), static_cast<double>(x));
+      if (ref < 0) ref += 2 * std::numbers::pi;
+      const double got = wrapped_phase(y, x);
+      ASSERT_GE(got, 0.0);
+      ASSERT_LT(got, 2 * std::numbers::pi);
+      worst = std::max(worst, std::abs(std::remainder(got - ref, 2 * std::numbers::pi)));
+    }
+  }
+  std::printf("wrapped_phase: worst error %.3g rad\n", worst);
+  EXPECT_LT(worst, 1e-5);  // 2.5e-5 projector pixels at a 16 px period
+  EXPECT_EQ(wrapped_phase(0, 0), 0.0f);
+}
+
+TEST(Reconstruct, HeterodyneUnwrapsWithoutGrayCode) {
+  sim::Rig rig = test_rig(0.0);  // 912 projector columns
+  rig.patterns.gray_columns = false;
+  rig.patterns.heterodyne_periods = {18, 18.25};  // beats 144 and 1314
+  const Score clean = decode_and_score(rig);
+  rig.noise.read_sigma = 2.0;
+  const Score noisy = decode_and_score(rig);
+  std::printf("heterodyne: noiseless valid %.4f, %.4f px; sigma 2 valid %.4f, %.4f px, outliers %.5f, 3D RMS %.4f mm\n", clean.valid_share,
+              clean.column_rms, noisy.valid_share, noisy.column_rms, noisy.outliers, noisy.rms_mm);
+  EXPECT_GT(clean.valid_share, 0.99);
+  EXPECT_LT(clean.column_rms, 0.02);
+  EXPECT_LT(clean.outliers, 1e-4);
+  EXPECT_GT(noisy.valid_share, 0.98);
+  EXPECT_LT(noisy.column_rms, 0.06);
+  EXPECT_LT(noisy.outliers, 1e-4);
+  // With the Gray code projected too, it checks the heterodyne result.
+  rig.patterns.gray_columns = true;
+  const Score both = decode_and_score(rig);
+  EXPECT_GT(both.valid_share, 0.98);
+  EXPECT_LT(both.outliers, 1e-4);
+}
+
+TEST(Reconstruct, HeterodyneRowsAndLeastSquares) {
+  sim::Rig rig = test_rig(1.0);
+  rig.patterns.gray_columns = false;
+  rig.patterns.phase_rows = true;
+  rig.patterns.heterodyne_periods = {18, 18.25};
+  const Score s = decode_and_score(rig);
+  std::printf("heterodyne rows: valid %.4f, column RMS %.4f px, row RMS %.4f px, 3D RMS %.4f mm\n", s.valid_share, s.column_rms, s.row_rms, s.rms_mm);
+  EXPECT_GT(s.valid_share, 0.98);
+  EXPECT_LT(s.row_rms, 0.1);
+  EXPECT_LT(s.rms_mm, 0.1);
+}
+
+TEST(Reconstruct, EightBitFramesReusedDecoderAndRayTableAgree) {
+  const sim::Rig rig = test_rig(2.0);
+  const sim::Renderer ren(rig, sim::builtin_part());
+  const sim::ViewGeometry g = ren.geometry(0);
+  const auto frames = pattern_frames(rig.patterns);
+  std::vector<std::vector<std::uint16_t>> wide(frames.size());
+  std::vector<std::vector<std::uint8_t>> narrow(frames.size());
+  for (std::size_t f = 0; f < frames.size(); ++f) {
+    wide[f] = ren.shade(g, frames[f], 0, f);
+    narrow[f].assign(wide[f].begin(), wide[f].end());
+  }
+  Decoder a(rig.patterns, rig.camera.width, rig.camera.height, 8);
+  for (const auto& f : wide) a.add(f.data());
+  const DecodedView da = a.finish();
+  const Manifest m = sim::rig_manifest(rig);
+  const PointCloud ca = triangulate(da, m);
+  ASSERT_GT(ca.size(), 40000u);
+  // The same decoder again (after a different view), fed 8-bit frames, into reused outputs.
+  Decoder b(rig.patterns, rig.camera.width, rig.camera.height, 8);
+  for (const auto& f : narrow) b.add(f.data());
+  b.restart();
+  for (std::size_t f = 0; f < narrow.size(); ++f) b.add(narrow[(f + 5) % narrow.size()].data());  // scrambled: another "view"
+  DecodedView db = b.finish();
+  b.restart();
+  for (const auto& f : narrow) b.add(f.data());
+  b.finish(db);
+  const RayTable rays = ray_table(m);
+  PointCloud cb;
+  triangulate(db, rays, cb);
+  triangulate(db, rays, cb);
+  ASSERT_EQ(db.reason, da.reason);
+  for (std::size_t i = 0; i < da.column.size(); ++i)
+    if (!std::isnan(da.column[i])) {
+      ASSERT_EQ(da.column[i], db.column[i]) << i;
+    }
+  ASSERT_EQ(cb.size(), ca.size());
+  EXPECT_EQ(cb.pixels, ca.pixels);
+  EXPECT_EQ(cb.positions, ca.positions);
+  EXPECT_EQ(cb.quality, ca.quality);
+  Decoder twelve(rig.patterns, rig.camera.width, rig.camera.height, 12);
+  expect_error([&] { twelve.add(narrow[0].data()); }, {"8-bit frame", "12-bit"});
+}
+
 TEST(Reconstruct, DecoderRefusesExtraFramesAndEarlyFinish) {
   const sim::Rig rig = test_rig(0);
   Decoder dec(rig.patterns, 4, 4, 8);

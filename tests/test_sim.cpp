@@ -40,10 +40,13 @@ TEST(Sim, PlaneImageIsAnalyticWithinNoise) {
   Rig r = small_rig();
   r.camera.k1 = -0.1;  // with distortion: the rays bend, the plane stays exact
   r.camera.p1 = 0.001;
+  r.patterns.heterodyne_periods = {16.8};  // a second period (beat 336 for 320 columns)
   const Renderer ren(r, square());
   const ViewGeometry g = ren.geometry(0);
   const auto frames = pattern_frames(r.patterns);
-  for (std::size_t f : {std::size_t{0}, frames.size() - 1}) {  // white, and a phase frame
+  ASSERT_EQ(frames[frames.size() - 5].period, 0);
+  ASSERT_EQ(frames.back().period, 1);
+  for (std::size_t f : {std::size_t{0}, frames.size() - 5, frames.size() - 1}) {  // white, a phase frame, a heterodyne one
     const auto img = ren.shade(g, frames[f], 0, f);
     double sum = 0, sum2 = 0;
     std::size_t n = 0;
