@@ -572,6 +572,8 @@ void add_reconstruct(CLI::App& app, Context& ctx) {
       ->check(CLI::NonNegativeNumber)->capture_default_str();
   sub->add_option("--gamma", a->decode.gamma, "Projector response exponent to undo before phase decoding")
       ->check(CLI::PositiveNumber)->capture_default_str();
+  sub->add_flag("--local-fit", a->decode.local_fit,
+                "Fit a plane to each pixel's agreeing 3x3 neighbours' columns: about a third of the noise, blurs detail under 3 pixels");
   add_output_format(sub, a->format);
   sub->callback([&ctx, a] {
     ctx.action = [&ctx, a] {

@@ -116,6 +116,20 @@ int main() {
     PointCloud c = triangulate(fresh.finish(), rays);
   });
 
+  // The same frames with the optional local plane fit of the columns.
+  DecodeOptions fit_options;
+  fit_options.local_fit = true;
+  Decoder fit_dec(rig.patterns, W, H, 8, fit_options);
+  DecodedView fit_d;
+  PointCloud c_fit;
+  const double t_fit = bench::median_seconds(5, [&] {
+    fit_dec.restart();
+    for (const auto& f : ours8) fit_dec.add(f.data());
+    fit_dec.finish(fit_d);
+    triangulate(fit_d, rays, c_fit);
+  });
+  const Score s_fit = score(g, fit_d.column, c_fit, W);
+
   // scanpipe, heterodyne: 4 steps at periods 16, 18 and 18.25 (beats 144 and 1314), no Gray code.
   sim::Rig het_rig = rig;
   het_rig.patterns.gray_columns = false;
@@ -188,6 +202,8 @@ int main() {
   std::printf("  %-34s %9.1f %9.2f%% %9.4f px %9.4f%% %6.4f mm\n", "scanpipe Gray + 4-step phase", 1e3 * t_ours, 100 * s_ours.valid,
               s_ours.column_rms, 100 * s_ours.outliers, s_ours.rms_mm);
   std::printf("  %-34s %9.1f  (the same frames in 16-bit buffers)\n", "scanpipe, 16-bit input", 1e3 * t_ours16);
+  std::printf("  %-34s %9.1f %9.2f%% %9.4f px %9.4f%% %6.4f mm\n", "scanpipe Gray + phase, --local-fit", 1e3 * t_fit, 100 * s_fit.valid,
+              s_fit.column_rms, 100 * s_fit.outliers, s_fit.rms_mm);
   std::printf("  %-34s %9.1f %9.2f%% %9.4f px %9.4f%% %6.4f mm\n", "scanpipe heterodyne 16/18/18.25", 1e3 * t_het, 100 * s_het.valid,
               s_het.column_rms, 100 * s_het.outliers, s_het.rms_mm);
   std::printf("  speed: scanpipe %.1fx faster (%zu frames vs OpenCV's %zu + 2)\n", t_cv / t_ours, frames.size(), patterns.size());

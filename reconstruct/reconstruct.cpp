@@ -134,6 +134,49 @@ SCANPIPE_TARGET_CLONES void add_phase_step(const Pixel* px, float* sn, float* cs
   }
 }
 
+// Each valid value replaced by the centre value of the plane fitted (least squares) to it
+// and its 3 x 3 neighbours within `tolerance` of it: a ninth of the noise variance where
+// all nine agree, unbiased wherever the map is linear (a plane seen by both devices is
+// close to it), and no mixing across steps. Fewer than five agreeing: kept as it is.
+void fit_locally(const float* in, float* out, int w, int h, float tolerance) {
+#pragma omp parallel for schedule(static)
+  for (int y = 0; y < h; ++y)
+    for (int x = 0; x < w; ++x) {
+      const std::size_t i = static_cast<std::size_t>(y) * static_cast<std::size_t>(w) + static_cast<std::size_t>(x);
+      const float c = in[i];
+      out[i] = c;
+      if (std::isnan(c)) continue;
+      // Sums over the agreeing samples of 1, dx, dy, dx^2, dy^2, dx dy, v, v dx, v dy
+      // (v relative to the centre: well conditioned in float).
+      double n = 0, sx = 0, sy = 0, sxx = 0, syy = 0, sxy = 0, sv = 0, svx = 0, svy = 0;
+      for (int dy = -1; dy <= 1; ++dy) {
+        const int yy = y + dy;
+        if (yy < 0 || yy >= h) continue;
+        for (int dx = -1; dx <= 1; ++dx) {
+          const int xx = x + dx;
+          if (xx < 0 || xx >= w) continue;
+          const float v = in[static_cast<std::size_t>(yy) * static_cast<std::size_t>(w) + static_cast<std::size_t>(xx)] - c;
+          if (!(std::abs(v) <= tolerance * (1 + std::abs(dx)))) continue;
+          n += 1;
+          sx += dx;
+          sy += dy;
+          sxx += dx * dx;
+          syy += dy * dy;
+          sxy += dx * dy;
+          sv += v;
+          svx += v * dx;
+          svy += v * dy;
+        }
+      }
+      if (n < 5) continue;
+      // The intercept of [n sx sy; sx sxx sxy; sy sxy syy] [a b c] = [sv svx svy] (Cramer).
+      const double det = n * (sxx * syy - sxy * sxy) - sx * (sx * syy - sxy * sy) + sy * (sx * sxy - sxx * sy);
+      if (std::abs(det) < 1e-9) continue;
+      const double a = (sv * (sxx * syy - sxy * sxy) - sx * (svx * syy - sxy * svy) + sy * (svx * sxy - sxx * svy)) / det;
+      out[i] = static_cast<float>(c + a);
+    }
+}
+
 std::size_t pixels_of(int w, int h) { return static_cast<std::size_t>(w) * static_cast<std::size_t>(h); }
 }  // namespace
 
@@ -371,25 +414,35 @@ void Decoder::finish(DecodedView& d) const {
       if (rows) d.row[i] = static_cast<float>(y - 0.5);
     }
   }
-  if (!opt_.consistency_check) return;
-  // Mixed pixels at silhouettes decode to columns unrelated to their neighbours': mark
-  // them against the unmodified columns first, then clear them.
-  const float near = static_cast<float>(opt_.max_neighbour_jump);
-  const float* const col = d.column.data();
-  const std::vector<float> outside(static_cast<std::size_t>(w_), nan);
+  if (opt_.consistency_check) {
+    // Mixed pixels at silhouettes decode to columns unrelated to their neighbours': mark
+    // them against the unmodified columns first, then clear them.
+    const float near = static_cast<float>(opt_.max_neighbour_jump);
+    const float* const col = d.column.data();
+    const std::vector<float> outside(static_cast<std::size_t>(w_), nan);
 #pragma omp parallel for schedule(static)
-  for (int y = 0; y < h_; ++y) {
-    const std::size_t W = static_cast<std::size_t>(w_);
-    const float* const mid = col + static_cast<std::size_t>(y) * W;
-    mark_isolated(y > 0 ? mid - W : outside.data(), mid, y + 1 < h_ ? mid + W : outside.data(), reason + static_cast<std::size_t>(y) * W,
-                  w_, near, 2 * near);
-  }
-#pragma omp parallel for simd schedule(static)
-  for (long i = 0; i < nn; ++i)
-    if (reason[i] == Invalid::Isolated) {
-      d.column[static_cast<std::size_t>(i)] = nan;
-      if (rows) d.row[static_cast<std::size_t>(i)] = nan;
+    for (int y = 0; y < h_; ++y) {
+      const std::size_t W = static_cast<std::size_t>(w_);
+      const float* const mid = col + static_cast<std::size_t>(y) * W;
+      mark_isolated(y > 0 ? mid - W : outside.data(), mid, y + 1 < h_ ? mid + W : outside.data(), reason + static_cast<std::size_t>(y) * W,
+                    w_, near, 2 * near);
     }
+#pragma omp parallel for simd schedule(static)
+    for (long i = 0; i < nn; ++i)
+      if (reason[i] == Invalid::Isolated) {
+        d.column[static_cast<std::size_t>(i)] = nan;
+        if (rows) d.row[static_cast<std::size_t>(i)] = nan;
+      }
+  }
+  if (opt_.local_fit) {
+    smooth_.resize(n);
+    fit_locally(d.column.data(), smooth_.data(), w_, h_, static_cast<float>(opt_.max_neighbour_jump));
+    d.column.swap(smooth_);
+    if (rows) {
+      fit_locally(d.row.data(), smooth_.data(), w_, h_, static_cast<float>(opt_.max_neighbour_jump));
+      d.row.swap(smooth_);
+    }
+  }
 }
 
 RayTable ray_table(const Manifest& m) {

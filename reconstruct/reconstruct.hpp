@@ -19,6 +19,10 @@ struct DecodeOptions {
   bool consistency_check = true; // drop pixels that disagree with their 3 x 3 neighbourhood
   double max_neighbour_jump = 1.5; // projector pixels
   double gamma = 1.0;            // projector response exponent to undo (a measured or configured curve)
+  // Replace each column (and row) by the centre of a plane fitted to its 3 x 3 neighbours
+  // that agree within max_neighbour_jump: about a third of the noise on smooth surfaces,
+  // at the cost of detail finer than 3 pixels; off by default (raw per-pixel decoding).
+  bool local_fit = false;
 };
 
 // Why a pixel has no column (0 = valid).
@@ -71,6 +75,7 @@ class Decoder {
   std::vector<std::uint16_t> code_[2];              // Gray code so far, columns and rows
   std::vector<std::vector<float>> sin_[2], cos_[2]; // phase sums per axis and period
   std::vector<std::uint8_t> saturated_;
+  mutable std::vector<float> smooth_;  // local_fit's output, swapped with the view's
 };
 
 // What triangulation needs of a calibration, computed once and used for every view:

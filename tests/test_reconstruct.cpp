@@ -201,6 +201,20 @@ TEST(Reconstruct, EightBitFramesReusedDecoderAndRayTableAgree) {
   expect_error([&] { twelve.add(narrow[0].data()); }, {"8-bit frame", "12-bit"});
 }
 
+TEST(Reconstruct, LocalFitLowersTheNoise) {
+  const sim::Rig rig = test_rig(2.0);
+  DecodeOptions o;
+  const Score raw = decode_and_score(rig, o);
+  o.local_fit = true;
+  const Score fit = decode_and_score(rig, o);
+  std::printf("local fit: column RMS %.4f px raw, %.4f px fitted; 3D RMS %.4f / %.4f mm; valid %.4f / %.4f\n", raw.column_rms, fit.column_rms,
+              raw.rms_mm, fit.rms_mm, raw.valid_share, fit.valid_share);
+  EXPECT_LT(fit.column_rms, 0.7 * raw.column_rms);  // measured 0.59
+  EXPECT_LT(fit.rms_mm, 0.7 * raw.rms_mm);
+  EXPECT_EQ(fit.valid_share, raw.valid_share);  // the same pixels, smoothed
+  EXPECT_LT(fit.outliers, 1e-4);
+}
+
 TEST(Reconstruct, DecoderRefusesExtraFramesAndEarlyFinish) {
   const sim::Rig rig = test_rig(0);
   Decoder dec(rig.patterns, 4, 4, 8);
