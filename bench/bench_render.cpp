@@ -27,8 +27,11 @@ int main() {
   const double t_geom = bench::median_seconds(5, [&] { ren.geometry(0, g); });  // later views reuse memory
   const auto frames = pattern_frames(rig.patterns);
   std::vector<std::uint16_t> img;
-  std::size_t f = 0;
-  const double t_shade = bench::median_seconds(9, [&] { ren.shade(g, frames[f % frames.size()], 0, f, img); ++f; });
+  // Every frame of the set (white, black, Gray bits, phase steps), the mean of three passes.
+  const double t_set = bench::median_seconds(3, [&] {
+    for (std::size_t f = 0; f < frames.size(); ++f) ren.shade(g, frames[f], 0, f, img);
+  });
+  const double t_shade = t_set / static_cast<double>(frames.size());
   cv::Mat m(rig.camera.height, rig.camera.width, CV_8U);
   for (std::size_t i = 0; i < img.size(); ++i) m.data[i] = static_cast<std::uint8_t>(img[i]);
   std::vector<std::uint8_t> png;
@@ -37,7 +40,7 @@ int main() {
   std::printf("1280 x 1024 view of the built-in part (%zu triangles), one thread, %zu pattern frames\n",
               ren.scene().triangles.size(), frames.size());
   std::printf("  geometry pass            %8.1f ms (target: well under 100 ms; the first view, allocating: %.1f ms)\n", 1e3 * t_geom, 1e3 * t_first);
-  std::printf("  shading one frame        %8.1f ms (target: under 10 ms)\n", 1e3 * t_shade);
+  std::printf("  shading one frame        %8.1f ms (target: under 10 ms; the mean over the set's frames)\n", 1e3 * t_shade);
   std::printf("  PNG encode of a frame    %8.1f ms   shading / PNG = %.2f\n", 1e3 * t_png, t_shade / t_png);
   std::printf("  whole view               %8.1f ms   vs a 30 fps camera capturing it (%.0f ms): %.2fx faster\n",
               1e3 * (t_geom + n * t_shade), 1e3 * n / 30, (n / 30) / (t_geom + n * t_shade));

@@ -89,50 +89,73 @@ struct IdBuffer {
   std::int32_t at(int i, int j) const { return i < 0 || j < 0 || i >= w || j >= h ? -1 : id[static_cast<std::size_t>(j) * w + i]; }
 };
 
-// Rasterizes triangles (vertices in the device frame) through a pinhole f, c.
+// Rasterizes triangles (vertices in the device frame) through a pinhole f, c. Vertices are
+// projected once (`screen`: buffer x, y and 1/z per vertex); each triangle's edge functions
+// are stepped across its bounding box, 1/z interpolated linearly on the screen.
 void rasterize(IdBuffer& b, const std::vector<Eigen::Vector3d>& verts, const std::vector<std::array<std::uint32_t, 3>>& tris,
-               double fx, double fy, double cx, double cy) {
+               double fx, double fy, double cx, double cy, std::vector<Eigen::Vector3d>& screen) {
   b.id.assign(static_cast<std::size_t>(b.w) * b.h, -1);
   b.inv_z.assign(static_cast<std::size_t>(b.w) * b.h, 0.0f);
+  screen.resize(verts.size());
+  for (std::size_t i = 0; i < verts.size(); ++i) {
+    const Eigen::Vector3d& p = verts[i];
+    const double iz = p.z() >= 1.0 ? 1.0 / p.z() : -1.0;  // -1: behind or at the device
+    screen[i] = {fx * p.x() * iz + cx - b.u0, fy * p.y() * iz + cy - b.v0, iz};
+  }
+  const std::size_t W = static_cast<std::size_t>(b.w);
   for (std::size_t t = 0; t < tris.size(); ++t) {
-    Eigen::Vector2d q[3];
-    double iz[3];
-    bool ok = true;
-    for (int k = 0; k < 3; ++k) {
-      const Eigen::Vector3d& p = verts[tris[t][k]];
-      if (p.z() < 1.0) ok = false;
-      iz[k] = 1.0 / p.z();
-      q[k] = {fx * p.x() * iz[k] + cx - b.u0, fy * p.y() * iz[k] + cy - b.v0};
-    }
-    if (!ok) continue;
-    const double area = (q[1] - q[0]).x() * (q[2] - q[0]).y() - (q[1] - q[0]).y() * (q[2] - q[0]).x();
+    const Eigen::Vector3d& q0 = screen[tris[t][0]];
+    const Eigen::Vector3d& q1 = screen[tris[t][1]];
+    const Eigen::Vector3d& q2 = screen[tris[t][2]];
+    if (q0.z() < 0 || q1.z() < 0 || q2.z() < 0) continue;
+    const double area = (q1.x() - q0.x()) * (q2.y() - q0.y()) - (q1.y() - q0.y()) * (q2.x() - q0.x());
     if (std::abs(area) < 1e-12) continue;
-    const int i0 = std::max(0, static_cast<int>(std::floor(std::min({q[0].x(), q[1].x(), q[2].x()}))));
-    const int i1 = std::min(b.w - 1, static_cast<int>(std::ceil(std::max({q[0].x(), q[1].x(), q[2].x()}))));
-    const int j0 = std::max(0, static_cast<int>(std::floor(std::min({q[0].y(), q[1].y(), q[2].y()}))));
-    const int j1 = std::min(b.h - 1, static_cast<int>(std::ceil(std::max({q[0].y(), q[1].y(), q[2].y()}))));
-    for (int j = j0; j <= j1; ++j)
-      for (int i = i0; i <= i1; ++i) {
-        const Eigen::Vector2d s(i, j);
-        auto edge = [&](const Eigen::Vector2d& a, const Eigen::Vector2d& c2) {
-          return ((c2 - a).x() * (s - a).y() - (c2 - a).y() * (s - a).x()) / area;
-        };
-        const double w0 = edge(q[1], q[2]), w1 = edge(q[2], q[0]), w2 = edge(q[0], q[1]);
-        if (w0 < 0 || w1 < 0 || w2 < 0) continue;
-        const float z = static_cast<float>(w0 * iz[0] + w1 * iz[1] + w2 * iz[2]);  // 1/z is linear on the screen
-        const std::size_t k = static_cast<std::size_t>(j) * b.w + i;
-        if (z > b.inv_z[k]) {
-          b.inv_z[k] = z;
-          b.id[k] = static_cast<std::int32_t>(t);
-        }
+    const int i0 = std::max(0, static_cast<int>(std::floor(std::min({q0.x(), q1.x(), q2.x()}))));
+    const int i1 = std::min(b.w - 1, static_cast<int>(std::ceil(std::max({q0.x(), q1.x(), q2.x()}))));
+    const int j0 = std::max(0, static_cast<int>(std::floor(std::min({q0.y(), q1.y(), q2.y()}))));
+    const int j1 = std::min(b.h - 1, static_cast<int>(std::ceil(std::max({q0.y(), q1.y(), q2.y()}))));
+    if (i0 > i1 || j0 > j1) continue;
+    // Barycentric weight of vertex k at (i, j): an affine function e_k = A i + B j + C
+    // (the edge opposite k, over the area).
+    const double inv = 1.0 / area;
+    auto edge = [&](const Eigen::Vector3d& a, const Eigen::Vector3d& c, double& A, double& B, double& C) {
+      A = -(c.y() - a.y()) * inv;
+      B = (c.x() - a.x()) * inv;
+      C = ((c.y() - a.y()) * a.x() - (c.x() - a.x()) * a.y()) * inv;
+    };
+    double A0, B0, C0, A1, B1, C1, A2, B2, C2;
+    edge(q1, q2, A0, B0, C0);
+    edge(q2, q0, A1, B1, C1);
+    edge(q0, q1, A2, B2, C2);
+    // 1/z as an affine function of (i, j) too.
+    const double Az = A0 * q0.z() + A1 * q1.z() + A2 * q2.z(), Bz = B0 * q0.z() + B1 * q1.z() + B2 * q2.z(),
+                 Cz = C0 * q0.z() + C1 * q1.z() + C2 * q2.z();
+    for (int j = j0; j <= j1; ++j) {
+      double w0 = A0 * i0 + B0 * j + C0, w1 = A1 * i0 + B1 * j + C1, w2 = A2 * i0 + B2 * j + C2;
+      double z = Az * i0 + Bz * j + Cz;
+      std::int32_t* const id = b.id.data() + static_cast<std::size_t>(j) * W;
+      float* const depth = b.inv_z.data() + static_cast<std::size_t>(j) * W;
+      // Selects, not branches: with triangles a few pixels wide, whether a pixel is inside
+      // is a coin toss for the branch predictor.
+      for (int i = i0; i <= i1; ++i, w0 += A0, w1 += A1, w2 += A2, z += Az) {
+        const float zf = static_cast<float>(z);
+        const bool nearer = (w0 >= 0) & (w1 >= 0) & (w2 >= 0) & (zf > depth[i]);
+        depth[i] = nearer ? zf : depth[i];
+        id[i] = nearer ? static_cast<std::int32_t>(t) : id[i];
       }
+    }
   }
 }
 
-std::vector<Eigen::Vector3d> transformed(const std::vector<Eigen::Vector3d>& v, const Eigen::Isometry3d& T) {
-  std::vector<Eigen::Vector3d> out(v.size());
-  for (std::size_t i = 0; i < v.size(); ++i) out[i] = T * v[i];
-  return out;
+// sin(2 pi t) for any t, to ~4e-6: reduced to a quarter turn, then Taylor to degree 9.
+// The texture and the fringe terms take two to four per pixel; libm's sinf was a third of
+// the geometry pass.
+inline float sin_turns(float t) {
+  t -= std::floor(t + 0.5f);                // [-0.5, 0.5)
+  t = t > 0.25f ? 0.5f - t : t;             // sin(pi - x) = sin(x)
+  t = t < -0.25f ? -0.5f - t : t;
+  const float x = 2 * std::numbers::pi_v<float> * t, x2 = x * x;
+  return x * (1 + x2 * (-1.0f / 6 + x2 * (1.0f / 120 + x2 * (-1.0f / 5040 + x2 * (1.0f / 362880)))));
 }
 
 // Möller-Trumbore from the origin along `dir`; t > 0 on a hit.
@@ -156,9 +179,16 @@ bool intersect(const Eigen::Vector3d& dir, const Eigen::Vector3d& a, const Eigen
 }
 }  // namespace
 
+// Buffers of the geometry pass kept from view to view: fresh pages cost more than the work
+// on them (a page fault each 4 KiB).
 struct Renderer::Scratch {
   std::mutex mutex;
   IdBuffer camera, projector;
+  std::vector<Eigen::Vector3d> verts, pverts, screen, normals;
+  std::vector<float> shadow_depth;  // the projector's nearest 1/z over each 3 x 3 neighbourhood
+  std::vector<float> depth;
+  std::vector<std::uint8_t> edge;
+  std::vector<float> outside;
 };
 
 Renderer::~Renderer() = default;
@@ -167,8 +197,17 @@ Renderer::Renderer(const Rig& rig, Mesh scene)
     : rig_(rig), scene_(std::move(scene)), camera_(calibration(rig.camera)), scratch_(std::make_unique<Scratch>()) {
   const auto& c = rig_.camera;
   rays_.resize(static_cast<std::size_t>(c.width) * c.height);
+#pragma omp parallel for schedule(static)
   for (int v = 0; v < c.height; ++v)
     for (int u = 0; u < c.width; ++u) rays_[static_cast<std::size_t>(v) * c.width + u] = undistort_ray(camera_, u, v);
+  // The ideal (undistorted) image the pixels look through.
+  ideal_min_ = Eigen::Vector2d::Constant(1e300);
+  ideal_max_ = Eigen::Vector2d::Constant(-1e300);
+  for (const auto& r : rays_) {
+    const Eigen::Vector2d q(c.fx * r.x() + c.cx, c.fy * r.y() + c.cy);
+    ideal_min_ = ideal_min_.cwiseMin(q);
+    ideal_max_ = ideal_max_.cwiseMax(q);
+  }
 }
 
 ViewGeometry Renderer::geometry(std::size_t view) const {
@@ -181,43 +220,68 @@ void Renderer::geometry(std::size_t view, ViewGeometry& g) const {
   const auto& cam = rig_.camera;
   const auto& pr = rig_.projector;
   std::lock_guard lock(scratch_->mutex);
-  IdBuffer& cb = scratch_->camera;
-  IdBuffer& pb = scratch_->projector;
+  Scratch& sc = *scratch_;
+  IdBuffer& cb = sc.camera;
+  IdBuffer& pb = sc.projector;
   g.edge_pixel.clear();
   g.edge_samples.clear();
   g.width = cam.width;
   g.height = cam.height;
   g.pose = view_pose(rig_, view);
-  const auto verts = transformed(scene_.vertices.positions, g.pose);
+  auto& verts = sc.verts;
+  verts.resize(scene_.vertices.positions.size());
+  for (std::size_t i = 0; i < verts.size(); ++i) verts[i] = g.pose * scene_.vertices.positions[i];
   const auto& tris = scene_.triangles;
+  // Unit face normals, once per triangle rather than per pixel.
+  sc.normals.resize(tris.size());
+  for (std::size_t t = 0; t < tris.size(); ++t) {
+    const auto& f = tris[t];
+    sc.normals[t] = (verts[f[1]] - verts[f[0]]).cross(verts[f[2]] - verts[f[0]]).normalized();
+  }
 
   // Camera id buffer over the ideal image that the distorted pixels look through.
-  double umin = 1e300, umax = -1e300, vmin = 1e300, vmax = -1e300;
-  for (const auto& r : rays_) {
-    umin = std::min(umin, cam.fx * r.x() + cam.cx);
-    umax = std::max(umax, cam.fx * r.x() + cam.cx);
-    vmin = std::min(vmin, cam.fy * r.y() + cam.cy);
-    vmax = std::max(vmax, cam.fy * r.y() + cam.cy);
-  }
-  cb.u0 = std::floor(umin) - 2;
-  cb.v0 = std::floor(vmin) - 2;
-  cb.w = static_cast<int>(std::ceil(umax - cb.u0)) + 3;
-  cb.h = static_cast<int>(std::ceil(vmax - cb.v0)) + 3;
-  rasterize(cb, verts, tris, cam.fx, cam.fy, cam.cx, cam.cy);
+  cb.u0 = std::floor(ideal_min_.x()) - 2;
+  cb.v0 = std::floor(ideal_min_.y()) - 2;
+  cb.w = static_cast<int>(std::ceil(ideal_max_.x() - cb.u0)) + 3;
+  cb.h = static_cast<int>(std::ceil(ideal_max_.y() - cb.v0)) + 3;
+  rasterize(cb, verts, tris, cam.fx, cam.fy, cam.cx, cam.cy, sc.screen);
 
-  // Projector depth buffer for shadows.
+  // Projector depth buffer for shadows, then its 3 x 3 maximum (separable): a point is lit
+  // when nothing nearer the projector lies within a pixel of it.
   const Eigen::Isometry3d proj_from_cam = pr.camera_from_projector.inverse();
-  const auto pverts = transformed(verts, proj_from_cam);
+  sc.pverts.resize(verts.size());
+  for (std::size_t i = 0; i < verts.size(); ++i) sc.pverts[i] = proj_from_cam * verts[i];
   pb.w = pr.width;
   pb.h = pr.height;
-  rasterize(pb, pverts, tris, pr.fx, pr.fy, pr.cx, pr.cy);
+  rasterize(pb, sc.pverts, tris, pr.fx, pr.fy, pr.cx, pr.cy, sc.screen);
+  {
+    const int W = pb.w, H = pb.h;
+    std::vector<float>& out = sc.shadow_depth;
+    out.resize(pb.inv_z.size());
+    sc.depth.resize(pb.inv_z.size());
+    float* const rowmax = sc.depth.data();  // scratch: the horizontal pass
+    for (int y = 0; y < H; ++y) {
+      const float* r = pb.inv_z.data() + static_cast<std::size_t>(y) * W;
+      float* o = rowmax + static_cast<std::size_t>(y) * W;
+      for (int x = 0; x < W; ++x) o[x] = std::max({r[std::max(0, x - 1)], r[x], r[std::min(W - 1, x + 1)]});
+    }
+    for (int y = 0; y < H; ++y) {
+      const float* up = rowmax + static_cast<std::size_t>(std::max(0, y - 1)) * W;
+      const float* mid = rowmax + static_cast<std::size_t>(y) * W;
+      const float* down = rowmax + static_cast<std::size_t>(std::min(H - 1, y + 1)) * W;
+      float* o = out.data() + static_cast<std::size_t>(y) * W;
+      for (int x = 0; x < W; ++x) o[x] = std::max({up[x], mid[x], down[x]});
+    }
+  }
   const Eigen::Vector3d proj_centre = pr.camera_from_projector.translation();
   const Eigen::Isometry3d mesh_from_cam = g.pose.inverse();
+  const float tex = static_cast<float>(rig_.scene.albedo_texture);
+  auto round_int = [](double x) { return static_cast<int>(std::floor(x + 0.5)); };
 
   auto sample = [&](const Eigen::Vector3d& ray) {
     Sample s;
     const double ui = cam.fx * ray.x() + cam.cx - cb.u0, vi = cam.fy * ray.y() + cam.cy - cb.v0;
-    const int i = static_cast<int>(std::lround(ui)), j = static_cast<int>(std::lround(vi));
+    const int i = round_int(ui), j = round_int(vi);
     double best = std::numeric_limits<double>::infinity();
     std::int32_t tri = -1;
     double bu = 0, bv = 0;
@@ -232,18 +296,28 @@ void Renderer::geometry(std::size_t view, ViewGeometry& g) const {
         bv = v1;
       }
     };
-    // The triangle the rasterizer put under the ray nearly always holds its hit; only when
-    // it does not (the ray passes a triangle edge) are the 3 x 3 neighbours tried.
+    // The triangle the rasterizer put at the nearest buffer pixel usually holds the hit.
+    // When it does not (the ray passes near a triangle edge), the other corners of the
+    // buffer cell around the ray, the nearest hit of them; then the rest of the 3 x 3.
+    // No surface at any corner of the cell: background (most of a typical image).
     const std::int32_t centre_id = cb.at(i, j);
     test(centre_id);
-    if (tri < 0)
-      for (int dj = -1; dj <= 1; ++dj)
-        for (int di = -1; di <= 1; ++di)
-          if (di || dj) test(cb.at(i + di, j + dj));
+    if (tri < 0) {
+      const int si = ui >= i ? 1 : -1, sj = vi >= j ? 1 : -1;
+      const std::int32_t a = cb.at(i + si, j), b = cb.at(i, j + sj), c = cb.at(i + si, j + sj);
+      if (centre_id < 0 && a < 0 && b < 0 && c < 0) return s;
+      if (a != centre_id) test(a);
+      if (b != centre_id && b != a) test(b);
+      if (c != centre_id && c != a && c != b) test(c);
+      if (tri < 0)
+        for (int dj = -1; dj <= 1; ++dj)
+          for (int di = -1; di <= 1; ++di)
+            if ((di || dj) && !(di == si && dj == 0) && !(di == 0 && dj == sj) && !(di == si && dj == sj)) test(cb.at(i + di, j + dj));
+    }
     if (tri < 0) return s;
     const auto& f = tris[static_cast<std::size_t>(tri)];
     const Eigen::Vector3d p = best * ray;
-    Eigen::Vector3d n = (verts[f[1]] - verts[f[0]]).cross(verts[f[2]] - verts[f[0]]).normalized();
+    Eigen::Vector3d n = sc.normals[static_cast<std::size_t>(tri)];
     if (n.dot(-p) < 0) n = -n;
     s.hit = true;
     s.point = p.cast<float>();
@@ -251,21 +325,15 @@ void Renderer::geometry(std::size_t view, ViewGeometry& g) const {
     const Eigen::Vector3d pp = proj_from_cam * p;
     const double up = pr.fx * pp.x() / pp.z() + pr.cx, vp = pr.fy * pp.y() / pp.z() + pr.cy;
     s.projector = Eigen::Vector2f(static_cast<float>(up), static_cast<float>(vp));
-    const int pi = static_cast<int>(std::lround(up)), pj = static_cast<int>(std::lround(vp));
+    const int pi = round_int(up), pj = round_int(vp);
     if (pi >= 0 && pj >= 0 && pi < pr.width && pj < pr.height) {
       // Lit when nothing lies in front of it as the projector sees it (0.5 mm bias).
-      float nearest = 0;
-      for (int dj = -1; dj <= 1; ++dj)
-        for (int di = -1; di <= 1; ++di) {
-          const int x = std::clamp(pi + di, 0, pr.width - 1), y = std::clamp(pj + dj, 0, pr.height - 1);
-          nearest = std::max(nearest, pb.inv_z[static_cast<std::size_t>(y) * pr.width + x]);
-        }
+      const float nearest = sc.shadow_depth[static_cast<std::size_t>(pj) * static_cast<std::size_t>(pr.width) + static_cast<std::size_t>(pi)];
       s.lit = nearest > 0 && pp.z() <= 1.0 / nearest + 0.5 + 2e-3 * pp.z();
     }
     const Eigen::Vector3d l = (proj_centre - p).normalized();
     s.lambert = static_cast<float>(std::max(0.0, n.dot(l)));
     const Eigen::Vector3d m = mesh_from_cam * p;
-    const double tex = rig_.scene.albedo_texture;
     double albedo = rig_.scene.albedo;
     const auto& colors = scene_.vertices.colors;
     if (!colors.empty()) {  // per-vertex albedo: the colour's luminance, interpolated
@@ -277,73 +345,116 @@ void Renderer::geometry(std::size_t view, ViewGeometry& g) const {
       const int i = static_cast<int>(std::floor(m.x() / sq + 5)), j = static_cast<int>(std::floor(m.y() / sq + 4));
       if (i >= 0 && i < 10 && j >= 0 && j < 8 && (i + j) % 2 == 0) albedo *= 0.15;
     }
-    s.albedo = static_cast<float>(albedo * (1 + tex * std::sin(2 * std::numbers::pi * m.x() / 23) * std::sin(2 * std::numbers::pi * m.y() / 17)));
+    // The texture, periods 23 and 17 mm, in single precision.
+    s.albedo = static_cast<float>(albedo) * (1 + tex * sin_turns(static_cast<float>(m.x() / 23)) * sin_turns(static_cast<float>(m.y() / 17)));
     if (pr.defocus > 0 && pr.focus_distance > 0) s.blur = static_cast<float>(pr.defocus * std::abs(pp.z() - pr.focus_distance));
     return s;
   };
 
   g.centre.resize(rays_.size());  // reused memory when `g` held a view
+  auto& depth = sc.depth;          // a compact depth image for the edge tests: -1 where no surface
+  depth.resize(rays_.size());
   const long n = static_cast<long>(rays_.size());
 #pragma omp parallel for schedule(dynamic, 4096)
-  for (long k = 0; k < n; ++k) g.centre[static_cast<std::size_t>(k)] = sample(rays_[static_cast<std::size_t>(k)]);
+  for (long k = 0; k < n; ++k) {
+    const std::size_t i = static_cast<std::size_t>(k);
+    g.centre[i] = sample(rays_[i]);
+    depth[i] = g.centre[i].hit ? g.centre[i].point.z() : -1.0f;
+  }
 
-  // Silhouettes and occlusion steps: where a neighbour differs in hit or depth by > 1 mm
-  // (tested on a compact depth image: -1 where no surface).
+  // Silhouettes and occlusion steps: a pixel whose 8-neighbour differs in hit or by more
+  // than 1 mm in depth. Each neighbouring pair is compared once (right, down and the two
+  // diagonals), in loops over the depth image.
   const int W = cam.width, H = cam.height;
-  std::vector<float> depth(g.centre.size());
-  for (std::size_t k = 0; k < depth.size(); ++k) depth[k] = g.centre[k].hit ? g.centre[k].point.z() : -1.0f;
-  for (int v = 0; v < H; ++v)
-    for (int u = 0; u < W; ++u) {
-      const float z = depth[static_cast<std::size_t>(v) * W + u];
-      bool edge = false;
-      for (int dv = -1; dv <= 1 && !edge; ++dv) {
-        const int y = v + dv;
-        if (y < 0 || y >= H) continue;
-        for (int du = -1; du <= 1 && !edge; ++du) {
-          const int x = u + du;
-          if (x < 0 || x >= W) continue;
-          const float t = depth[static_cast<std::size_t>(y) * W + x];
-          edge = (t < 0) != (z < 0) || (z >= 0 && std::abs(t - z) > 1.0f);
-        }
-      }
-      if (!edge) continue;
-      g.edge_pixel.push_back(static_cast<std::uint32_t>(v * W + u));
-      for (double dv : {-0.25, 0.25})
-        for (double du : {-0.25, 0.25}) g.edge_samples.push_back(sample(undistort_ray(camera_, u + du, v + dv)));
+  const std::size_t Wz = static_cast<std::size_t>(W);
+  auto& edge = sc.edge;
+  edge.resize(depth.size());
+  std::vector<float>& outside = sc.outside;  // the rows beyond the image: no surface
+  outside.assign(Wz + 2, -1.0f);
+  // Padded rows (one column each side) let the interior loop run without bounds tests.
+  auto differ = [](float a, float b) { return ((a < 0) != (b < 0)) | ((a >= 0) & (std::abs(a - b) > 1.0f)); };
+  for (int v = 0; v < H; ++v) {
+    const float* const mid = depth.data() + static_cast<std::size_t>(v) * Wz;
+    const float* const up = v > 0 ? mid - Wz : outside.data() + 1;
+    const float* const down = v + 1 < H ? mid + Wz : outside.data() + 1;
+    std::uint8_t* const e = edge.data() + static_cast<std::size_t>(v) * Wz;
+    auto at = [&](const float* row, int u) { return u < 0 || u >= W ? -1.0f : row[u]; };
+    auto border = [&](int u) {
+      bool d = false;
+      for (int du = -1; du <= 1; ++du) d |= differ(mid[u], at(up, u + du)) | differ(mid[u], at(down, u + du)) | (du != 0 && differ(mid[u], at(mid, u + du)));
+      return static_cast<std::uint8_t>(d);
+    };
+    for (int u = 1; u + 1 < W; ++u) {
+      const float z = mid[u];
+      e[u] = static_cast<std::uint8_t>(differ(z, up[u - 1]) | differ(z, up[u]) | differ(z, up[u + 1]) | differ(z, mid[u - 1]) |
+                                       differ(z, mid[u + 1]) | differ(z, down[u - 1]) | differ(z, down[u]) | differ(z, down[u + 1]));
     }
+    e[0] = border(0);
+    e[W - 1] = border(W - 1);
+  }
+  for (std::size_t k = 0; k < edge.size(); ++k)
+    if (edge[k]) g.edge_pixel.push_back(static_cast<std::uint32_t>(k));
+  // Their 2 x 2 subsamples: rays interpolated bilinearly from the per-pixel table (the
+  // distortion is smooth: off by ~1e-7 pixels at a quarter pixel).
+  auto ray_at = [&](double u, double v) {
+    const int u0 = std::clamp(static_cast<int>(std::floor(u)), 0, W - 2), v0 = std::clamp(static_cast<int>(std::floor(v)), 0, H - 2);
+    const double fu = u - u0, fv = v - v0;
+    const std::size_t k = static_cast<std::size_t>(v0) * Wz + static_cast<std::size_t>(u0);
+    return Eigen::Vector3d((1 - fv) * ((1 - fu) * rays_[k] + fu * rays_[k + 1]) + fv * ((1 - fu) * rays_[k + Wz] + fu * rays_[k + Wz + 1]));
+  };
+  g.edge_samples.resize(4 * g.edge_pixel.size());
+  const long ne = static_cast<long>(g.edge_pixel.size());
+#pragma omp parallel for schedule(static)
+  for (long e = 0; e < ne; ++e) {
+    const std::uint32_t k = g.edge_pixel[static_cast<std::size_t>(e)];
+    const double u = static_cast<double>(k % static_cast<std::uint32_t>(W)), v = static_cast<double>(k / static_cast<std::uint32_t>(W));
+    std::size_t q = 4 * static_cast<std::size_t>(e);
+    for (double dv : {-0.25, 0.25})
+      for (double du : {-0.25, 0.25}) g.edge_samples[q++] = sample(ray_at(u + du, v + dv));
+  }
   // The per-view part of shading, once for all frames.
   const auto& ps = rig_.patterns;
   const double ambient = rig_.noise.ambient;
-  g.term_of.assign(g.centre.size(), -1);
-  std::size_t hits = 0;
-  for (std::size_t k = 0; k < g.centre.size(); ++k)
-    if (g.centre[k].hit) g.term_of[k] = static_cast<std::int32_t>(hits++);
-  g.terms.resize(hits + g.edge_samples.size());
-  std::vector<const Sample*> of_term(g.terms.size());
-  for (std::size_t k = 0; k < g.centre.size(); ++k)
-    if (g.term_of[k] >= 0) of_term[static_cast<std::size_t>(g.term_of[k])] = &g.centre[k];
-  for (std::size_t e = 0; e < g.edge_samples.size(); ++e) of_term[hits + e] = &g.edge_samples[e];
-  const long nt = static_cast<long>(g.terms.size());
+  g.term_of.resize(g.centre.size());
+  std::int32_t hits = 0;
+  for (std::size_t k = 0; k < depth.size(); ++k) g.term_of[k] = depth[k] >= 0 ? hits++ : -1;
+  const std::size_t first_edge = static_cast<std::size_t>(hits);
+  const std::size_t nterms = first_edge + g.edge_samples.size();
+  ShadeTerms& T = g.terms;
+  const bool phase = ps.phase_steps > 0, rows = phase && ps.phase_rows;
+  for (auto* a : {&T.base, &T.gain, &T.u, &T.v, &T.blur}) a->resize(nterms);
+  for (auto* a : {&T.cu, &T.su, &T.attenuation}) a->resize(phase ? nterms : 0);
+  for (auto* a : {&T.cv, &T.sv}) a->resize(rows ? nterms : 0);
+  const float inv_period = phase ? static_cast<float>(1 / ps.phase_period) : 0.0f;
+  const float blur_decay = phase ? static_cast<float>(-2 * std::pow(std::numbers::pi / ps.phase_period, 2)) : 0.0f;
+  const float ambient_f = static_cast<float>(ambient);
+  auto term = [&](const Sample& s, std::size_t t) {
+    const bool hit = s.hit;
+    T.base[t] = hit ? s.albedo * ambient_f : 0.0f;
+    T.gain[t] = hit && s.lit ? s.albedo * s.lambert : 0.0f;
+    T.u[t] = s.projector.x() + 0.5f;
+    T.v[t] = s.projector.y() + 0.5f;
+    const float blur = hit && s.blur > 0.05f ? s.blur : 0.0f;
+    T.blur[t] = blur;
+    if (!phase) return;
+    // Single precision: the phase at 1280 columns of 16 px is within 1e-4 rad.
+    const float pu = T.u[t] * inv_period;
+    T.cu[t] = sin_turns(pu + 0.25f);
+    T.su[t] = sin_turns(pu);
+    T.attenuation[t] = blur > 0 ? std::exp(blur_decay * blur * blur) : 1.0f;
+    if (!rows) return;
+    const float pv = T.v[t] * inv_period;
+    T.cv[t] = sin_turns(pv + 0.25f);
+    T.sv[t] = sin_turns(pv);
+  };
 #pragma omp parallel for schedule(static)
-  for (long k = 0; k < nt; ++k) {
-    const Sample& s = *of_term[static_cast<std::size_t>(k)];
-    ShadeTerm& t = g.terms[static_cast<std::size_t>(k)];
-    t = ShadeTerm{};
-    if (!s.hit) continue;
-    t.base = static_cast<float>(s.albedo * ambient);
-    t.gain = s.lit ? s.albedo * s.lambert : 0.0f;
-    t.u = s.projector.x() + 0.5f;
-    t.v = s.projector.y() + 0.5f;
-    t.blur = s.blur > 0.05f ? s.blur : 0.0f;
-    if (ps.phase_steps > 0) {
-      const double w = 2 * std::numbers::pi / ps.phase_period;
-      t.cu = static_cast<float>(std::cos(w * t.u));
-      t.su = static_cast<float>(std::sin(w * t.u));
-      t.cv = static_cast<float>(std::cos(w * t.v));
-      t.sv = static_cast<float>(std::sin(w * t.v));
-      t.att_u = t.att_v = static_cast<float>(std::exp(-2 * std::pow(std::numbers::pi * t.blur / ps.phase_period, 2)));
-    }
+  for (long k = 0; k < n; ++k) {
+    const std::int32_t t = g.term_of[static_cast<std::size_t>(k)];
+    if (t >= 0) term(g.centre[static_cast<std::size_t>(k)], static_cast<std::size_t>(t));
   }
+  const long nes = static_cast<long>(g.edge_samples.size());
+#pragma omp parallel for schedule(static)
+  for (long e = 0; e < nes; ++e) term(g.edge_samples[static_cast<std::size_t>(e)], first_edge + static_cast<std::size_t>(e));
 }
 
 namespace {
@@ -380,7 +491,6 @@ void Renderer::shade(const ViewGeometry& g, const PatternFrame& frame, std::size
                      std::vector<std::uint16_t>& img) const {
   const auto& ps = rig_.patterns;
   const FrameKind kind = frame.kind;
-  const bool gray_u = kind == FrameKind::GrayColumn || kind == FrameKind::GrayColumnInverse;
   const bool gray_v = kind == FrameKind::GrayRow || kind == FrameKind::GrayRowInverse;
   const bool inverse = kind == FrameKind::GrayColumnInverse || kind == FrameKind::GrayRowInverse;
   const int extent = gray_v ? ps.height : ps.width;
@@ -394,6 +504,7 @@ void Renderer::shade(const ViewGeometry& g, const PatternFrame& frame, std::size
   const float omega = static_cast<float>(2 * std::numbers::pi / period), shift_phase = static_cast<float>(step);
   const float blur_decay = static_cast<float>(-2 * std::pow(std::numbers::pi / period, 2));
   auto fringe = [&](float x, float blur) { return 0.5f + 0.5f * std::exp(blur_decay * blur * blur) * std::cos(omega * x - shift_phase); };
+  const float edge_period = static_cast<float>(std::ldexp(1.0, shift + 1)), edge_scale = 1.0f / edge_period;
   auto bit = [&](float x) {
     const int c = std::clamp(static_cast<int>(std::floor(x)), 0, extent - 1);
     const float b = static_cast<float>((gray_code(static_cast<std::uint32_t>(c)) >> shift) & 1u);
@@ -401,18 +512,27 @@ void Renderer::shade(const ViewGeometry& g, const PatternFrame& frame, std::size
   };
   // The pattern at a sample: exact for the sinusoid under gaussian defocus (it only
   // attenuates), a 5-tap gaussian average across the sharp Gray stripes.
-  auto pattern = [&](const ShadeTerm& t) -> float {
+  const ShadeTerms& T = g.terms;
+  const float* const coord = gray_v || kind == FrameKind::PhaseRow ? T.v.data() : T.u.data();
+  const float* const blur = T.blur.data();
+  const float* const cos_term = kind == FrameKind::PhaseRow ? T.cv.data() : T.cu.data();
+  const float* const sin_term = kind == FrameKind::PhaseRow ? T.sv.data() : T.su.data();
+  const float* const attenuation = T.attenuation.data();
+  auto pattern = [&](std::size_t t) -> float {
     switch (kind) {
       case FrameKind::White: return 1.0f;
       case FrameKind::Black: return 0.0f;
-      case FrameKind::PhaseColumn: return other_period ? fringe(t.u, t.blur) : 0.5f + 0.5f * t.att_u * (t.cu * ck + t.su * sk);
-      case FrameKind::PhaseRow: return other_period ? fringe(t.v, t.blur) : 0.5f + 0.5f * t.att_v * (t.cv * ck + t.sv * sk);
+      case FrameKind::PhaseColumn:
+      case FrameKind::PhaseRow:
+        return other_period ? fringe(coord[t], blur[t]) : 0.5f + 0.5f * attenuation[t] * (cos_term[t] * ck + sin_term[t] * sk);
       default: break;
     }
-    const float x = gray_u ? t.u : t.v;
-    if (t.blur <= 0.05f) return bit(x);
-    return 0.054f * bit(x - 2 * t.blur) + 0.242f * bit(x - t.blur) + 0.399f * bit(x) + 0.242f * bit(x + t.blur) +
-           0.054f * bit(x + 2 * t.blur);
+    const float x = coord[t], b = blur[t];
+    // Gray bit `shift` flips only at odd multiples of 2^shift: farther than the taps
+    // reach from the nearest one, the blur leaves the bit as it is.
+    const float r = x * edge_scale - 0.5f;
+    if (b == 0 || std::abs(r - std::floor(r + 0.5f)) * edge_period > 2 * b) return bit(x);
+    return 0.054f * bit(x - 2 * b) + 0.242f * bit(x - b) + 0.399f * bit(x) + 0.242f * bit(x + b) + 0.054f * bit(x + 2 * b);
   };
   expose(g, view, frame_index, img, pattern);
 }
@@ -426,11 +546,13 @@ void Renderer::shade_image(const ViewGeometry& g, const std::vector<std::uint8_t
     const int x = std::clamp(static_cast<int>(std::floor(u)), 0, width - 1), y = std::clamp(static_cast<int>(std::floor(v)), 0, height - 1);
     return image[static_cast<std::size_t>(y) * static_cast<std::size_t>(width) + static_cast<std::size_t>(x)] / 255.0f;
   };
-  auto pattern = [&](const ShadeTerm& t) -> float {
-    if (t.blur <= 0.05f) return at(t.u, t.v);
+  const ShadeTerms& T = g.terms;
+  auto pattern = [&](std::size_t t) -> float {
+    const float u = T.u[t], v = T.v[t], b = T.blur[t];
+    if (b == 0) return at(u, v);
     float sum = 0;
     for (int dy = -1; dy <= 1; ++dy)
-      for (int dx = -1; dx <= 1; ++dx) sum += (dx == 0 ? 0.5f : 0.25f) * (dy == 0 ? 0.5f : 0.25f) * at(t.u + dx * t.blur, t.v + dy * t.blur);
+      for (int dx = -1; dx <= 1; ++dx) sum += (dx == 0 ? 0.5f : 0.25f) * (dy == 0 ? 0.5f : 0.25f) * at(u + dx * b, v + dy * b);
     return sum;
   };
   expose(g, view, frame_index, img, pattern);
@@ -445,10 +567,12 @@ void Renderer::expose(const ViewGeometry& g, std::size_t view, std::size_t frame
   const double scale = full / 255.0;  // noise is specified in 8-bit gray levels
   const bool linear = pr.gamma == 1.0;
   const float black = static_cast<float>(pr.black), range = static_cast<float>(pr.white - pr.black);
-  auto radiance = [&](const ShadeTerm& t) -> float {
-    if (t.base == 0 && t.gain == 0) return 0.0f;
+  const float* const base = g.terms.base.data();
+  const float* const gain = g.terms.gain.data();
+  auto radiance = [&](std::size_t t) -> float {
+    if (gain[t] == 0) return base[t];  // in shadow, or no surface (0)
     const float p = pattern(t);
-    return t.base + t.gain * (black + range * (linear ? p : static_cast<float>(std::pow(p, pr.gamma))));
+    return base[t] + gain[t] * (black + range * (linear ? p : static_cast<float>(std::pow(p, pr.gamma))));
   };
   const std::size_t n = g.centre.size();
   const std::size_t first_edge = g.terms.size() - g.edge_samples.size();
@@ -456,13 +580,12 @@ void Renderer::expose(const ViewGeometry& g, std::size_t view, std::size_t frame
   std::vector<float> edge_signal(g.edge_pixel.size());
   for (std::size_t e = 0; e < g.edge_pixel.size(); ++e) {
     float s = 0;
-    for (std::size_t q = 0; q < 4; ++q) s += radiance(g.terms[first_edge + 4 * e + q]);
+    for (std::size_t q = 0; q < 4; ++q) s += radiance(first_edge + 4 * e + q);
     edge_signal[e] = s / 4;
   }
   img.resize(n);  // every pixel is written below
   std::uint16_t* const out = img.data();  // raw pointers: no reload of the vectors inside the loop
   const std::int32_t* const term_of = g.term_of.data();
-  const ShadeTerm* const terms = g.terms.data();
   const std::uint32_t* const edge_begin = g.edge_pixel.data();
   const std::uint32_t* const edge_end = edge_begin + g.edge_pixel.size();
   const float* const edge_values = edge_signal.data();
@@ -495,7 +618,7 @@ void Renderer::expose(const ViewGeometry& g, std::size_t view, std::size_t frame
         ++e;
       } else {
         const std::int32_t t = term_of_l[k];
-        signal = t < 0 ? 0.0f : radiance(terms[t]);
+        signal = t < 0 ? 0.0f : radiance(static_cast<std::size_t>(t));
       }
       const float x = exposure_l * signal;
       const float sigma = shot > 0 ? static_cast<float>(std::sqrt(read2 + shot * std::max(0.0f, x))) : read_l;
@@ -506,9 +629,10 @@ void Renderer::expose(const ViewGeometry& g, std::size_t view, std::size_t frame
       const float y = x + sigma * table[bits & (kNormalTable - 1)];
       bits >>= 12;
       --left;
-      // Saturation and quantization (min/max on values: std::clamp's references cost a
-      // store-to-load round trip per pixel here).
-      out_l[k] = static_cast<std::uint16_t>(std::min(std::max(y + 0.5f, 0.0f), top_l));
+      // Saturation and quantization: the lower clamp on the integer, where it is a
+      // conditional move (on the float it was a branch, mispredicted half the time on the
+      // noise around black).
+      out_l[k] = static_cast<std::uint16_t>(std::max(static_cast<int>(std::min(y + 0.5f, top_l)), 0));
     }
   }
 }

@@ -41,14 +41,17 @@ struct Sample {
   bool lit = false;           // the projector sees the point (not in shadow)
 };
 
-// What the shading pass needs of a sample, precomputed once per view so that each frame
-// costs a few multiply-adds per pixel: light = base + gain * projector(pattern).
-struct ShadeTerm {
-  float base = 0, gain = 0;   // albedo * ambient; albedo * lambert when lit (else 0)
-  float u = 0, v = 0;         // pattern coordinates (pixel centres at +0.5)
-  float cu = 0, su = 0, cv = 0, sv = 0;  // cos/sin of the fringe phase along u and v
-  float blur = 0;             // defocus sigma in projector pixels
-  float att_u = 1, att_v = 1; // the blur's attenuation of the fringes, exp(-2 pi^2 s^2 / p^2)
+// What the shading pass needs of the samples, precomputed once per view so that each frame
+// costs a few multiply-adds per pixel: light = base + gain * projector(pattern). One array
+// per quantity, so that a frame reads only those its pattern uses.
+struct ShadeTerms {
+  std::vector<float> base, gain;  // albedo * ambient; albedo * lambert when lit (else 0)
+  std::vector<float> u, v;        // pattern coordinates (pixel centres at +0.5)
+  std::vector<float> blur;        // defocus sigma in projector pixels (0 when negligible)
+  std::vector<float> cu, su;      // cos/sin of the fringe phase along u (phase shifting)
+  std::vector<float> cv, sv;      // ... along v (row phase shifting)
+  std::vector<float> attenuation; // the blur's attenuation of the fringes, exp(-2 pi^2 s^2 / p^2)
+  std::size_t size() const { return base.size(); }
 };
 
 struct ViewGeometry {
@@ -57,7 +60,7 @@ struct ViewGeometry {
   std::vector<std::uint32_t> edge_pixel; // pixels supersampled 2 x 2 ...
   std::vector<Sample> edge_samples;      // ... four samples each, in that order
   std::vector<std::int32_t> term_of;     // per pixel: its centre sample's term, -1 if no surface
-  std::vector<ShadeTerm> terms;          // centre samples that hit (compact), then all edge samples
+  ShadeTerms terms;                      // centre samples that hit (compact), then all edge samples
   Eigen::Isometry3d pose;                // mesh -> camera
 };
 
@@ -83,7 +86,7 @@ class Renderer {
                    std::size_t view, std::size_t frame_index, std::vector<std::uint16_t>& image) const;
 
  private:
-  // Light, camera response, noise and quantization for a pattern (ShadeTerm -> [0, 1]).
+  // Light, camera response, noise and quantization for a pattern (term index -> [0, 1]).
   template <typename Pattern>
   void expose(const ViewGeometry& g, std::size_t view, std::size_t frame_index, std::vector<std::uint16_t>& image,
               const Pattern& pattern) const;
@@ -91,6 +94,7 @@ class Renderer {
   Mesh scene_;
   DeviceCalibration camera_;           // the camera model in the form the ray functions take
   std::vector<Eigen::Vector3d> rays_;  // per pixel centre: the undistorted ray direction (z = 1)
+  Eigen::Vector2d ideal_min_, ideal_max_;  // the ideal image coordinates the rays span
   struct Scratch;                      // z-buffers kept between views (one geometry pass at a time)
   std::unique_ptr<Scratch> scratch_;
 };
