@@ -3,8 +3,9 @@
 camera:
   width: 1280
   height: 1024
-  fx: 3000
+  fx: 3000            # focal lengths in pixels; or focal_length (mm) with pixel_size
   fy: 3000
+  pixel_size: 5.3     # micrometres (presets: 1280x1024 5.3, 1920x1200 5.86)
   k1: -0.08           # Brown-Conrady, OpenCV's order
   k2: 0.05
   p1: 0.0005

@@ -76,14 +76,16 @@ Rig load_rig(const std::string& path) {
   Rig rig;
   r.check_keys(root, "", {"camera", "projector", "turntable", "views", "noise", "scene", "patterns"});
   if (auto c = root["camera"]) {
-    r.check_keys(c, "camera.", {"preset", "width", "height", "fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3", "bit_depth", "exposure", "gain"});
+    r.check_keys(c, "camera.", {"preset", "width", "height", "fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3", "bit_depth", "exposure", "gain",
+                         "pixel_size", "focal_length"});
     auto& m = rig.camera;
     std::string preset;
     r.get(c, "preset", "camera.", preset);  // common machine-vision sensors
-    if (preset == "1920x1200") {
+    if (preset == "1920x1200") {  // a 1/1.2" sensor of 5.86 um pixels
       m.width = 1920;
       m.height = 1200;
       m.fx = m.fy = 4500;
+      m.pixel_size = 5.86;
     } else if (!preset.empty() && preset != "1280x1024") {
       throw Error(path, "key camera.preset", fmt::format("'{}' is not a preset (1280x1024, 1920x1200)", preset));
     }
@@ -94,6 +96,16 @@ Rig load_rig(const std::string& path) {
     for (auto [k, v] : {std::pair{"fx", &m.fx}, {"fy", &m.fy}, {"cx", &m.cx}, {"cy", &m.cy}, {"k1", &m.k1}, {"k2", &m.k2},
                         {"p1", &m.p1}, {"p2", &m.p2}, {"k3", &m.k3}, {"exposure", &m.exposure}, {"gain", &m.gain}})
       r.get(c, k, "camera.", *v);
+    // A lens and a sensor instead of focal lengths in pixels: f = focal_length / pixel_size.
+    r.get(c, "pixel_size", "camera.", m.pixel_size);
+    r.positive(m.pixel_size, "camera.pixel_size");
+    if (c["focal_length"]) {
+      if (c["fx"] || c["fy"]) throw Error(path, "key camera.focal_length", "give fx/fy in pixels or focal_length (mm), not both");
+      double focal_length = 0;
+      r.get(c, "focal_length", "camera.", focal_length);
+      r.positive(focal_length, "camera.focal_length");
+      m.fx = m.fy = focal_length / (m.pixel_size * 1e-3);
+    }
     r.get(c, "bit_depth", "camera.", m.bit_depth);
     if (m.bit_depth != 8 && m.bit_depth != 12 && m.bit_depth != 16)
       throw Error(path, "key camera.bit_depth", fmt::format("must be 8, 12 or 16, got {}", m.bit_depth));

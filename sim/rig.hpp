@@ -17,6 +17,7 @@ struct CameraModel {
   int bit_depth = 8;                                // 8, 12 or 16
   double exposure = 1.0;                            // scales the light reaching the sensor
   double gain = 1.0;                                // digital gain
+  double pixel_size = 5.3;                          // micrometres (the preset sensor's)
 };
 
 struct ProjectorModel {

@@ -155,4 +155,23 @@ TEST(Sim, RigFileErrorsNameTheKey) {
   expect_error([&] { load_rig(s.path("c.yaml")); }, {"patterns.phase_steps"});
   write_text(s.path("d.yaml"), "noise:\n  read_sigma: lots\n");
   expect_error([&] { load_rig(s.path("d.yaml")); }, {"line 2", "noise.read_sigma"});
+  write_text(s.path("e.yaml"), "camera:\n  fx: 3000\n  focal_length: 16\n");
+  expect_error([&] { load_rig(s.path("e.yaml")); }, {"camera.focal_length", "not both"});
+  write_text(s.path("f.yaml"), "camera:\n  focal_length: 16\n  pixel_size: -1\n");
+  expect_error([&] { load_rig(s.path("f.yaml")); }, {"camera.pixel_size", "positive"});
+}
+
+TEST(Sim, RigFileLensAndSensor) {
+  Scratch s;
+  // A 16 mm lens on 5.3 um pixels: 16 / 0.0053 = 3018.9 pixels.
+  write_text(s.path("a.yaml"), "camera:\n  focal_length: 16\n  pixel_size: 5.3\n");
+  const Rig a = load_rig(s.path("a.yaml"));
+  EXPECT_NEAR(a.camera.fx, 16 / 0.0053, 1e-9);
+  EXPECT_NEAR(a.camera.fy, 16 / 0.0053, 1e-9);
+  // The 1920x1200 preset's 5.86 um pixels with a 25 mm lens.
+  write_text(s.path("b.yaml"), "camera:\n  preset: 1920x1200\n  focal_length: 25\n");
+  const Rig b = load_rig(s.path("b.yaml"));
+  EXPECT_EQ(b.camera.width, 1920);
+  EXPECT_NEAR(b.camera.fx, 25 / 0.00586, 1e-9);
+  EXPECT_NEAR(b.camera.cx, 959.5, 1e-12);
 }
