@@ -2,6 +2,7 @@
 
 #include <chrono>
 #include <cmath>
+#include <cstring>
 #include <filesystem>
 #include <iostream>
 #include <numbers>
@@ -552,11 +553,43 @@ void add_sim_camera(CLI::App* sim, Context& ctx) {
   });
 }
 
+// A measured response curve: numbers separated by blanks, commas or line breaks; '#'
+// starts a comment. Errors name the file and line.
+std::vector<double> read_response(const std::string& path) {
+  const auto bytes = detail::read_file_bytes(path);
+  const std::string text(bytes.data(), bytes.data() + bytes.size());
+  std::vector<double> values;
+  std::size_t line = 1;
+  for (std::size_t i = 0; i < text.size();) {
+    const char c = text[i];
+    if (c == '\n') ++line;
+    if (c == '#') {
+      while (i < text.size() && text[i] != '\n') ++i;
+      continue;
+    }
+    if (c == ' ' || c == '\t' || c == '\r' || c == '\n' || c == ',') {
+      ++i;
+      continue;
+    }
+    std::size_t end = i;
+    while (end < text.size() && !std::strchr(" \t\r\n,#", text[end])) ++end;
+    const std::string token = text.substr(i, end - i);
+    char* stop = nullptr;
+    const double v = std::strtod(token.c_str(), &stop);
+    if (stop != token.c_str() + token.size() || !std::isfinite(v))
+      throw Error(path, fmt::format("line {}", line), fmt::format("'{}' is not a number", token));
+    values.push_back(v);
+    i = end;
+  }
+  if (values.empty()) throw Error(path, "", "no response levels");
+  return values;
+}
+
 void add_reconstruct(CLI::App& app, Context& ctx) {
   auto* sub = app.add_subcommand("reconstruct",
       "Decode one recorded view (phase shifting unwrapped by the Gray code or heterodyne beats, as its pattern set says) and triangulate it into an organized point cloud");
   struct Args {
-    std::string dir, out, calib;
+    std::string dir, out, calib, response;
     std::size_t view = 0;
     DecodeOptions decode;
     OutputFormat format;
@@ -572,6 +605,9 @@ void add_reconstruct(CLI::App& app, Context& ctx) {
       ->check(CLI::NonNegativeNumber)->capture_default_str();
   sub->add_option("--gamma", a->decode.gamma, "Projector response exponent to undo before phase decoding")
       ->check(CLI::PositiveNumber)->capture_default_str();
+  sub->add_option("--response", a->response,
+                  "Measured projector response: normalized camera intensities at evenly spaced projector levels 0..1 (a text file)")
+      ->check(CLI::ExistingFile)->excludes(sub->get_option("--gamma"));
   sub->add_flag("--local-fit", a->decode.local_fit,
                 "Fit a plane to each pixel's agreeing 3x3 neighbours' columns: about a third of the noise, blurs detail under 3 pixels");
   add_output_format(sub, a->format);
@@ -590,6 +626,14 @@ void add_reconstruct(CLI::App& app, Context& ctx) {
       const auto t0 = std::chrono::steady_clock::now();
       Manifest calibration;
       if (!a->calib.empty()) read_calibration(a->calib, calibration);
+      if (!a->response.empty()) {
+        a->decode.response = read_response(a->response);
+        try {
+          validate(a->decode);
+        } catch (const Error& e) {
+          throw Error(a->response, e.where(), e.problem());
+        }
+      }
       const PointCloud c = reconstruct_view(rec, view, a->decode, a->calib.empty() ? nullptr : &calibration);
       const double secs = seconds_since(t0);
       write_cloud(a->out, c, a->format.options());

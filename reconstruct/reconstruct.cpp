@@ -182,6 +182,17 @@ std::size_t pixels_of(int w, int h) { return static_cast<std::size_t>(w) * stati
 
 float wrapped_phase(float sum_sin, float sum_cos) { return phase_of(sum_sin, sum_cos); }
 
+void validate(const DecodeOptions& o) {
+  if (!(o.gamma > 0)) throw Error("", "gamma", "must be positive");
+  if (o.response.empty()) return;
+  if (o.gamma != 1.0) throw Error("", "response", "give a gamma or a measured response, not both");
+  const auto& r = o.response;
+  if (r.size() < 2) throw Error("", "response", fmt::format("needs at least 2 levels, got {}", r.size()));
+  for (std::size_t k = 1; k < r.size(); ++k)
+    if (!(r[k] > r[k - 1]))
+      throw Error("", fmt::format("response[{}]", k), fmt::format("{} does not rise above the level before it ({})", r[k], r[k - 1]));
+}
+
 Decoder::Decoder(const PatternSet& patterns, int width, int height, int bit_depth, const DecodeOptions& o)
     : set_(patterns), w_(width), h_(height), periods_(1 + static_cast<int>(patterns.heterodyne_periods.size())),
       full_(std::pow(2.0, bit_depth) - 1), to8_(255.0 / full_), opt_(o), frames_(pattern_frames(patterns)), bit_depth_(bit_depth) {
@@ -189,7 +200,21 @@ Decoder::Decoder(const PatternSet& patterns, int width, int height, int bit_dept
   if (!set_.gray_columns && !heterodyne)
     throw Error("", "patterns.gray_columns", "the decoder needs Gray code columns or heterodyne periods");
   if (set_.phase_steps == 0) throw Error("", "patterns.phase_steps", "the decoder needs phase shifting (3..12 steps)");
-  if (!(o.gamma > 0)) throw Error("", "gamma", "must be positive");
+  validate(o);
+  if (!o.response.empty()) {
+    const auto& r = o.response;
+    // The piecewise-linear inverse, tabulated: observed t -> projector level.
+    constexpr int steps = 4096;
+    inverse_response_.resize(steps + 1);
+    std::size_t k = 0;
+    const double last = static_cast<double>(r.size() - 1);
+    for (int q = 0; q <= steps; ++q) {
+      const double t = static_cast<double>(q) / steps;
+      while (k + 2 < r.size() && t > r[k + 1]) ++k;
+      const double level = (static_cast<double>(k) + (t - r[k]) / (r[k + 1] - r[k])) / last;
+      inverse_response_[static_cast<std::size_t>(q)] = static_cast<float>(std::clamp(level, 0.0, 1.0));
+    }
+  }
   // Every buffer is overwritten by its first frame (white, black, Gray bit 0, phase step 0),
   // so none is cleared here or between views.
   const std::size_t n = pixels_of(w_, h_);
@@ -274,21 +299,32 @@ void Decoder::fold(const Pixel* px, std::vector<Pixel>& previous) {
       const double angle = 2 * std::numbers::pi * f.index / set_.phase_steps;
       const float s = static_cast<float>(std::sin(angle)), c = static_cast<float>(std::cos(angle));
       const float first = f.index == 0 ? 0.0f : 1.0f;  // step 0 overwrites the sums
-      if (opt_.gamma == 1.0) {
+      if (opt_.gamma == 1.0 && inverse_response_.empty()) {
         constexpr long block = 1 << 14;
 #pragma omp parallel for schedule(static)
         for (long b = 0; b < n; b += block) add_phase_step(px, sn, cs, saturated, b, std::min(n, b + block), s, c, first, sat);
       } else {
         // Undo the projector's response between the black and white references, so the
-        // fringes are sinusoids again.
+        // fringes are sinusoids again: t = (I - B) / (W - B) back to the projected level.
         const double inv_gamma = 1.0 / opt_.gamma;
+        const float* const table = inverse_response_.data();
+        const bool measured = !inverse_response_.empty();
+        const float table_steps = static_cast<float>(inverse_response_.size()) - 1;
 #pragma omp parallel for schedule(static)
         for (long i = 0; i < n; ++i) {
           float value = static_cast<float>(px[i]);
           const double range = static_cast<double>(white[i]) - black[i];
           if (range > 0) {
             const double t = std::clamp((px[i] - static_cast<double>(black[i])) / range, 0.0, 1.0);
-            value = static_cast<float>(black[i] + range * std::pow(t, inv_gamma));
+            double level;
+            if (measured) {
+              const float x = static_cast<float>(t) * table_steps;
+              const int q = std::min(static_cast<int>(x), static_cast<int>(table_steps) - 1);
+              level = table[q] + (x - static_cast<float>(q)) * (table[q + 1] - table[q]);
+            } else {
+              level = std::pow(t, inv_gamma);
+            }
+            value = static_cast<float>(black[i] + range * level);
           }
           sn[i] = first * sn[i] + s * value;
           cs[i] = first * cs[i] + c * value;

@@ -18,12 +18,19 @@ struct DecodeOptions {
   double noise_sigma = 2;        // quality = modulation / noise_sigma
   bool consistency_check = true; // drop pixels that disagree with their 3 x 3 neighbourhood
   double max_neighbour_jump = 1.5; // projector pixels
-  double gamma = 1.0;            // projector response exponent to undo (a measured or configured curve)
+  double gamma = 1.0;            // projector response exponent to undo (a configured curve)
+  // A measured projector response instead: the camera's normalized intensity (0 at the
+  // black reference, 1 at the white) at projector levels spaced evenly over [0, 1], rising
+  // (e.g. 17 uniform gray frames on a flat target). Undone by inverse interpolation.
+  std::vector<double> response;
   // Replace each column (and row) by the centre of a plane fitted to its 3 x 3 neighbours
   // that agree within max_neighbour_jump: about a third of the noise on smooth surfaces,
   // at the cost of detail finer than 3 pixels; off by default (raw per-pixel decoding).
   bool local_fit = false;
 };
+
+// Throws Error naming the option when `options` cannot be used (the Decoder checks too).
+void validate(const DecodeOptions& options);
 
 // Why a pixel has no column (0 = valid).
 enum class Invalid : std::uint8_t { None = 0, Shadow, LowModulation, Saturated, Disagree, Isolated };
@@ -76,6 +83,7 @@ class Decoder {
   std::vector<std::vector<float>> sin_[2], cos_[2]; // phase sums per axis and period
   std::vector<std::uint8_t> saturated_;
   mutable std::vector<float> smooth_;  // local_fit's output, swapped with the view's
+  std::vector<float> inverse_response_; // options.response inverted: 4097 levels over [0, 1]
 };
 
 // What triangulation needs of a calibration, computed once and used for every view:

@@ -209,6 +209,20 @@ TEST(Cli, HeterodyneRecordingRoundTripsAndReconstructs) {
   const RunResult rec = run_scanpipe("--json reconstruct " + s.path("rec") + "/view_000 -o " + s.path("v0.ply"));
   ASSERT_EQ(rec.exit_code, 0) << rec.err;
   EXPECT_GT(read_cloud(s.path("v0.ply")).size(), 1000u);
+  // A measured response curve from a text file; a bad one is named with its line.
+  write_text(s.path("response.txt"), "# projector levels 0, 0.25, 0.5, 0.75, 1\n0 0.06, 0.22\n0.53\n1\n");
+  const RunResult fixed = run_scanpipe("reconstruct " + s.path("rec") + "/view_000 -o " + s.path("v0r.ply") + " --response " + s.path("response.txt"));
+  ASSERT_EQ(fixed.exit_code, 0) << fixed.err;
+  write_text(s.path("bad.txt"), "0\n0.2\nhalf\n1\n");
+  const RunResult bad_curve = run_scanpipe("reconstruct " + s.path("rec") + "/view_000 -o " + s.path("v0b.ply") + " --response " + s.path("bad.txt"));
+  EXPECT_EQ(bad_curve.exit_code, 1);
+  EXPECT_NE(bad_curve.err.find("bad.txt"), std::string::npos) << bad_curve.err;
+  EXPECT_NE(bad_curve.err.find("line 3"), std::string::npos) << bad_curve.err;
+  write_text(s.path("falling.txt"), "0 0.5 0.4 1\n");
+  const RunResult falling = run_scanpipe("reconstruct " + s.path("rec") + "/view_000 -o " + s.path("v0f.ply") + " --response " + s.path("falling.txt"));
+  EXPECT_EQ(falling.exit_code, 1);
+  EXPECT_NE(falling.err.find("response[2]"), std::string::npos) << falling.err;
+  EXPECT_FALSE(std::filesystem::exists(s.path("v0f.ply")));
   // 12 and 14 beat at 84: too short to unwrap 128 columns, refused with the key.
   write_text(s.path("bad.yaml"), rig + "patterns: {gray_columns: false, heterodyne_periods: [14], phase_period: 12}\n");
   const RunResult bad = run_scanpipe("sim render --rig " + s.path("bad.yaml") + " -o " + s.path("rec2"));

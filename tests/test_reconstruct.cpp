@@ -253,6 +253,49 @@ TEST(Reconstruct, GammaCorrectionRestoresTheSinusoid) {
   EXPECT_LT(fixed.column_rms, 0.03);
 }
 
+TEST(Reconstruct, MeasuredResponseCurveRestoresTheSinusoid) {
+  sim::Rig rig = test_rig(0.0);
+  rig.camera.bit_depth = 16;
+  rig.projector.gamma = 2.2;
+  // Measure the response as on a rig: uniform gray frames at 18 levels k * 15 / 255 (exact
+  // in 8 bits), each pixel's (I - B) / (W - B) averaged over the lit surface.
+  const sim::Renderer ren(rig, sim::builtin_part());
+  const sim::ViewGeometry g = ren.geometry(0);
+  const int W = rig.projector.width, H = rig.projector.height;
+  auto frame_of = [&](int level, std::size_t index) {
+    std::vector<std::uint16_t> out;
+    ren.shade_image(g, std::vector<std::uint8_t>(static_cast<std::size_t>(W) * H, static_cast<std::uint8_t>(level)), W, H, 0, index, out);
+    return out;
+  };
+  const auto white = frame_of(255, 100), black = frame_of(0, 101);
+  std::vector<double> response;
+  for (int k = 0; k <= 17; ++k) {
+    const auto img = frame_of(15 * k, 102 + static_cast<std::size_t>(k));
+    double sum = 0;
+    std::size_t n = 0;
+    for (std::size_t i = 0; i < img.size(); ++i)
+      if (g.centre[i].hit && g.centre[i].lit && white[i] > black[i] + 1000) {
+        sum += (static_cast<double>(img[i]) - black[i]) / (static_cast<double>(white[i]) - black[i]);
+        ++n;
+      }
+    response.push_back(sum / static_cast<double>(n));
+  }
+  EXPECT_NEAR(response[9], std::pow(9.0 / 17, 2.2), 0.01);
+  DecodeOptions o;
+  o.response = response;
+  const Score fixed = decode_and_score(rig, o);
+  const Score raw = decode_and_score(rig);
+  std::printf("measured response (18 levels): column RMS %.4f px uncorrected, %.4f px corrected\n", raw.column_rms, fixed.column_rms);
+  EXPECT_GT(raw.column_rms, 3 * fixed.column_rms);
+  EXPECT_LT(fixed.column_rms, 0.03);
+  // Bad curves are named.
+  o.response = {0, 0.5, 0.4, 1};
+  expect_error([&] { Decoder(rig.patterns, 8, 8, 16, o); }, {"response[2]", "does not rise"});
+  o.response = {0, 1};
+  o.gamma = 2.2;
+  expect_error([&] { Decoder(rig.patterns, 8, 8, 16, o); }, {"response", "not both"});
+}
+
 TEST(Calibrate, RecoversTheRigFromBoardViews) {
   // A board seen in six poses by a 640 x 512 camera; the rig is recovered from the frames.
   sim::Rig rig = rig_of(640, 512, 1300, 912, 570, 1100, 150, 500);
