@@ -120,6 +120,15 @@ SCANPIPE_TARGET_CLONES void mark_isolated(const float* up, const float* mid, con
   if (width > 1 && why[width - 1] == Invalid::None && agreeing(width - 1, -1, -1) < 3) why[width - 1] = Invalid::Isolated;
 }
 
+// One Gray bit appended to the codes over pixels [begin, end): 1 where the stripe frame
+// is brighter than its inverse (`keep` 0 starts the codes).
+template <typename Pixel>
+SCANPIPE_TARGET_CLONES void add_gray_bit(std::uint16_t* code, const Pixel* stripe, const Pixel* inverse, std::uint16_t keep, long begin,
+                                         long end) {
+#pragma omp simd
+  for (long i = begin; i < end; ++i) code[i] = static_cast<std::uint16_t>(((code[i] & keep) << 1) | (stripe[i] > inverse[i] ? 1 : 0));
+}
+
 // One phase step folded into the sums over pixels [begin, end): sum += (sin, cos) * I
 // (`keep` 0 starts the sums), and the saturation flags.
 template <typename Pixel>
@@ -285,8 +294,9 @@ void Decoder::fold(const Pixel* px, std::vector<Pixel>& previous) {
       std::uint16_t* const code = code_[f.kind == FrameKind::GrayRowInverse].data();
       const Pixel* const prev = previous.data();
       const std::uint16_t keep = f.index == 0 ? 0 : 0xFFFF;
-#pragma omp parallel for simd schedule(static)
-      for (long i = 0; i < n; ++i) code[i] = static_cast<std::uint16_t>(((code[i] & keep) << 1) | (prev[i] > px[i] ? 1 : 0));
+      constexpr long block = 1 << 14;
+#pragma omp parallel for schedule(static)
+      for (long b = 0; b < n; b += block) add_gray_bit(code, prev, px, keep, b, std::min(n, b + block));
       break;
     }
     case FrameKind::PhaseColumn:
