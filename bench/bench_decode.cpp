@@ -103,12 +103,14 @@ int main() {
     t_tri = std::chrono::duration<double>(t3 - t2).count();
   });
   const Score s_ours = score(g, d.column, c_ours, W);
-  const double t_ours16 = bench::median_seconds(5, [&] {
-    dec.restart();
-    for (const auto& f : ours) dec.add(f.data());
-    dec.finish(d);
-    triangulate(d, rays, c_ours);
-  });
+  // One view through a reused decoder, as timed above (without the split).
+  auto decode_view = [&](Decoder& decoder, const auto& view_frames, DecodedView& view, PointCloud& cloud) {
+    decoder.restart();
+    for (const auto& f : view_frames) decoder.add(f.data());
+    decoder.finish(view);
+    triangulate(view, rays, cloud);
+  };
+  const double t_ours16 = bench::median_seconds(5, [&] { decode_view(dec, ours, d, c_ours); });
   // The first view of a fresh decoder and cloud (allocation and page faults included).
   const double t_cold = bench::median_seconds(1, [&] {
     Decoder fresh(rig.patterns, W, H, 8);
@@ -122,12 +124,7 @@ int main() {
   Decoder fit_dec(rig.patterns, W, H, 8, fit_options);
   DecodedView fit_d;
   PointCloud c_fit;
-  const double t_fit = bench::median_seconds(5, [&] {
-    fit_dec.restart();
-    for (const auto& f : ours8) fit_dec.add(f.data());
-    fit_dec.finish(fit_d);
-    triangulate(fit_d, rays, c_fit);
-  });
+  const double t_fit = bench::median_seconds(5, [&] { decode_view(fit_dec, ours8, fit_d, c_fit); });
   const Score s_fit = score(g, fit_d.column, c_fit, W);
 
   // scanpipe, heterodyne: 4 steps at periods 16, 18 and 18.25 (beats 144 and 1314), no Gray code.
@@ -144,12 +141,7 @@ int main() {
   Decoder het_dec(het_rig.patterns, W, H, 8);
   DecodedView het_d;
   PointCloud c_het;
-  const double t_het = bench::median_seconds(9, [&] {
-    het_dec.restart();
-    for (const auto& f : het) het_dec.add(f.data());
-    het_dec.finish(het_d);
-    triangulate(het_d, rays, c_het);
-  });
+  const double t_het = bench::median_seconds(9, [&] { decode_view(het_dec, het, het_d, c_het); });
   const Score s_het = score(g, het_d.column, c_het, W);
 
   // OpenCV: its Gray code patterns (with inverses) and white/black references.

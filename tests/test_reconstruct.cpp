@@ -146,18 +146,6 @@ TEST(Reconstruct, HeterodyneUnwrapsWithoutGrayCode) {
   EXPECT_LT(both.outliers, 1e-4);
 }
 
-TEST(Reconstruct, HeterodyneRowsAndLeastSquares) {
-  sim::Rig rig = test_rig(1.0);
-  rig.patterns.gray_columns = false;
-  rig.patterns.phase_rows = true;
-  rig.patterns.heterodyne_periods = {18, 18.25};
-  const Score s = decode_and_score(rig);
-  std::printf("heterodyne rows: valid %.4f, column RMS %.4f px, row RMS %.4f px, 3D RMS %.4f mm\n", s.valid_share, s.column_rms, s.row_rms, s.rms_mm);
-  EXPECT_GT(s.valid_share, 0.98);
-  EXPECT_LT(s.row_rms, 0.1);
-  EXPECT_LT(s.rms_mm, 0.1);
-}
-
 TEST(Reconstruct, EightBitFramesReusedDecoderAndRayTableAgree) {
   const sim::Rig rig = test_rig(2.0);
   const sim::Renderer ren(rig, sim::builtin_part());
@@ -228,14 +216,23 @@ TEST(Reconstruct, DecoderRefusesExtraFramesAndEarlyFinish) {
 }
 
 TEST(Reconstruct, RowsAndLeastSquaresTriangulation) {
-  sim::Rig rig = test_rig(2.0);
-  rig.patterns.gray_rows = true;
-  rig.patterns.phase_rows = true;
-  const Score s = decode_and_score(rig);
-  std::printf("rows: valid %.4f, column RMS %.4f px, row RMS %.4f px, 3D RMS %.4f mm\n", s.valid_share, s.column_rms, s.row_rms, s.rms_mm);
-  EXPECT_GT(s.valid_share, 0.98);
-  EXPECT_LT(s.row_rms, 0.1);
-  EXPECT_LT(s.rms_mm, 0.1);
+  // Rows unwrapped by their Gray code, then by heterodyne beats alone.
+  sim::Rig gray = test_rig(2.0);
+  gray.patterns.gray_rows = true;
+  gray.patterns.phase_rows = true;
+  sim::Rig heterodyne = test_rig(2.0);
+  heterodyne.patterns.gray_columns = false;
+  heterodyne.patterns.phase_rows = true;
+  heterodyne.patterns.heterodyne_periods = {18, 18.25};
+  for (const auto& [name, rig] : {std::pair{"gray", gray}, {"heterodyne", heterodyne}}) {
+    const Score s = decode_and_score(rig);
+    std::printf("%s rows: valid %.4f, column RMS %.4f px, row RMS %.4f px, 3D RMS %.4f mm\n", name, s.valid_share, s.column_rms, s.row_rms,
+                s.rms_mm);
+    EXPECT_GT(s.valid_share, 0.98) << name;
+    EXPECT_LT(s.row_rms, 0.1) << name;
+    EXPECT_LT(s.rms_mm, 0.1) << name;
+    EXPECT_LT(s.outliers, 1e-4) << name;
+  }
 }
 
 TEST(Reconstruct, GammaCorrectionRestoresTheSinusoid) {
