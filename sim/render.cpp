@@ -208,6 +208,16 @@ Renderer::Renderer(const Rig& rig, Mesh scene)
     ideal_min_ = ideal_min_.cwiseMin(q);
     ideal_max_ = ideal_max_.cwiseMax(q);
   }
+  // The triangles around each vertex (compressed rows), for rays the id buffer misleads.
+  const auto& tris = scene_.triangles;
+  ring_start_.assign(scene_.vertices.positions.size() + 1, 0);
+  for (const auto& f : tris)
+    for (const std::uint32_t v : f) ++ring_start_[v + 1];
+  for (std::size_t v = 0; v + 1 < ring_start_.size(); ++v) ring_start_[v + 1] += ring_start_[v];
+  ring_.resize(3 * tris.size());
+  std::vector<std::uint32_t> next(ring_start_.begin(), ring_start_.end() - 1);
+  for (std::size_t t = 0; t < tris.size(); ++t)
+    for (const std::uint32_t v : tris[t]) ring_[next[v]++] = static_cast<std::uint32_t>(t);
 }
 
 ViewGeometry Renderer::geometry(std::size_t view) const {
@@ -313,6 +323,16 @@ void Renderer::geometry(std::size_t view, ViewGeometry& g) const {
         for (int dj = -1; dj <= 1; ++dj)
           for (int di = -1; di <= 1; ++di)
             if ((di || dj) && !(di == si && dj == 0) && !(di == 0 && dj == sj) && !(di == si && dj == sj)) test(cb.at(i + di, j + dj));
+      // Still none: the ray meets the thin corner of a triangle that covers no buffer pixel
+      // nearby (next to a shared vertex). Such a triangle shares a vertex with one there.
+      if (tri < 0)
+        for (int dj = -1; dj <= 1; ++dj)
+          for (int di = -1; di <= 1; ++di) {
+            const std::int32_t t = cb.at(i + di, j + dj);
+            if (t < 0) continue;
+            for (const std::uint32_t corner : tris[static_cast<std::size_t>(t)])
+              for (std::uint32_t k = ring_start_[corner]; k < ring_start_[corner + 1]; ++k) test(static_cast<std::int32_t>(ring_[k]));
+          }
     }
     if (tri < 0) return s;
     const auto& f = tris[static_cast<std::size_t>(tri)];

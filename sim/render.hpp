@@ -95,6 +95,7 @@ class Renderer {
   DeviceCalibration camera_;           // the camera model in the form the ray functions take
   std::vector<Eigen::Vector3d> rays_;  // per pixel centre: the undistorted ray direction (z = 1)
   Eigen::Vector2d ideal_min_, ideal_max_;  // the ideal image coordinates the rays span
+  std::vector<std::uint32_t> ring_start_, ring_;  // triangles around each vertex (compressed rows)
   struct Scratch;                      // z-buffers kept between views (one geometry pass at a time)
   std::unique_ptr<Scratch> scratch_;
 };

@@ -73,6 +73,37 @@ TEST(Sim, PlaneImageIsAnalyticWithinNoise) {
   }
 }
 
+TEST(Sim, GroundTruthHasNoHolesInsideSurfaces) {
+  // Rays that pass a shared vertex may meet a triangle's thin corner that covers no pixel
+  // of the id buffer nearby: they must still find it. The default rig, all three views
+  // (before the fix: 0.4% of the part's pixels were holes).
+  const Rig r = load_rig(SCANPIPE_CONFIG_DIR "/sim.yaml");
+  const Renderer ren(r, load_scene(r));
+  ViewGeometry g;
+  for (std::size_t view = 0; view < 3; ++view) {
+    ren.geometry(view, g);
+    std::size_t holes = 0, hits = 0;
+    const int W = g.width;
+    for (int v = 1; v + 1 < g.height; ++v)
+      for (int u = 1; u + 1 < W; ++u) {
+        const auto& c = g.centre[static_cast<std::size_t>(v) * W + u];
+        hits += c.hit;
+        if (c.hit) continue;
+        // A miss between two hits on one surface (within 1 mm of each other).
+        for (const auto& [du, dv] : {std::pair{1, 0}, {0, 1}}) {
+          const auto& a = g.centre[static_cast<std::size_t>(v - dv) * W + u - du];
+          const auto& b = g.centre[static_cast<std::size_t>(v + dv) * W + u + du];
+          if (a.hit && b.hit && std::abs(a.point.z() - b.point.z()) < 1) {
+            ++holes;
+            break;
+          }
+        }
+      }
+    EXPECT_GT(hits, 100000u) << view;
+    EXPECT_EQ(holes, 0u) << "view " << view;
+  }
+}
+
 TEST(Sim, GroundTruthMatchesDirectProjection) {
   Rig r = small_rig();
   r.camera.k1 = 0.05;
