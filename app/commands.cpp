@@ -589,7 +589,7 @@ void add_reconstruct(CLI::App& app, Context& ctx) {
   auto* sub = app.add_subcommand("reconstruct",
       "Decode one recorded view (phase shifting unwrapped by the Gray code or heterodyne beats, as its pattern set says) and triangulate it into an organized point cloud");
   struct Args {
-    std::string dir, out, calib, response;
+    std::string dir, out, calib, response, maps;
     std::size_t view = 0;
     DecodeOptions decode;
     OutputFormat format;
@@ -608,6 +608,7 @@ void add_reconstruct(CLI::App& app, Context& ctx) {
   sub->add_option("--response", a->response,
                   "Measured projector response: normalized camera intensities at evenly spaced projector levels 0..1 (a text file)")
       ->check(CLI::ExistingFile)->excludes(sub->get_option("--gamma"));
+  sub->add_option("--maps", a->maps, "Also write pictures of the decoding into this folder: column.png, reasons.png, quality.png");
   sub->add_flag("--local-fit", a->decode.local_fit,
                 "Fit a plane to each pixel's agreeing 3x3 neighbours' columns: about a third of the noise, blurs detail under 3 pixels");
   add_output_format(sub, a->format);
@@ -634,16 +635,27 @@ void add_reconstruct(CLI::App& app, Context& ctx) {
           throw Error(a->response, e.where(), e.problem());
         }
       }
-      const PointCloud c = reconstruct_view(rec, view, a->decode, a->calib.empty() ? nullptr : &calibration);
+      DecodedView decoded;
+      const PointCloud c = reconstruct_view(rec, view, a->decode, a->calib.empty() ? nullptr : &calibration, &decoded);
       const double secs = seconds_since(t0);
       write_cloud(a->out, c, a->format.options());
+      if (!a->maps.empty()) write_decode_maps(decoded, a->maps);
       json j = describe(c);
       j["recording"] = rec;
       j["view"] = view;
       j["output"] = a->out;
       j["seconds"] = secs;
-      j["summary"] = fmt::format("view {} of {}: {} points ({} x {} pixels) in {:.2f} s -> {}", view, rec, c.size(), c.width,
-                                 c.height, secs, a->out);
+      // Every camera pixel by the reason it has (or has not) a column.
+      const auto counts = decoded.reason_counts();
+      json pixels = json::object();
+      for (std::size_t r = 0; r < kReasons; ++r) pixels[reason_name(static_cast<Invalid>(r))] = counts[r];
+      j["pixels"] = pixels;
+      const double share = static_cast<double>(counts[0]) / static_cast<double>(decoded.reason.size());
+      if (!a->maps.empty()) j["maps"] = a->maps;
+      j["summary"] = fmt::format("view {} of {}: {} points ({} x {} pixels, {:.1f}% decoded; shadow {}, low modulation {}, saturated {}, "
+                                 "disagreeing {}, isolated {}) in {:.2f} s -> {}",
+                                 view, rec, c.size(), c.width, c.height, 100 * share, counts[1], counts[2], counts[3], counts[4],
+                                 counts[5], secs, a->out);
       return j;
     };
   });

@@ -7,13 +7,76 @@
 #include <numbers>
 
 #include <fmt/format.h>
+#include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 
 #include "core/camera_model.hpp"
 #include "core/error.hpp"
-#include "core/simd.hpp"
+#include "core/io_detail.hpp"
 #include "core/normals.hpp"
+#include "core/simd.hpp"
 
 namespace scanpipe {
+
+const char* reason_name(Invalid r) {
+  switch (r) {
+    case Invalid::None: return "valid";
+    case Invalid::Shadow: return "shadow";
+    case Invalid::LowModulation: return "low_modulation";
+    case Invalid::Saturated: return "saturated";
+    case Invalid::Disagree: return "disagree";
+    case Invalid::Isolated: return "isolated";
+  }
+  return "?";
+}
+
+std::array<std::size_t, kReasons> DecodedView::reason_counts() const {
+  std::array<std::size_t, kReasons> n{};
+  for (const Invalid r : reason) ++n[static_cast<std::size_t>(r)];
+  return n;
+}
+
+void write_decode_maps(const DecodedView& v, const std::string& dir) {
+  namespace fs = std::filesystem;
+  std::error_code ec;
+  fs::create_directories(dir, ec);
+  if (ec) throw Error(dir, "", fmt::format("cannot create the folder: {}", ec.message()));
+  const std::size_t n = static_cast<std::size_t>(v.width) * static_cast<std::size_t>(v.height);
+  auto write = [&](const std::string& name, const cv::Mat& bgr) {
+    const std::string path = (fs::path(dir) / name).string();
+    std::vector<std::uint8_t> png;
+    if (!cv::imencode(".png", bgr, png)) throw Error(path, "", "PNG encoding failed");
+    detail::write_file_atomically(path, [&](std::FILE* f) { detail::write_all(f, png.data(), png.size(), path); });
+  };
+  // False colour of a value in [0, top], black where `valid` is false.
+  auto false_colour = [&](const std::vector<float>& value, float top) {
+    cv::Mat level(v.height, v.width, CV_8U), colour;
+    for (std::size_t i = 0; i < n; ++i)
+      level.data[i] = static_cast<std::uint8_t>(std::clamp(std::isnan(value[i]) ? 0.0f : value[i] / top * 255.0f, 0.0f, 255.0f));
+    cv::applyColorMap(level, colour, cv::COLORMAP_TURBO);
+    for (std::size_t i = 0; i < n; ++i)
+      if (v.reason[i] != Invalid::None) colour.at<cv::Vec3b>(static_cast<int>(i)) = cv::Vec3b(0, 0, 0);
+    return colour;
+  };
+  float columns = 1;
+  for (float c : v.column)
+    if (!std::isnan(c)) columns = std::max(columns, c + 1);
+  write("column.png", false_colour(v.column, columns));
+  write("quality.png", false_colour(v.quality, 64));
+  cv::Mat reasons(v.height, v.width, CV_8UC3);
+  float bright = 1;
+  for (float w : v.intensity) bright = std::max(bright, w);
+  // BGR, by reason: (valid), shadow blue, low modulation yellow, saturated red, disagreeing magenta, isolated cyan.
+  const std::array<cv::Vec3b, kReasons> palette{cv::Vec3b(0, 0, 0), cv::Vec3b(160, 40, 0), cv::Vec3b(0, 220, 255),
+                                                cv::Vec3b(0, 0, 255), cv::Vec3b(255, 0, 255), cv::Vec3b(255, 255, 0)};
+  for (std::size_t i = 0; i < n; ++i) {
+    const auto gray = static_cast<std::uint8_t>(std::clamp(v.intensity[i] / bright * 255.0f, 0.0f, 255.0f));
+    reasons.at<cv::Vec3b>(static_cast<int>(i)) =
+        v.reason[i] == Invalid::None ? cv::Vec3b(gray, gray, gray) : palette[static_cast<std::size_t>(v.reason[i])];
+  }
+  write("reasons.png", reasons);
+}
 
 std::size_t DecodedView::valid() const {
   return static_cast<std::size_t>(std::count(reason.begin(), reason.end(), Invalid::None));
@@ -631,9 +694,12 @@ DecodedView decode_recorded_view(const std::string& recording, const Manifest& m
   return dec.finish();
 }
 
-PointCloud reconstruct_view(const std::string& recording, std::size_t view, const DecodeOptions& o, const Manifest* calibration) {
+PointCloud reconstruct_view(const std::string& recording, std::size_t view, const DecodeOptions& o, const Manifest* calibration,
+                            DecodedView* decoded) {
   const Manifest m = read_manifest(recording);
-  PointCloud c = triangulate(decode_recorded_view(recording, m, view, o), calibration ? *calibration : m);
+  DecodedView d = decode_recorded_view(recording, m, view, o);
+  PointCloud c = triangulate(d, calibration ? *calibration : m);
+  if (decoded) *decoded = std::move(d);
   if (c.size() >= 3) estimate_normals(c, NormalOptions{});
   return c;
 }

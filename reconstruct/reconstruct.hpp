@@ -3,7 +3,9 @@
 // (N-step phase unwrapped by the Gray code or by multi-frequency heterodyne beats), then
 // triangulate each camera ray with its column's plane, giving an organized cloud (one
 // point per valid camera pixel).
+#include <array>
 #include <cstdint>
+#include <string>
 #include <vector>
 
 #include "core/patterns.hpp"
@@ -35,6 +37,10 @@ void validate(const DecodeOptions& options);
 // Why a pixel has no column (0 = valid).
 enum class Invalid : std::uint8_t { None = 0, Shadow, LowModulation, Saturated, Disagree, Isolated };
 
+// A short name for reports: "valid", "shadow", "low_modulation", "saturated", "disagree", "isolated".
+const char* reason_name(Invalid reason);
+constexpr std::size_t kReasons = 6;
+
 struct DecodedView {
   int width = 0, height = 0;
   std::vector<float> column;      // projector column, OpenCV convention (centre of column 0 at 0); NaN if invalid
@@ -43,7 +49,16 @@ struct DecodedView {
   std::vector<float> intensity;   // the white frame
   std::vector<Invalid> reason;
   std::size_t valid() const;
+  // How many pixels have each reason, indexed by Invalid.
+  std::array<std::size_t, kReasons> reason_counts() const;
 };
+
+// Pictures of a decoded view for people, into folder `dir` (created if missing):
+// column.png (the projector column in false colour, black where invalid), reasons.png
+// (valid pixels in their white-frame gray; shadow blue, low modulation yellow, saturated
+// red, disagreeing magenta, isolated cyan) and quality.png (modulation over noise, false
+// colour, 0 to 64). Each file is written to a temporary and renamed.
+void write_decode_maps(const DecodedView& view, const std::string& dir);
 
 // atan2(sum_sin, sum_cos) in [0, 2 pi) as the decoder computes it (a polynomial, not libm).
 float wrapped_phase(float sum_sin, float sum_cos);
@@ -118,8 +133,9 @@ DecodedView decode_recorded_view(const std::string& recording, const Manifest& m
                                  const DecodeOptions& options = {}, std::vector<std::uint16_t>* white = nullptr);
 
 // Decodes and triangulates view `view` of a recording folder, with grid normals; with
-// `calibration`, its camera/projector model replaces the recording's.
+// `calibration`, its camera/projector model replaces the recording's; `decoded`, when
+// given, receives the decoded view (for its reasons and maps).
 PointCloud reconstruct_view(const std::string& recording, std::size_t view, const DecodeOptions& options = {},
-                            const Manifest* calibration = nullptr);
+                            const Manifest* calibration = nullptr, DecodedView* decoded = nullptr);
 
 }  // namespace scanpipe

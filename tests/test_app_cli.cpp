@@ -1,5 +1,6 @@
 // The `scanpipe` command end to end: help, exit codes, JSON output, configuration files.
 #include <gtest/gtest.h>
+#include <opencv2/imgcodecs.hpp>
 
 #include <nlohmann/json.hpp>
 
@@ -175,9 +176,22 @@ TEST(Cli, SimRenderWritesARecording) {
   EXPECT_NE(truth.extra("proj_u"), nullptr);
   EXPECT_GT(truth.size(), 1000u);
   // The recording decodes into an organized cloud.
-  const RunResult rec = run_scanpipe("--json reconstruct " + s.path("rec") + "/view_001 -o " + s.path("v1.ply"));
+  const RunResult rec = run_scanpipe("--json reconstruct " + s.path("rec") + "/view_001 -o " + s.path("v1.ply") + " --maps " + s.path("maps"));
   ASSERT_EQ(rec.exit_code, 0) << rec.err;
-  EXPECT_EQ(json::parse(rec.out)["view"], 1);
+  const json rj = json::parse(rec.out);
+  EXPECT_EQ(rj["view"], 1);
+  // Every pixel is counted under one reason; the valid ones are the points (before the depth range).
+  std::size_t counted = 0;
+  for (const auto& [reason, count] : rj["pixels"].items()) counted += count.get<std::size_t>();
+  EXPECT_EQ(counted, 160u * 128u);
+  EXPECT_GE(rj["pixels"]["valid"].get<std::size_t>(), rj["points"].get<std::size_t>());
+  EXPECT_GT(rj["pixels"]["shadow"].get<std::size_t>(), 0u);
+  for (const char* map : {"column.png", "reasons.png", "quality.png"}) {
+    const cv::Mat img = cv::imread(s.path("maps") + "/" + map, cv::IMREAD_COLOR);
+    ASSERT_FALSE(img.empty()) << map;
+    EXPECT_EQ(img.cols, 160);
+    EXPECT_EQ(img.rows, 128);
+  }
   const PointCloud v1 = read_cloud(s.path("v1.ply"));
   EXPECT_TRUE(v1.organized());
   EXPECT_GT(v1.size(), 1000u);
