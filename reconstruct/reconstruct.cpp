@@ -49,21 +49,27 @@ void write_decode_maps(const DecodedView& v, const std::string& dir) {
     if (!cv::imencode(".png", bgr, png)) throw Error(path, "", "PNG encoding failed");
     detail::write_file_atomically(path, [&](std::FILE* f) { detail::write_all(f, png.data(), png.size(), path); });
   };
-  // False colour of a value in [0, top], black where `valid` is false.
-  auto false_colour = [&](const std::vector<float>& value, float top) {
+  // False colour of a value over [lo, hi], black where the pixel is invalid.
+  auto false_colour = [&](const std::vector<float>& value, float lo, float hi) {
     cv::Mat level(v.height, v.width, CV_8U), colour;
+    const float scale = 255.0f / std::max(hi - lo, 1e-6f);
     for (std::size_t i = 0; i < n; ++i)
-      level.data[i] = static_cast<std::uint8_t>(std::clamp(std::isnan(value[i]) ? 0.0f : value[i] / top * 255.0f, 0.0f, 255.0f));
+      level.data[i] = static_cast<std::uint8_t>(std::clamp(std::isnan(value[i]) ? 0.0f : (value[i] - lo) * scale, 0.0f, 255.0f));
     cv::applyColorMap(level, colour, cv::COLORMAP_TURBO);
     for (std::size_t i = 0; i < n; ++i)
       if (v.reason[i] != Invalid::None) colour.at<cv::Vec3b>(static_cast<int>(i)) = cv::Vec3b(0, 0, 0);
     return colour;
   };
-  float columns = 1;
+  // The columns seen, first to last, over the whole colour scale.
+  float first = std::numeric_limits<float>::infinity(), last = -first;
   for (float c : v.column)
-    if (!std::isnan(c)) columns = std::max(columns, c + 1);
-  write("column.png", false_colour(v.column, columns));
-  write("quality.png", false_colour(v.quality, 64));
+    if (!std::isnan(c)) {
+      first = std::min(first, c);
+      last = std::max(last, c);
+    }
+  if (!(first <= last)) first = last = 0;
+  write("column.png", false_colour(v.column, first, last));
+  write("quality.png", false_colour(v.quality, 0, 64));
   cv::Mat reasons(v.height, v.width, CV_8UC3);
   float bright = 1;
   for (float w : v.intensity) bright = std::max(bright, w);

@@ -54,7 +54,7 @@ struct DecodedView {
 };
 
 // Pictures of a decoded view for people, into folder `dir` (created if missing):
-// column.png (the projector column in false colour, black where invalid), reasons.png
+// column.png (the projector column in false colour, first to last seen; black where invalid), reasons.png
 // (valid pixels in their white-frame gray; shadow blue, low modulation yellow, saturated
 // red, disagreeing magenta, isolated cyan) and quality.png (modulation over noise, false
 // colour, 0 to 64). Each file is written to a temporary and renamed.
