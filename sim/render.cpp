@@ -136,10 +136,12 @@ void rasterize(IdBuffer& b, const std::vector<Eigen::Vector3d>& verts, const std
       std::int32_t* const id = b.id.data() + static_cast<std::size_t>(j) * W;
       float* const depth = b.inv_z.data() + static_cast<std::size_t>(j) * W;
       // Selects, not branches: with triangles a few pixels wide, whether a pixel is inside
-      // is a coin toss for the branch predictor.
+      // is a coin toss for the branch predictor. A pixel centre on a shared edge may round
+      // to outside both triangles: a hair of overlap (the z-test settles it) leaves no crack.
+      constexpr double inside = -1e-9;
       for (int i = i0; i <= i1; ++i, w0 += A0, w1 += A1, w2 += A2, z += Az) {
         const float zf = static_cast<float>(z);
-        const bool nearer = (w0 >= 0) & (w1 >= 0) & (w2 >= 0) & (zf > depth[i]);
+        const bool nearer = (w0 >= inside) & (w1 >= inside) & (w2 >= inside) & (zf > depth[i]);
         depth[i] = nearer ? zf : depth[i];
         id[i] = nearer ? static_cast<std::int32_t>(t) : id[i];
       }
@@ -288,7 +290,7 @@ void Renderer::geometry(std::size_t view, ViewGeometry& g) const {
   const float tex = static_cast<float>(rig_.scene.albedo_texture);
   auto round_int = [](double x) { return static_cast<int>(std::floor(x + 0.5)); };
 
-  auto sample = [&](const Eigen::Vector3d& ray) {
+  auto sample = [&](const Eigen::Vector3d& ray, bool thorough) {
     Sample s;
     const double ui = cam.fx * ray.x() + cam.cx - cb.u0, vi = cam.fy * ray.y() + cam.cy - cb.v0;
     const int i = round_int(ui), j = round_int(vi);
@@ -323,16 +325,25 @@ void Renderer::geometry(std::size_t view, ViewGeometry& g) const {
         for (int dj = -1; dj <= 1; ++dj)
           for (int di = -1; di <= 1; ++di)
             if ((di || dj) && !(di == si && dj == 0) && !(di == 0 && dj == sj) && !(di == si && dj == sj)) test(cb.at(i + di, j + dj));
-      // Still none: the ray meets the thin corner of a triangle that covers no buffer pixel
-      // nearby (next to a shared vertex). Such a triangle shares a vertex with one there.
-      if (tri < 0)
+      // Still none: the ray may meet the thin corner of a triangle that covers no buffer
+      // pixel nearby, next to a shared vertex; such a triangle shares a vertex with a
+      // candidate. For pixel centres (the ground truth) the triangles around the
+      // candidates' vertices are tried, each vertex once; silhouette subsamples, where
+      // misses are the rule, skip it.
+      if (tri < 0 && thorough) {
+        std::array<std::uint32_t, 27> seen;
+        std::size_t n_seen = 0;
         for (int dj = -1; dj <= 1; ++dj)
           for (int di = -1; di <= 1; ++di) {
             const std::int32_t t = cb.at(i + di, j + dj);
             if (t < 0) continue;
-            for (const std::uint32_t corner : tris[static_cast<std::size_t>(t)])
+            for (const std::uint32_t corner : tris[static_cast<std::size_t>(t)]) {
+              if (std::find(seen.begin(), seen.begin() + static_cast<long>(n_seen), corner) != seen.begin() + static_cast<long>(n_seen)) continue;
+              seen[n_seen++] = corner;
               for (std::uint32_t k = ring_start_[corner]; k < ring_start_[corner + 1]; ++k) test(static_cast<std::int32_t>(ring_[k]));
+            }
           }
+      }
     }
     if (tri < 0) return s;
     const auto& f = tris[static_cast<std::size_t>(tri)];
@@ -343,7 +354,8 @@ void Renderer::geometry(std::size_t view, ViewGeometry& g) const {
     s.point = p.cast<float>();
     s.normal = n.cast<float>();
     const Eigen::Vector3d pp = proj_from_cam * p;
-    const double up = pr.fx * pp.x() / pp.z() + pr.cx, vp = pr.fy * pp.y() / pp.z() + pr.cy;
+    const double inv_z = 1.0 / pp.z();
+    const double up = pr.fx * pp.x() * inv_z + pr.cx, vp = pr.fy * pp.y() * inv_z + pr.cy;
     s.projector = Eigen::Vector2f(static_cast<float>(up), static_cast<float>(vp));
     const int pi = round_int(up), pj = round_int(vp);
     if (pi >= 0 && pj >= 0 && pi < pr.width && pj < pr.height) {
@@ -378,7 +390,7 @@ void Renderer::geometry(std::size_t view, ViewGeometry& g) const {
 #pragma omp parallel for schedule(dynamic, 4096)
   for (long k = 0; k < n; ++k) {
     const std::size_t i = static_cast<std::size_t>(k);
-    g.centre[i] = sample(rays_[i]);
+    g.centre[i] = sample(rays_[i], true);
     depth[i] = g.centre[i].hit ? g.centre[i].point.z() : -1.0f;
   }
 
@@ -404,7 +416,8 @@ void Renderer::geometry(std::size_t view, ViewGeometry& g) const {
       for (int du = -1; du <= 1; ++du) d |= differ(mid[u], at(up, u + du)) | differ(mid[u], at(down, u + du)) | (du != 0 && differ(mid[u], at(mid, u + du)));
       return static_cast<std::uint8_t>(d);
     };
-    for (int u = 1; u + 1 < W; ++u) {
+#pragma omp simd  // e (bytes) may alias the rows for all the compiler knows: it does not
+    for (int u = 1; u < W - 1; ++u) {
       const float z = mid[u];
       e[u] = static_cast<std::uint8_t>(differ(z, up[u - 1]) | differ(z, up[u]) | differ(z, up[u + 1]) | differ(z, mid[u - 1]) |
                                        differ(z, mid[u + 1]) | differ(z, down[u - 1]) | differ(z, down[u]) | differ(z, down[u + 1]));
@@ -430,7 +443,7 @@ void Renderer::geometry(std::size_t view, ViewGeometry& g) const {
     const double u = static_cast<double>(k % static_cast<std::uint32_t>(W)), v = static_cast<double>(k / static_cast<std::uint32_t>(W));
     std::size_t q = 4 * static_cast<std::size_t>(e);
     for (double dv : {-0.25, 0.25})
-      for (double du : {-0.25, 0.25}) g.edge_samples[q++] = sample(ray_at(u + du, v + dv));
+      for (double du : {-0.25, 0.25}) g.edge_samples[q++] = sample(ray_at(u + du, v + dv), false);
   }
   // The per-view part of shading, once for all frames.
   const auto& ps = rig_.patterns;
