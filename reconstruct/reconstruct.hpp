@@ -54,10 +54,10 @@ struct DecodedView {
 };
 
 // Pictures of a decoded view for people, into folder `dir` (created if missing):
-// column.png (the projector column in false colour, first to last seen; black where invalid), reasons.png
-// (valid pixels in their white-frame gray; shadow blue, low modulation yellow, saturated
-// red, disagreeing magenta, isolated cyan) and quality.png (modulation over noise, false
-// colour, 0 to 64). Each file is written to a temporary and renamed.
+// column.png (the projector column in false colour, first to last seen; black where
+// invalid), reasons.png (valid pixels in their white-frame gray; shadow blue, low
+// modulation yellow, saturated red, disagreeing magenta, isolated cyan) and quality.png
+// (modulation over noise, false colour, 0 to 64). Each is written to a temporary and renamed.
 void write_decode_maps(const DecodedView& view, const std::string& dir);
 
 // atan2(sum_sin, sum_cos) in [0, 2 pi) as the decoder computes it (a polynomial, not libm).
@@ -87,13 +87,15 @@ class Decoder {
   int periods_;  // phase_period and the heterodyne periods
   double full_, to8_;
   DecodeOptions opt_;
-  std::vector<PatternFrame> frames_;
-  std::size_t next_ = 0;
   template <typename Pixel>
   void fold(const Pixel* pixels, std::vector<Pixel>& previous);
+
+  std::vector<PatternFrame> frames_;
+  std::size_t next_ = 0;
   int bit_depth_;
-  std::vector<std::uint16_t> white_, black_, prev_;
-  std::vector<std::uint8_t> prev8_;  // the last Gray frame awaiting its inverse
+  std::vector<std::uint16_t> white_, black_;
+  std::vector<std::uint16_t> prev_;  // the last Gray frame awaiting its inverse (16-bit input) ...
+  std::vector<std::uint8_t> prev8_;  // ... and 8-bit input
   std::vector<std::uint16_t> code_[2];              // Gray code so far, columns and rows
   std::vector<std::vector<float>> sin_[2], cos_[2]; // phase sums per axis and period
   std::vector<std::uint8_t> saturated_;
