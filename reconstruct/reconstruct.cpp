@@ -92,8 +92,8 @@ namespace {
 constexpr float kTwoPi = 2 * std::numbers::pi_v<float>;
 
 // atan2 in [0, 2 pi), branch-free enough to pipeline: a degree-11 odd minimax polynomial
-// for atan on [0, 1] (max error 2e-7 rad, 5e-7 projector pixels at a 16 px period),
-// mapped to the octants.
+// for atan on [0, 1], mapped to the octants (worst error measured 2.1e-6 rad, 5e-6
+// projector pixels at a 16 px period).
 inline float phase_of(float y, float x) {
   // Selects rather than branches, so that the decoder's pixel loop vectorizes.
   const float ax = std::abs(x), ay = std::abs(y);
@@ -273,7 +273,8 @@ void validate(const DecodeOptions& o) {
 
 Decoder::Decoder(const PatternSet& patterns, int width, int height, int bit_depth, const DecodeOptions& o)
     : set_(patterns), w_(width), h_(height), periods_(1 + static_cast<int>(patterns.heterodyne_periods.size())),
-      full_(std::pow(2.0, bit_depth) - 1), to8_(255.0 / full_), opt_(o), frames_(pattern_frames(patterns)), bit_depth_(bit_depth) {
+      full_(std::pow(2.0, bit_depth) - 1), to8_(255.0 / full_), opt_(o), frames_(pattern_frames(patterns)), bit_depth_(bit_depth),
+      levels_(heterodyne_levels(patterns)) {
   const bool heterodyne = periods_ > 1;
   if (!set_.gray_columns && !heterodyne)
     throw Error("", "patterns.gray_columns", "the decoder needs Gray code columns or heterodyne periods");
@@ -433,8 +434,8 @@ void Decoder::finish(DecodedView& d) const {
   d.quality.resize(n);
   d.intensity.resize(n);
   d.reason.resize(n);
-  const std::vector<HeterodyneLevel> levels = heterodyne_levels(set_);
-  const bool heterodyne = levels.size() > 1;
+  const std::vector<HeterodyneLevel>& levels = levels_;
+  const bool heterodyne = periods_ > 1;
   const float to8 = static_cast<float>(to8_), full = static_cast<float>(full_);
   const float modulation_scale = static_cast<float>(2.0 / set_.phase_steps * to8_);
   const float min_contrast = static_cast<float>(opt_.min_contrast), min_modulation = static_cast<float>(opt_.min_modulation);
@@ -667,21 +668,20 @@ void triangulate(const DecodedView& v, const RayTable& t, PointCloud& c, const T
     }
     written[static_cast<std::size_t>(y)] = k - start[static_cast<std::size_t>(y)];
   }
-  std::size_t end = 0;
-  for (std::size_t y = 0; y < static_cast<std::size_t>(H); ++y) {
-    const std::size_t from = start[y], count = written[y];
-    if (from != end) {
-      std::move(c.positions.begin() + static_cast<long>(from), c.positions.begin() + static_cast<long>(from + count), c.positions.begin() + static_cast<long>(end));
-      std::move(c.pixels.begin() + static_cast<long>(from), c.pixels.begin() + static_cast<long>(from + count), c.pixels.begin() + static_cast<long>(end));
-      std::move(c.intensity.begin() + static_cast<long>(from), c.intensity.begin() + static_cast<long>(from + count), c.intensity.begin() + static_cast<long>(end));
-      std::move(c.quality.begin() + static_cast<long>(from), c.quality.begin() + static_cast<long>(from + count), c.quality.begin() + static_cast<long>(end));
+  // Each row's points moved down over the gaps the failed ones left.
+  auto squeeze = [&](auto& values) {
+    std::size_t end = 0;
+    for (std::size_t y = 0; y < static_cast<std::size_t>(H); ++y) {
+      const auto from = values.begin() + static_cast<long>(start[y]);
+      if (start[y] != end) std::move(from, from + static_cast<long>(written[y]), values.begin() + static_cast<long>(end));
+      end += written[y];
     }
-    end += count;
-  }
-  c.positions.resize(end);
-  c.pixels.resize(end);
-  c.intensity.resize(end);
-  c.quality.resize(end);
+    values.resize(end);
+  };
+  squeeze(c.positions);
+  squeeze(c.pixels);
+  squeeze(c.intensity);
+  squeeze(c.quality);
 }
 
 DecodedView decode_recorded_view(const std::string& recording, const Manifest& m, std::size_t view, const DecodeOptions& o,

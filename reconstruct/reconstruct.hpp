@@ -93,6 +93,7 @@ class Decoder {
   std::vector<PatternFrame> frames_;
   std::size_t next_ = 0;
   int bit_depth_;
+  std::vector<HeterodyneLevel> levels_;  // the unwrapping order, coarse to fine
   std::vector<std::uint16_t> white_, black_;
   std::vector<std::uint16_t> prev_;  // the last Gray frame awaiting its inverse (16-bit input) ...
   std::vector<std::uint8_t> prev8_;  // ... and 8-bit input
