@@ -395,20 +395,18 @@ void Renderer::geometry(std::size_t view, ViewGeometry& g) const {
   }
 
   // Silhouettes and occlusion steps: a pixel whose 8-neighbour differs in hit or by more
-  // than 1 mm in depth. Each neighbouring pair is compared once (right, down and the two
-  // diagonals), in loops over the depth image.
+  // than 1 mm in depth, tested on the depth image.
   const int W = cam.width, H = cam.height;
   const std::size_t Wz = static_cast<std::size_t>(W);
   auto& edge = sc.edge;
   edge.resize(depth.size());
   std::vector<float>& outside = sc.outside;  // the rows beyond the image: no surface
-  outside.assign(Wz + 2, -1.0f);
-  // Padded rows (one column each side) let the interior loop run without bounds tests.
+  outside.assign(Wz, -1.0f);
   auto differ = [](float a, float b) { return ((a < 0) != (b < 0)) | ((a >= 0) & (std::abs(a - b) > 1.0f)); };
   for (int v = 0; v < H; ++v) {
     const float* const mid = depth.data() + static_cast<std::size_t>(v) * Wz;
-    const float* const up = v > 0 ? mid - Wz : outside.data() + 1;
-    const float* const down = v + 1 < H ? mid + Wz : outside.data() + 1;
+    const float* const up = v > 0 ? mid - Wz : outside.data();
+    const float* const down = v + 1 < H ? mid + Wz : outside.data();
     std::uint8_t* const e = edge.data() + static_cast<std::size_t>(v) * Wz;
     auto at = [&](const float* row, int u) { return u < 0 || u >= W ? -1.0f : row[u]; };
     auto border = [&](int u) {
@@ -416,7 +414,9 @@ void Renderer::geometry(std::size_t view, ViewGeometry& g) const {
       for (int du = -1; du <= 1; ++du) d |= differ(mid[u], at(up, u + du)) | differ(mid[u], at(down, u + du)) | (du != 0 && differ(mid[u], at(mid, u + du)));
       return static_cast<std::uint8_t>(d);
     };
-#pragma omp simd  // e (bytes) may alias the rows for all the compiler knows: it does not
+    // Interior pixels without bounds tests; e (bytes) may alias the rows for all the
+    // compiler knows: it does not.
+#pragma omp simd
     for (int u = 1; u < W - 1; ++u) {
       const float z = mid[u];
       e[u] = static_cast<std::uint8_t>(differ(z, up[u - 1]) | differ(z, up[u]) | differ(z, up[u + 1]) | differ(z, mid[u - 1]) |
