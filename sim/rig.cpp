@@ -62,6 +62,36 @@ Eigen::Isometry3d pose_from(const Reader& r, const YAML::Node& node, const std::
   T.translation() = t;
   return T;
 }
+
+// A device's image size and pinhole: a named preset (its size and focal length) or the
+// defaults, then width and height, the principal point at the image centre. Returns the
+// preset's name ("" for none); throws naming the key when it is no preset.
+struct Preset {
+  const char* name;
+  int width, height;
+  double focal;  // pixels
+};
+std::string read_size(const Reader& r, const YAML::Node& node, const std::string& path, std::initializer_list<Preset> presets, int& width,
+                      int& height, double& fx, double& fy, double& cx, double& cy) {
+  std::string name;
+  r.get(node, "preset", path, name);
+  if (!name.empty()) {
+    const auto* p = std::find_if(presets.begin(), presets.end(), [&](const Preset& q) { return name == q.name; });
+    if (p == presets.end()) {
+      std::string known;
+      for (const auto& q : presets) known += (known.empty() ? "" : ", ") + std::string(q.name);
+      throw Error(r.file, "key " + path + "preset", fmt::format("'{}' is not a preset ({})", name, known));
+    }
+    width = p->width;
+    height = p->height;
+    fx = fy = p->focal;
+  }
+  r.get(node, "width", path, width);
+  r.get(node, "height", path, height);
+  cx = (width - 1) / 2.0;
+  cy = (height - 1) / 2.0;
+  return name;
+}
 }  // namespace
 
 Rig load_rig(const std::string& path) {
@@ -79,20 +109,11 @@ Rig load_rig(const std::string& path) {
     r.check_keys(c, "camera.", {"preset", "width", "height", "fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3", "bit_depth", "exposure", "gain",
                          "pixel_size", "focal_length"});
     auto& m = rig.camera;
-    std::string preset;
-    r.get(c, "preset", "camera.", preset);  // common machine-vision sensors
-    if (preset == "1920x1200") {  // a 1/1.2" sensor of 5.86 um pixels
-      m.width = 1920;
-      m.height = 1200;
-      m.fx = m.fy = 4500;
-      m.pixel_size = 5.86;
-    } else if (!preset.empty() && preset != "1280x1024") {
-      throw Error(path, "key camera.preset", fmt::format("'{}' is not a preset (1280x1024, 1920x1200)", preset));
-    }
-    r.get(c, "width", "camera.", m.width);
-    r.get(c, "height", "camera.", m.height);
-    m.cx = (m.width - 1) / 2.0;
-    m.cy = (m.height - 1) / 2.0;
+    // Common machine-vision sensors; the default is the first.
+    const CameraModel defaults;
+    if (read_size(r, c, "camera.", {{"1280x1024", defaults.width, defaults.height, defaults.fx}, {"1920x1200", 1920, 1200, 4500}}, m.width,
+                  m.height, m.fx, m.fy, m.cx, m.cy) == "1920x1200")
+      m.pixel_size = 5.86;  // a 1/1.2" sensor
     for (auto [k, v] : {std::pair{"fx", &m.fx}, {"fy", &m.fy}, {"cx", &m.cx}, {"cy", &m.cy}, {"k1", &m.k1}, {"k2", &m.k2},
                         {"p1", &m.p1}, {"p2", &m.p2}, {"k3", &m.k3}, {"exposure", &m.exposure}, {"gain", &m.gain}})
       r.get(c, k, "camera.", *v);
@@ -117,19 +138,10 @@ Rig load_rig(const std::string& path) {
   if (auto p = root["projector"]) {
     r.check_keys(p, "projector.", {"preset", "width", "height", "fx", "fy", "cx", "cy", "pose", "gamma", "black", "white", "focus_distance", "defocus"});
     auto& m = rig.projector;
-    std::string preset;
-    r.get(p, "preset", "projector.", preset);  // common DLP engines
-    if (preset == "912x1140") {
-      m.width = 912;
-      m.height = 1140;
-      m.fx = m.fy = 1600;
-    } else if (!preset.empty() && preset != "1280x800") {
-      throw Error(path, "key projector.preset", fmt::format("'{}' is not a preset (1280x800, 912x1140)", preset));
-    }
-    r.get(p, "width", "projector.", m.width);
-    r.get(p, "height", "projector.", m.height);
-    m.cx = (m.width - 1) / 2.0;
-    m.cy = (m.height - 1) / 2.0;
+    // Common DLP engines; the default is the first.
+    const ProjectorModel defaults;
+    read_size(r, p, "projector.", {{"1280x800", defaults.width, defaults.height, defaults.fx}, {"912x1140", 912, 1140, 1600}}, m.width,
+              m.height, m.fx, m.fy, m.cx, m.cy);
     for (auto [k, v] : {std::pair{"fx", &m.fx}, {"fy", &m.fy}, {"cx", &m.cx}, {"cy", &m.cy}, {"gamma", &m.gamma}, {"black", &m.black},
                         {"white", &m.white}, {"focus_distance", &m.focus_distance}, {"defocus", &m.defocus}})
       r.get(p, k, "projector.", *v);

@@ -205,4 +205,13 @@ TEST(Sim, RigFileLensAndSensor) {
   EXPECT_EQ(b.camera.width, 1920);
   EXPECT_NEAR(b.camera.fx, 25 / 0.00586, 1e-9);
   EXPECT_NEAR(b.camera.cx, 959.5, 1e-12);
+  // Projector presets, and a name that is none.
+  write_text(s.path("c.yaml"), "projector:\n  preset: 912x1140\n");
+  const Rig c = load_rig(s.path("c.yaml"));
+  EXPECT_EQ(c.projector.width, 912);
+  EXPECT_EQ(c.projector.height, 1140);
+  EXPECT_EQ(c.projector.fx, 1600);
+  EXPECT_NEAR(c.projector.cy, 569.5, 1e-12);
+  write_text(s.path("d.yaml"), "projector:\n  preset: 1024x768\n");
+  expect_error([&] { load_rig(s.path("d.yaml")); }, {"d.yaml", "projector.preset", "'1024x768' is not a preset (1280x800, 912x1140)"});
 }
