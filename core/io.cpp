@@ -15,8 +15,10 @@ FileFormat format_from_path(const std::string& path) {
   if (ext == ".ply") return FileFormat::Ply;
   if (ext == ".pcd") return FileFormat::Pcd;
   if (ext == ".xyz") return FileFormat::Xyz;
+  if (ext == ".xyzn") return FileFormat::Xyzn;
+  if (ext == ".xyzrgb") return FileFormat::Xyzrgb;
   if (ext == ".off") return FileFormat::Off;
-  throw Error(path, "", fmt::format("unknown file format '{}' (expected .ply, .pcd, .xyz or .off)", ext));
+  throw Error(path, "", fmt::format("unknown file format '{}' (expected .ply, .pcd, .xyz, .xyzn, .xyzrgb or .off)", ext));
 }
 
 PointCloud read_cloud(const std::string& path) {
@@ -24,6 +26,8 @@ PointCloud read_cloud(const std::string& path) {
     case FileFormat::Ply: return read_ply(path).vertices;
     case FileFormat::Pcd: return read_pcd(path);
     case FileFormat::Xyz: return read_xyz(path);
+    case FileFormat::Xyzn: return read_xyz(path, XyzLayout::Normals);
+    case FileFormat::Xyzrgb: return read_xyz(path, XyzLayout::Colors);
     case FileFormat::Off: return read_off(path).vertices;
   }
   return {};
@@ -45,6 +49,8 @@ void write_cloud(const std::string& path, const PointCloud& cloud, const WriteOp
     case FileFormat::Ply: write_ply(path, cloud, {}, options); break;
     case FileFormat::Pcd: write_pcd(path, cloud, options); break;
     case FileFormat::Xyz: write_xyz(path, cloud); break;
+    case FileFormat::Xyzn: write_xyz(path, cloud, XyzLayout::Normals); break;
+    case FileFormat::Xyzrgb: write_xyz(path, cloud, XyzLayout::Colors); break;
     case FileFormat::Off: write_off(path, cloud); break;
   }
 }

@@ -9,15 +9,38 @@
 #include <filesystem>
 #include <limits>
 
+#include "core/outputs.hpp"
+
 namespace scanpipe::detail {
 
+std::string open_problem(int err) {
+  switch (err) {
+    case ENOENT: return "no such file";
+    case ELOOP: return "a loop of symbolic links";
+    case EACCES: return "permission denied";
+    case ENOTDIR: return "a part of the path is not a folder";
+    case ENAMETOOLONG: return "the path is too long";
+    default: return std::strerror(err);
+  }
+}
+
+std::string not_regular_problem(mode_t mode) {
+  if (S_ISDIR(mode)) return "is a folder, not a file";
+  if (S_ISFIFO(mode)) return "is a named pipe, not a regular file (copy it to a file first)";
+  if (S_ISSOCK(mode)) return "is a socket, not a regular file";
+  if (S_ISCHR(mode) || S_ISBLK(mode)) return "is a device, not a regular file";
+  return "not a regular file";
+}
+
 FileBytes::FileBytes(const std::string& path) {
-  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
-  if (fd < 0) throw Error(path, "", fmt::format("cannot open for reading: {}", std::strerror(errno)));
+  // O_NONBLOCK: opening a named pipe must not wait for a writer; the type check follows.
+  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC | O_NONBLOCK | O_NOCTTY);
+  if (fd < 0) throw Error(path, "", fmt::format("cannot open for reading: {}", open_problem(errno)));
   struct stat st {};
   if (::fstat(fd, &st) != 0 || !S_ISREG(st.st_mode)) {
+    const mode_t mode = st.st_mode;
     ::close(fd);
-    throw Error(path, "", "not a regular file");
+    throw Error(path, "", not_regular_problem(mode));
   }
   size_ = static_cast<std::size_t>(st.st_size);
   if (size_ > 0) {
@@ -44,31 +67,35 @@ void write_all(std::FILE* f, const void* data, std::size_t size, const std::stri
 void write_file_atomically(const std::string& path, const std::function<void(std::FILE*)>& body) {
   namespace fs = std::filesystem;
   const fs::path target(path);
-  // Same folder, so the rename is atomic; the pid keeps parallel writers apart.
-  const fs::path tmp = target.parent_path() /
-                       fmt::format(".{}.tmp-{}", target.filename().string(), static_cast<long>(::getpid()));
-  std::FILE* f = std::fopen(tmp.c_str(), "wb");
-  if (!f) throw Error(path, "", fmt::format("cannot open for writing: {}", std::strerror(errno)));
+  // Same folder, so the rename is atomic; the pid keeps parallel writers apart. The
+  // temporary is registered, so an interrupt removes it too.
+  Temporary tmp((target.parent_path() / fmt::format(".{}.tmp-{}", target.filename().string(), static_cast<long>(::getpid()))).string(),
+                false);
+  std::FILE* f = std::fopen(tmp.path().c_str(), "wb");
+  if (!f) throw Error(path, "", fmt::format("cannot open for writing: {}", open_problem(errno)));
   try {
     body(f);
     if (std::fflush(f) != 0) throw Error(path, "", fmt::format("write failed: {}", std::strerror(errno)));
   } catch (...) {
     std::fclose(f);
-    std::error_code ec;
-    fs::remove(tmp, ec);
     throw;
   }
-  if (std::fclose(f) != 0) {
-    std::error_code ec;
-    fs::remove(tmp, ec);
-    throw Error(path, "", fmt::format("write failed: {}", std::strerror(errno)));
-  }
-  std::error_code ec;
-  fs::rename(tmp, target, ec);
-  if (ec) {
-    fs::remove(tmp, ec);
-    throw Error(path, "", "cannot rename the finished temporary file into place");
-  }
+  if (std::fclose(f) != 0) throw Error(path, "", fmt::format("write failed: {}", std::strerror(errno)));
+  if (::rename(tmp.path().c_str(), path.c_str()) != 0)
+    throw Error(path, "", fmt::format("cannot rename the finished temporary file into place: {}", std::strerror(errno)));
+  tmp.release();
+}
+
+void check_record_count(std::size_t count, std::size_t remaining, std::size_t min_bytes, const std::string& file,
+                        const std::string& where, std::string_view what) {
+  // A few thousand records of slack let a merely short file reach the reader's precise
+  // "file ends after N of M" message; beyond that the count is refused unallocated.
+  constexpr std::size_t slack = 4096;
+  if (min_bytes == 0) min_bytes = 1;
+  if (count > remaining / min_bytes + slack)
+    throw Error(file, where,
+                fmt::format("declares {} {} but only {} bytes follow, room for at most {}", count, what, remaining,
+                            remaining / min_bytes));
 }
 
 bool LineReader::next(std::string_view& line) {

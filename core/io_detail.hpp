@@ -25,6 +25,7 @@ class FileBytes {
   FileBytes& operator=(const FileBytes&) = delete;
   const char* data() const { return data_; }
   std::size_t size() const { return size_; }
+  std::string_view view() const { return {data_, size_}; }
 
  private:
   const char* data_ = nullptr;
@@ -36,6 +37,14 @@ inline FileBytes read_file_bytes(const std::string& path) { return FileBytes(pat
 // Writes through `body` into a temporary beside `path`, then renames it into place.
 // On any exception the temporary is removed and the final name is left untouched.
 void write_file_atomically(const std::string& path, const std::function<void(std::FILE*)>& body);
+
+// A declared count of records checked against the bytes that can hold them, before
+// anything is allocated: each record takes at least `min_bytes`.
+void check_record_count(std::size_t count, std::size_t remaining, std::size_t min_bytes, const std::string& file,
+                        const std::string& where, std::string_view what);
+
+// Why open(2) failed, in words ("no such file", "a loop of symbolic links").
+std::string open_problem(int err);
 
 void write_all(std::FILE* f, const void* data, std::size_t size, const std::string& path);
 

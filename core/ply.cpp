@@ -27,6 +27,13 @@ std::optional<ScalarType> ply_type(std::string_view s) {
   return std::nullopt;
 }
 
+// An image side from a scanpipe_organized comment: a camera's, so 1..65535.
+int organized_size(std::string_view token, const std::string& file, std::size_t line, std::string_view what) {
+  const long long v = parse_integer(token, file, line, what);
+  if (v < 1 || v > 65535) throw Error(file, line_at(line), fmt::format("{} {} is not an image size (1..65535)", what, v));
+  return static_cast<int>(v);
+}
+
 struct PlyProperty {
   std::string name;
   ScalarType type;
@@ -53,7 +60,7 @@ struct PlyHeader {
   int width = 0, height = 0;
 };
 
-PlyHeader parse_header(const FileBytes& bytes, const std::string& file) {
+PlyHeader parse_header(std::string_view bytes, const std::string& file) {
   PlyHeader h;
   LineReader lines(bytes.data(), bytes.data() + bytes.size());
   std::string_view line;
@@ -68,13 +75,14 @@ PlyHeader parse_header(const FileBytes& bytes, const std::string& file) {
     if (tok[0] == "end_header") break;
     if (tok[0] == "comment" || tok[0] == "obj_info") {
       if (tok.size() == 4 && tok[1] == "scanpipe_organized") {
-        h.width = static_cast<int>(parse_integer(tok[2], file, ln, "organized width"));
-        h.height = static_cast<int>(parse_integer(tok[3], file, ln, "organized height"));
+        h.width = organized_size(tok[2], file, ln, "organized width");
+        h.height = organized_size(tok[3], file, ln, "organized height");
       }
       continue;
     }
     if (tok[0] == "format") {
       if (tok.size() != 3) throw Error(file, line_at(ln), "malformed 'format' line");
+      if (have_format) throw Error(file, line_at(ln), "a second 'format' line");
       if (tok[1] == "ascii") h.encoding = Encoding::Ascii;
       else if (tok[1] == "binary_little_endian") h.encoding = Encoding::BinaryLE;
       else if (tok[1] == "binary_big_endian") h.encoding = Encoding::BinaryBE;
@@ -84,6 +92,8 @@ PlyHeader parse_header(const FileBytes& bytes, const std::string& file) {
       if (tok.size() != 3) throw Error(file, line_at(ln), "malformed 'element' line");
       const long long n = parse_integer(tok[2], file, ln, "element count");
       if (n < 0) throw Error(file, line_at(ln), "negative element count");
+      for (const auto& e : h.elements)
+        if (e.name == tok[1]) throw Error(file, line_at(ln), fmt::format("a second '{}' element", tok[1]));
       h.elements.push_back(PlyElement{std::string(tok[1]), static_cast<std::size_t>(n), {}});
     } else if (tok[0] == "property") {
       if (h.elements.empty()) throw Error(file, line_at(ln), "property before any element");
@@ -92,6 +102,8 @@ PlyHeader parse_header(const FileBytes& bytes, const std::string& file) {
         auto ct = ply_type(tok[2]);
         auto it = ply_type(tok[3]);
         if (!ct || !it) throw Error(file, line_at(ln), "unknown list property type");
+        if (*ct == ScalarType::Float32 || *ct == ScalarType::Float64)
+          throw Error(file, line_at(ln), fmt::format("list '{}': the count type must be an integer type, not {}", tok[4], tok[2]));
         p = PlyProperty{std::string(tok[4]), *it, true, *ct};
       } else if (tok.size() == 3) {
         auto t = ply_type(tok[1]);
@@ -100,12 +112,22 @@ PlyHeader parse_header(const FileBytes& bytes, const std::string& file) {
       } else {
         throw Error(file, line_at(ln), "malformed 'property' line");
       }
+      for (const auto& q : h.elements.back().props)
+        if (q.name == p.name)
+          throw Error(file, line_at(ln), fmt::format("property '{}' of element '{}' declared twice", p.name, h.elements.back().name));
       h.elements.back().props.push_back(std::move(p));
     } else {
       throw Error(file, line_at(ln), fmt::format("unknown header keyword '{}'", tok[0]));
     }
   }
   if (!have_format) throw Error(file, "header", "no 'format' line");
+  if (h.width > 0 && h.height > 0) {
+    std::size_t vertices = 0;
+    for (const auto& e : h.elements)
+      if (e.name == "vertex") vertices = e.count;
+    if (vertices > static_cast<std::size_t>(h.width) * static_cast<std::size_t>(h.height))
+      throw Error(file, "header", fmt::format("{} vertices in a {} x {} organized scan", vertices, h.width, h.height));
+  }
   h.body_offset = static_cast<std::size_t>(lines.position() - bytes.data());
   h.body_line = lines.line_number();
   return h;
@@ -137,7 +159,7 @@ void check_positions(const PointCloud& c, const std::string& file, std::size_t f
                   fmt::format("vertex {} has a NaN or infinite coordinate", i));
 }
 
-void read_ascii_body(const FileBytes& bytes, const PlyHeader& h, Mesh& m, const std::string& file) {
+void read_ascii_body(std::string_view bytes, const PlyHeader& h, Mesh& m, const std::string& file) {
   LineReader lines(bytes.data() + h.body_offset, bytes.data() + bytes.size());
   std::string_view line;
   std::vector<std::string_view> tok;
@@ -156,6 +178,9 @@ void read_ascii_body(const FileBytes& bytes, const PlyHeader& h, Mesh& m, const 
       if (!e.fixed_size()) throw Error(file, "element vertex", "list properties on vertices are not supported");
       std::vector<Property> props;
       for (const auto& p : e.props) props.push_back({p.name, p.type, 0});
+      // Each value takes a digit and a separator at least.
+      check_record_count(e.count, bytes.size() - h.body_offset, 2 * std::max<std::size_t>(1, props.size()), file,
+                         "element vertex", "vertices");
       auto cols = bind_columns(m.vertices, e.count, props, false, file);
       std::size_t first_line = 0;
       for (std::size_t i = 0; i < e.count; ++i) {
@@ -197,9 +222,15 @@ void read_ascii_body(const FileBytes& bytes, const PlyHeader& h, Mesh& m, const 
       }
     }
   }
+  while (lines.next(line)) {
+    split_ws(line, tok);
+    if (!tok.empty())
+      throw Error(file, line_at(h.body_line + lines.line_number()),
+                  "data continues after the last record the header declares (the element counts are too small)");
+  }
 }
 
-void read_binary_body(const FileBytes& bytes, const PlyHeader& h, Mesh& m, const std::string& file) {
+void read_binary_body(std::string_view bytes, const PlyHeader& h, Mesh& m, const std::string& file) {
   const bool swap = (h.encoding == Encoding::BinaryBE) == (std::endian::native == std::endian::little);
   std::size_t pos = h.body_offset;
   const std::size_t end = bytes.size();
@@ -219,8 +250,8 @@ void read_binary_body(const FileBytes& bytes, const PlyHeader& h, Mesh& m, const
       }
       if (rec == 0 || (end - pos) / rec < e.count)
         throw Error(file, byte_at(pos),
-                    fmt::format("truncated binary body: {} vertices of {} bytes need {} bytes, {} remain", e.count, rec,
-                                e.count * rec, end - pos));
+                    fmt::format("truncated binary body: {} vertices of {} bytes each do not fit in the {} bytes that remain",
+                                e.count, rec, end - pos));
       auto cols = bind_columns(m.vertices, e.count, props, false, file);
       decode_records(bytes.data() + pos, rec, 0, e.count, cols, swap);
       check_positions(m.vertices, file, 0, false, pos, rec);
@@ -232,7 +263,9 @@ void read_binary_body(const FileBytes& bytes, const PlyHeader& h, Mesh& m, const
     if (e.fixed_size()) {  // skip whole
       std::size_t rec = 0;
       for (const auto& p : e.props) rec += scalar_size(p.type);
-      need(rec * e.count, fmt::format("element {}", e.name));
+      if (rec > 0 && (end - pos) / rec < e.count)
+        throw Error(file, byte_at(pos), fmt::format("truncated binary body: {} records of element {} ({} bytes each) do not fit in the {} bytes that remain",
+                                                    e.count, e.name, rec, end - pos));
       pos += rec * e.count;
       continue;
     }
@@ -248,14 +281,20 @@ void read_binary_body(const FileBytes& bytes, const PlyHeader& h, Mesh& m, const
         need(scalar_size(p.count_type), fmt::format("{} {}", e.name, i));
         const double nd = load_as_double(bytes.data() + pos, p.count_type, swap);
         pos += scalar_size(p.count_type);
-        if (nd < 0) throw Error(file, byte_at(record_start), "negative list count");
-        const std::size_t n = static_cast<std::size_t>(nd);
         const std::size_t sz = scalar_size(p.type);
-        need(n * sz, fmt::format("{} {}", e.name, i));
+        // Checked as a count of entries that fit in what remains, so no product can wrap.
+        if (!(nd >= 0) || nd != std::floor(nd) || nd > static_cast<double>((end - pos) / sz))
+          throw Error(file, byte_at(record_start),
+                      fmt::format("{} {}: list '{}' declares {} entries, {} bytes remain", e.name, i, p.name, nd, end - pos));
+        const std::size_t n = static_cast<std::size_t>(nd);
         if (list && p.name == list) {
           idx.clear();
-          for (std::size_t k = 0; k < n; ++k)
-            idx.push_back(static_cast<long long>(load_as_double(bytes.data() + pos + k * sz, p.type, swap)));
+          for (std::size_t k = 0; k < n; ++k) {
+            const double v = load_as_double(bytes.data() + pos + k * sz, p.type, swap);
+            if (!(v >= 0 && v < 4294967296.0) || v != std::floor(v))
+              throw Error(file, byte_at(record_start), fmt::format("{} {}: vertex index {} is not a vertex", e.name, i, v));
+            idx.push_back(static_cast<long long>(v));
+          }
           add_polygon(m, idx, nverts, file, byte_at(record_start));
         }
         pos += n * sz;
@@ -270,6 +309,10 @@ void read_binary_body(const FileBytes& bytes, const PlyHeader& h, Mesh& m, const
 
 Mesh read_ply(const std::string& path) {
   const auto bytes = read_file_bytes(path);
+  return parse_ply(bytes.view(), path);
+}
+
+Mesh parse_ply(std::string_view bytes, const std::string& path) {
   const PlyHeader h = parse_header(bytes, path);
   bool has_vertex = false;
   for (const auto& e : h.elements) has_vertex |= e.name == "vertex";

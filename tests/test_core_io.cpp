@@ -138,10 +138,41 @@ TEST(CgalData, KnownContents) {
 TEST(PcdRoundTrip, AsciiAndBinary) {
   Scratch s;
   const PointCloud c = full_cloud(200);
+  // PCD keeps reals as 32-bit floats (what PCL and Open3D both read): the one Float64
+  // field comes back rounded to float.
+  PointCloud expected = c;
+  for (auto& e : expected.extras)
+    if (e.type == ScalarType::Float64) {
+      e.type = ScalarType::Float32;
+      for (auto& v : e.values) v = static_cast<float>(v);
+    }
   for (bool binary : {true, false}) {
     write_cloud(s.path("c.pcd"), c, {binary, false});
-    expect_same_cloud(c, read_cloud(s.path("c.pcd")));
+    expect_same_cloud(expected, read_cloud(s.path("c.pcd")));
   }
+}
+
+TEST(PcdWrite, OrganizedScansArePclOrganized) {
+  Scratch s;
+  const PointCloud c = full_cloud(200);  // 64 x 4 pixels, 200 of them with a point
+  write_cloud(s.path("o.pcd"), c, {false, false});
+  const std::string text = read_text(s.path("o.pcd"));
+  EXPECT_NE(text.find("WIDTH 64\nHEIGHT 4\n"), std::string::npos) << text.substr(0, 400);
+  EXPECT_NE(text.find("POINTS 256\n"), std::string::npos);
+  EXPECT_EQ(text.find("pixel_u"), std::string::npos) << "the grid gives the pixel";
+  EXPECT_NE(text.find("nan nan nan"), std::string::npos) << "invalid pixels are NaN";
+  const PointCloud back = read_cloud(s.path("o.pcd"));
+  EXPECT_TRUE(back.organized());
+  EXPECT_EQ(back.pixels, c.pixels);
+  EXPECT_EQ(back.positions, c.positions);
+  // Two points on one pixel cannot be a grid: written unorganized, pixels as fields.
+  PointCloud twice = c;
+  twice.pixels[1] = twice.pixels[0];
+  write_cloud(s.path("u.pcd"), twice);
+  const PointCloud flat = read_cloud(s.path("u.pcd"));
+  EXPECT_EQ(flat.pixels, twice.pixels);
+  EXPECT_EQ(flat.positions, twice.positions);
+  EXPECT_EQ(flat.width, 64);
 }
 
 TEST(PcdRead, PclOrganizedCloudKeepsValidPixels) {
@@ -251,7 +282,7 @@ TEST(BadFiles, PcdProblems) {
   Scratch s;
   const std::string head = "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 2\nHEIGHT 1\nPOINTS 2\n";
   write_text(s.path("a.pcd"), head + "DATA binary_compressed\n");
-  expect_error([&] { read_cloud(s.path("a.pcd")); }, {"line 9", "binary_compressed is not supported"});
+  expect_error([&] { read_cloud(s.path("a.pcd")); }, {"byte", "binary_compressed body has no size words"});
   write_text(s.path("b.pcd"), head + "DATA binary\n" + std::string(20, '\0'));
   expect_error([&] { read_cloud(s.path("b.pcd")); }, {"byte", "truncated binary body"});
   write_text(s.path("c.pcd"), head + "DATA ascii\n1 2 3\n");
