@@ -1,6 +1,9 @@
 #include "app/commands.hpp"
+#include "app/options.hpp"
 
+#include <charconv>
 #include <chrono>
+#include <optional>
 #include <cmath>
 #include <cstring>
 #include <filesystem>
@@ -15,6 +18,7 @@
 #include "core/io_detail.hpp"
 #include "core/kdtree.hpp"
 #include "core/normals.hpp"
+#include "core/outputs.hpp"
 #include "core/sampling.hpp"
 #include "reconstruct/calibrate.hpp"
 #include "reconstruct/reconstruct.hpp"
@@ -92,6 +96,52 @@ double median_spacing(const PointCloud& c) {
   return d[d.size() / 2];
 }
 
+bool sub_given(const CLI::Option* o) { return o && o->count() > 0; }
+
+// "REC/view_007" names view 7 of REC (when it holds no manifest itself).
+std::optional<std::pair<std::string, std::size_t>> view_folder(const std::string& dir) {
+  namespace fs = std::filesystem;
+  const fs::path p = fs::path(dir).lexically_normal();
+  const std::string name = (p.filename().empty() ? p.parent_path() : p).filename().string();
+  if (fs::exists(p / "manifest.json") || name.rfind("view_", 0) != 0) return std::nullopt;
+  const std::string digits = name.substr(5);
+  std::size_t view = 0;
+  const auto [end, ec] = std::from_chars(digits.data(), digits.data() + digits.size(), view);
+  if (digits.empty() || ec != std::errc() || end != digits.data() + digits.size())
+    throw Error(dir, "", fmt::format("'{}' is neither a recording (no manifest.json) nor a view_NNN folder", name));
+  return std::pair{(p.filename().empty() ? p.parent_path() : p).parent_path().string(), view};
+}
+
+// The decode pictures: into a new folder staged whole, or as three files staged into
+// an existing one (never replacing the folder itself, which may hold other things).
+DecodeMapFiles stage_maps(OutputSet& outs, const std::string& dir) {
+  namespace fs = std::filesystem;
+  std::error_code ec;
+  if (!fs::exists(dir, ec)) return DecodeMapFiles::in(outs.folder(dir));
+  const DecodeMapFiles finals = DecodeMapFiles::in(dir);
+  return {outs.file(finals.column), outs.file(finals.reasons), outs.file(finals.quality)};
+}
+
+// Options that belong to another method, or to a step not asked for, are refused:
+// silently ignoring them would run something other than what was asked.
+void reject_conflicts(const CLI::App& sub, const std::string& method) {
+  auto given = [&](const char* name) { return sub.get_option(name)->count() > 0; };
+  if (given("--target") && given("--interval"))
+    throw CLI::ValidationError("--target", "give --target N (DT is searched for) or --interval DT, not both");
+  const std::pair<const char*, const char*> owner[] = {
+      {"--normal-std", "grid3d"}, {"--max-size", "hierarchy"}, {"--max-variation", "hierarchy"}, {"--seed", "random"},
+      {"--mode", "kmeans"}, {"--init", "kmeans"}, {"--boundary", "kmeans"}, {"--refine", "kmeans"},
+      {"--coverage-spacing", "kmeans"}, {"--repeat-split", "kmeans"}, {"--normal-tol", "kmeans"}};
+  for (const auto& [name, m] : owner)
+    if (given(name) && method != m) throw CLI::ValidationError(name, fmt::format("applies to --method {} only (this run: {})", m, method));
+  if (given("--interval") && (method == "hierarchy" || method == "random"))
+    throw CLI::ValidationError("--interval", fmt::format("the {} method takes no space interval", method));
+  if ((given("--sigma-c") || given("--sigma-s")) && !given("--denoise"))
+    throw CLI::ValidationError(given("--sigma-c") ? "--sigma-c" : "--sigma-s", "sets the bilateral filter: add --denoise");
+  if ((given("--outlier-k") || given("--outlier-std")) && !given("--outliers"))
+    throw CLI::ValidationError(given("--outlier-k") ? "--outlier-k" : "--outlier-std", "sets outlier removal: add --outliers");
+}
+
 void write_report(const std::string& path, const json& j) {
   if (path.empty()) return;
   const std::string text = j.dump(2) + "\n";
@@ -117,7 +167,8 @@ struct SimplifyArgs {
 };
 
 // The baselines through the same command, so comparisons need no other tool.
-json run_baseline(const SimplifyArgs& a, const PointCloud& c, const json& pre, Context& ctx) {
+json run_baseline(const SimplifyArgs& a, const PointCloud& c, const json& pre, Context& ctx, OutputSet& outs,
+                  const std::string& out, const std::string& report_path) {
   const auto t0 = std::chrono::steady_clock::now();
   report(ctx.progress, a.method, 0);
   std::vector<std::uint32_t> kept;
@@ -139,7 +190,7 @@ json run_baseline(const SimplifyArgs& a, const PointCloud& c, const json& pre, C
     throw Error(a.in, e.where(), e.problem());
   }
   const double secs = seconds_since(t0);
-  write_cloud(a.out, select(c, kept), a.format.options());
+  write_cloud(out, select(c, kept), a.format.options());
   json j{{"input", a.in},
          {"output", a.out},
          {"method", a.method},
@@ -150,7 +201,8 @@ json run_baseline(const SimplifyArgs& a, const PointCloud& c, const json& pre, C
                                  100.0 * static_cast<double>(kept.size()) / static_cast<double>(c.size()), a.method, secs)}};
   if (a.target == 0) j["parameter"] = parameter;
   if (!pre.empty()) j["preprocessing"] = pre;
-  write_report(a.report, j);
+  write_report(report_path, j);
+  outs.commit();
   return j;
 }
 
@@ -159,7 +211,7 @@ json run_baseline(const SimplifyArgs& a, const PointCloud& c, const json& pre, C
 void add_info(CLI::App& app, Context& ctx) {
   auto* sub = app.add_subcommand("info", "Describe a point cloud or mesh file: count, bounding box, attributes, organized or not");
   auto file = std::make_shared<std::string>();
-  sub->add_option("FILE", *file, "A .ply, .pcd, .xyz or .off file")->required()->check(CLI::ExistingFile);
+  sub->add_option("FILE", *file, "A .ply, .pcd, .xyz or .off file")->required()->check(input_file());
   sub->callback([&ctx, file] {
     ctx.action = [file] {
       const Mesh m = read_any(*file);
@@ -176,17 +228,20 @@ void add_convert(CLI::App& app, Context& ctx) {
   auto in = std::make_shared<std::string>();
   auto out = std::make_shared<std::string>();
   auto fmt_opt = std::make_shared<OutputFormat>();
-  sub->add_option("IN", *in, "Input file")->required()->check(CLI::ExistingFile);
+  sub->add_option("IN", *in, "Input file")->required()->check(input_file());
   sub->add_option("OUT", *out, "Output file")->required();
   add_output_format(sub, *fmt_opt);
   sub->callback([&ctx, in, out, fmt_opt] {
     ctx.action = [in, out, fmt_opt] {
       const FileFormat to = format_from_path(*out);
+      OutputSet outs({*in});
+      const std::string staged = outs.file(*out);
       const Mesh m = read_any(*in);
       if (!m.triangles.empty() && (to == FileFormat::Ply || to == FileFormat::Off))
-        write_mesh(*out, m, fmt_opt->options());
+        write_mesh(staged, m, fmt_opt->options());
       else
-        write_cloud(*out, m.vertices, fmt_opt->options());
+        write_cloud(staged, m.vertices, fmt_opt->options());
+      outs.commit();
       return json{{"input", *in}, {"output", *out}, {"points", m.vertices.size()}, {"triangles", m.triangles.size()}};
     };
   });
@@ -200,21 +255,24 @@ void add_sample(CLI::App& app, Context& ctx) {
     OutputFormat format;
   };
   auto a = std::make_shared<Args>();
-  sub->add_option("MESH", a->mesh, "A .off or .ply mesh")->required()->check(CLI::ExistingFile);
-  sub->add_option("-n,--count", a->opt.count, "Number of points")->required()->check(CLI::PositiveNumber);
+  sub->add_option("MESH", a->mesh, "A .off or .ply mesh")->required()->check(input_file());
+  sub->add_option("-n,--count", a->opt.count, "Number of points")->required()->check(positive_number());
   sub->add_option("-o,--output", a->out, "Output cloud (.ply, .pcd, .xyz)")->required();
   sub->add_option("--seed", a->opt.seed, "Random seed (same seed, same cloud)")->capture_default_str();
   sub->add_option("--noise", a->opt.noise_sigma, "Gaussian noise along the normal, in mesh units")
-      ->check(CLI::NonNegativeNumber)->capture_default_str();
+      ->check(non_negative_number())->capture_default_str();
   add_output_format(sub, a->format);
   sub->callback([&ctx, a] {
     ctx.action = [&ctx, a] {
       format_from_path(a->out);  // fail before the work on an unknown extension
+      OutputSet outs({a->mesh});
+      const std::string staged = outs.file(a->out);
       report(ctx.progress, "sample", 0);
       const Mesh m = read_mesh(a->mesh);
       const PointCloud c = sample_mesh(m, a->opt);
       report(ctx.progress, "write", 0.9);
-      write_cloud(a->out, c, a->format.options());
+      write_cloud(staged, c, a->format.options());
+      outs.commit();
       report(ctx.progress, "write", 1);
       json j = describe(c);
       j["mesh"] = a->mesh;
@@ -237,25 +295,32 @@ void add_normals(CLI::App& app, Context& ctx) {
     OutputFormat format;
   };
   auto a = std::make_shared<Args>();
-  sub->add_option("IN", a->in, "Input cloud")->required()->check(CLI::ExistingFile);
+  sub->add_option("IN", a->in, "Input cloud")->required()->check(input_file());
   sub->add_option("-o,--output", a->out, "Output cloud")->required();
-  sub->add_option("--k", a->opt.k, "Neighbours for PCA, including the point")->check(CLI::Range(3, 1000))->capture_default_str();
-  sub->add_option("--viewpoint", a->viewpoint, "Orient toward this point: x,y,z")->delimiter(',')->expected(3);
+  sub->add_option("--k", a->opt.k, "Neighbours for PCA, including the point")->check(number_in(3, 1000))->capture_default_str();
+  sub->add_option("--viewpoint", a->viewpoint, "Orient toward this point: x,y,z")->delimiter(',')->expected(3)->check(finite_number());
   sub->add_flag("--no-orient", a->no_orient, "Leave PCA normals unoriented");
   sub->add_flag("--no-grid", a->no_grid, "Use PCA even on organized scans");
   add_output_format(sub, a->format);
   sub->callback([&ctx, a] {
     ctx.action = [&ctx, a] {
       format_from_path(a->out);
+      OutputSet outs({a->in});
+      const std::string staged = outs.file(a->out);
       PointCloud c = read_cloud(a->in);
       if (a->viewpoint.size() == 3) a->opt.viewpoint = Eigen::Vector3d(a->viewpoint[0], a->viewpoint[1], a->viewpoint[2]);
       a->opt.orient = !a->no_orient;
       a->opt.use_grid = !a->no_grid;
       const auto t0 = std::chrono::steady_clock::now();
       const bool grid = a->opt.use_grid && c.organized();
-      estimate_normals(c, a->opt, ctx.progress);
+      try {
+        estimate_normals(c, a->opt, ctx.progress);
+      } catch (const Error& e) {
+        throw Error(a->in, e.where(), e.problem());
+      }
       const double secs = seconds_since(t0);
-      write_cloud(a->out, c, a->format.options());
+      write_cloud(staged, c, a->format.options());
+      outs.commit();
       json j = describe(c);
       j["input"] = a->in;
       j["output"] = a->out;
@@ -273,12 +338,12 @@ void add_simplify(CLI::App& app, Context& ctx) {
       "sparse on flat areas, dense at sharp features, the border kept");
   using Args = SimplifyArgs;
   auto a = std::make_shared<Args>();
-  sub->add_option("IN", a->in, "Input cloud (normals are estimated when missing)")->required()->check(CLI::ExistingFile);
+  sub->add_option("IN", a->in, "Input cloud (normals are estimated when missing)")->required()->check(input_file());
   sub->add_option("-o,--output", a->out, "Output cloud: the kept points with all their attributes")->required();
-  sub->add_option("--interval", a->interval, "Space interval DT, a length in the cloud's units (paper, 3.1)")->check(CLI::PositiveNumber);
+  sub->add_option("--interval", a->interval, "Space interval DT, a length in the cloud's units (paper, 3.1)")->check(positive_number());
   sub->add_option("--normal-tol", a->normal_tol, "Normal tolerance NT in radians, in (0, pi); the paper recommends 0.2-0.4 (3.3)")
-      ->check(CLI::Range(1e-9, std::numbers::pi - 1e-9));
-  sub->add_option("--target", a->target, "Find DT so that the output has this many points (within 1%)")->check(CLI::PositiveNumber);
+      ->check(number_in(1e-9, std::numbers::pi - 1e-9));
+  sub->add_option("--target", a->target, "Find DT so that the output has this many points (within 1%)")->check(positive_number());
   sub->add_option("--mode", a->mode, "paper: every step as the paper wrote it; default: the options the bench found best")
       ->check(CLI::IsMember({"paper", "default"}))->capture_default_str();
   sub->add_option("--init", a->init, "Cluster initialization: marking (input order, paper) or grid (order-independent)")
@@ -288,28 +353,29 @@ void add_simplify(CLI::App& app, Context& ctx) {
   sub->add_option("--refine", a->refine, "Refinement: paper (at most 4 leaves per deep cluster) or coverage")
       ->check(CLI::IsMember({"paper", "coverage"}));
   sub->add_option("--coverage-spacing", a->coverage_spacing, "Coverage refinement: kept leaves at least this times DT apart")
-      ->check(CLI::Range(0.01, 1.99))->capture_default_str();
+      ->check(number_in(0.01, 1.99))->capture_default_str();
   sub->add_flag("--repeat-split", a->repeat_split, "Repeat the boundary split while Eq. 13 holds (paper: once)");
-  sub->add_option("--k", a->k, "Neighbours for normal estimation when the input has none")->check(CLI::Range(3, 1000))->capture_default_str();
+  sub->add_option("--k", a->k, "Neighbours for normal estimation when the input has none")->check(number_in(3, 1000))->capture_default_str();
   sub->add_option("--method", a->method,
                   "kmeans (the paper's method) or a baseline: voxel (--interval = voxel side), grid3d (Lee 2001; "
                   "--interval = cell side), hierarchy (Pauly 2002), random (needs --target)")
       ->check(CLI::IsMember({"kmeans", "voxel", "grid3d", "hierarchy", "random"}))->capture_default_str();
   sub->add_option("--normal-std", a->normal_std, "grid3d: split cells while the normals' standard deviation exceeds this")
-      ->check(CLI::PositiveNumber)->capture_default_str();
-  sub->add_option("--max-size", a->max_size, "hierarchy: largest cluster")->check(CLI::PositiveNumber)->capture_default_str();
-  sub->add_option("--max-variation", a->max_variation, "hierarchy: largest surface variation")->check(CLI::PositiveNumber)->capture_default_str();
+      ->check(positive_number())->capture_default_str();
+  sub->add_option("--max-size", a->max_size, "hierarchy: largest cluster")->check(positive_number())->capture_default_str();
+  sub->add_option("--max-variation", a->max_variation, "hierarchy: largest surface variation")->check(positive_number())->capture_default_str();
   sub->add_option("--seed", a->seed, "random: seed")->capture_default_str();
   sub->add_flag("--denoise", a->denoise, "Bilateral filtering along the normals before simplifying (Fleishman 2003)");
-  sub->add_option("--sigma-c", a->sigma_c, "Bilateral spatial sigma (default: twice the median point spacing)")->check(CLI::PositiveNumber);
-  sub->add_option("--sigma-s", a->sigma_s, "Bilateral range sigma (default: the median point spacing)")->check(CLI::PositiveNumber);
+  sub->add_option("--sigma-c", a->sigma_c, "Bilateral spatial sigma (default: twice the median point spacing)")->check(positive_number());
+  sub->add_option("--sigma-s", a->sigma_s, "Bilateral range sigma (default: the median point spacing)")->check(positive_number());
   sub->add_flag("--outliers", a->outliers, "Statistical outlier removal before simplifying");
-  sub->add_option("--outlier-k", a->outlier_k, "Outlier removal: neighbours")->check(CLI::PositiveNumber)->capture_default_str();
-  sub->add_option("--outlier-std", a->outlier_std, "Outlier removal: standard deviations beyond the mean")->check(CLI::PositiveNumber)->capture_default_str();
+  sub->add_option("--outlier-k", a->outlier_k, "Outlier removal: neighbours")->check(positive_number())->capture_default_str();
+  sub->add_option("--outlier-std", a->outlier_std, "Outlier removal: standard deviations beyond the mean")->check(positive_number())->capture_default_str();
   sub->add_option("--report", a->report, "Write the run's report (Table 1 counts, Table 2 timings) as JSON");
   add_output_format(sub, a->format);
-  sub->callback([&ctx, a] {
-    ctx.check = [a] {
+  sub->callback([&ctx, a, sub] {
+    ctx.check = [a, sub] {
+      reject_conflicts(*sub, a->method);
       if (a->method == "random" && a->target == 0) throw CLI::ValidationError("--target", "the random method needs --target");
       if ((a->method == "kmeans" || a->method == "voxel" || a->method == "grid3d") && a->target == 0 && a->interval == 0)
         throw CLI::ValidationError("--interval", "give the space interval DT (--interval) or a point count (--target)");
@@ -320,9 +386,17 @@ void add_simplify(CLI::App& app, Context& ctx) {
       format_from_path(a->out);
       if (!a->report.empty() && std::filesystem::path(a->report).extension() != ".json")
         throw Error(a->report, "--report", "the report file must end in .json");
+      OutputSet outs({a->in});
+      const std::string out = outs.file(a->out);
+      const std::string report_path = a->report.empty() ? "" : outs.file(a->report);
       report(ctx.progress, "read", 0);
       PointCloud c = read_cloud(a->in);
       if (c.empty()) throw Error(a->in, "", "the cloud is empty: nothing to simplify");
+      try {
+        check_coordinates(c.positions);
+      } catch (const Error& e) {
+        throw Error(a->in, e.where(), e.problem());
+      }
       json pre = json::object();
       if (a->outliers) {
         const auto kept = statistical_outlier_removal(c, {a->outlier_k, a->outlier_std});
@@ -334,7 +408,11 @@ void add_simplify(CLI::App& app, Context& ctx) {
         const auto t0 = std::chrono::steady_clock::now();
         NormalOptions no;
         no.k = a->k;
-        estimate_normals(c, no, ctx.progress);
+        try {
+          estimate_normals(c, no, ctx.progress);
+        } catch (const Error& e) {
+          throw Error(a->in, e.where(), e.problem());
+        }
         normal_seconds = seconds_since(t0);
       }
       if (a->denoise) {
@@ -343,7 +421,7 @@ void add_simplify(CLI::App& app, Context& ctx) {
         bilateral_filter(c, bo, ctx.progress);
         pre["bilateral"] = {{"sigma_c", bo.sigma_c}, {"sigma_s", bo.sigma_s}};
       }
-      if (a->method != "kmeans") return run_baseline(*a, c, pre, ctx);
+      if (a->method != "kmeans") return run_baseline(*a, c, pre, ctx, outs, out, report_path);
       SimplifyOptions o = a->mode == "paper" ? paper_options(a->interval, a->normal_tol)
                                              : default_options(a->interval, a->normal_tol);
       if (a->init == "marking") o.init = InitMode::Marking;
@@ -366,7 +444,7 @@ void add_simplify(CLI::App& app, Context& ctx) {
         throw Error(a->in, e.where(), e.problem());
       }
       if (a->target > 0) o.space_interval = search.space_interval;
-      write_cloud(a->out, select(c, r.kept), a->format.options());
+      write_cloud(out, select(c, r.kept), a->format.options());
       const auto& s = r.stats;
       const auto name = [](auto v, const char* a0, const char* a1, const char* a2) {
         return static_cast<int>(v) == 0 ? a0 : static_cast<int>(v) == 1 ? a1 : a2;
@@ -413,7 +491,8 @@ void add_simplify(CLI::App& app, Context& ctx) {
           o.space_interval, o.normal_tolerance, a->mode, s.initial_centroids, s.boundary_clusters, s.boundary_splits,
           s.leaves, s.kept, s.seconds_initialization, s.seconds_boundary, s.seconds_subdivision, s.seconds_refinement,
           normal_seconds > 0 ? fmt::format(" (+ normals {:.3f} s)", normal_seconds) : "");
-      write_report(a->report, j);
+      write_report(report_path, j);
+      outs.commit();
       return j;
     };
   });
@@ -428,14 +507,17 @@ void add_eval(CLI::App& app, Context& ctx) {
     TriangulationOptions tri;
   };
   auto a = std::make_shared<Args>();
-  sub->add_option("ORIGINAL", a->original, "The original cloud")->required()->check(CLI::ExistingFile);
-  sub->add_option("SIMPLIFIED", a->simplified, "The simplified cloud (normals estimated when missing)")->required()->check(CLI::ExistingFile);
-  sub->add_option("--k", a->tri.k, "Neighbours per triangulation umbrella")->check(CLI::Range(3, 200))->capture_default_str();
+  sub->add_option("ORIGINAL", a->original, "The original cloud")->required()->check(input_file());
+  sub->add_option("SIMPLIFIED", a->simplified, "The simplified cloud (normals estimated when missing)")->required()->check(input_file());
+  sub->add_option("--k", a->tri.k, "Neighbours per triangulation umbrella")->check(number_in(3, 200))->capture_default_str();
   sub->add_option("--mesh-out", a->mesh_out, "Write the triangulation of the simplified set (.ply or .off) to look at");
   sub->add_option("--report", a->report, "Write the figures as JSON");
   sub->callback([&ctx, a] {
     ctx.action = [&ctx, a] {
       if (!a->mesh_out.empty()) format_from_path(a->mesh_out);
+      OutputSet outs({a->original, a->simplified});
+      const std::string mesh_out = a->mesh_out.empty() ? "" : outs.file(a->mesh_out);
+      const std::string report_path = a->report.empty() ? "" : outs.file(a->report);
       const PointCloud original = read_cloud(a->original);
       PointCloud simplified = read_cloud(a->simplified);
       if (!simplified.has_normals()) estimate_normals(simplified, NormalOptions{}, ctx.progress);
@@ -445,7 +527,7 @@ void add_eval(CLI::App& app, Context& ctx) {
       } catch (const Error& err) {
         throw Error(a->simplified, err.where(), err.problem());
       }
-      if (!a->mesh_out.empty()) write_mesh(a->mesh_out, Mesh{simplified, umbrella_triangulation(simplified, a->tri)});
+      if (!mesh_out.empty()) write_mesh(mesh_out, Mesh{simplified, umbrella_triangulation(simplified, a->tri)});
       const double ratio = static_cast<double>(e.simplified_points) / static_cast<double>(e.original_points);
       json j{{"original", a->original},
              {"simplified", a->simplified},
@@ -468,7 +550,8 @@ void add_eval(CLI::App& app, Context& ctx) {
           "  sigma {:.6g} ({:.3e}; sigma/mean edge {:.3f}), originals beyond 1% of the diagonal: {:.2f}%",
           e.simplified_points, e.original_points, 100 * ratio, e.triangles, e.delta_avg, e.relative(e.delta_avg), e.delta_max,
           e.relative(e.delta_max), e.sigma, e.relative(e.sigma), e.edge_mean > 0 ? e.sigma / e.edge_mean : 0.0, 100 * e.hole_share);
-      write_report(a->report, j);
+      write_report(report_path, j);
+      outs.commit();
       return j;
     };
   });
@@ -484,19 +567,28 @@ void add_sim(CLI::App& app, Context& ctx) {
   auto a = std::make_shared<Args>();
   add_sim_camera(sim, ctx);
   auto* render = sim->add_subcommand("render", "Render every view of the rig into a recording folder (frames, manifest, ground truth)");
-  render->add_option("--rig", a->rig, "Rig file (YAML)")->capture_default_str()->check(CLI::ExistingFile);
-  render->add_option("--scene", a->scene, "Scene mesh (.off/.ply) instead of the rig's");
+  render->add_option("--rig", a->rig, "Rig file (YAML)")->capture_default_str()->check(input_file());
+  render->add_option("--scene", a->scene, "Scene mesh (.off/.ply) instead of the rig's")->check(input_file());
   render->add_option("--scale", a->scale, "Mesh units to millimetres for --scene (CGAL's demo meshes are about 1 unit: try 100)")
-      ->check(CLI::PositiveNumber);
+      ->check(positive_number());
   render->add_option("-o,--output", a->out, "Recording folder")->required();
-  render->callback([&ctx, a] {
+  render->callback([&ctx, a, render] {
+    ctx.check = [render] {
+      if (render->get_option("--scale")->count() > 0 && render->get_option("--scene")->count() == 0)
+        throw CLI::ValidationError("--scale", "applies to a --scene mesh; a rig file's scene has its own scale key");
+    };
     ctx.action = [&ctx, a] {
+      std::vector<std::string> inputs{a->rig};
+      if (!a->scene.empty()) inputs.push_back(a->scene);
+      OutputSet outs(inputs);
+      const std::string staged = outs.folder(a->out);
       sim::Rig rig = sim::load_rig(a->rig);
       if (!a->scene.empty()) rig.scene.mesh = a->scene;
       if (a->scale > 0) rig.scene.scale = a->scale;
       const auto t0 = std::chrono::steady_clock::now();
       const sim::Renderer ren(rig, sim::load_scene(rig));
-      const Manifest m = sim::render_recording(ren, a->out, ctx.progress);
+      const Manifest m = sim::render_recording(ren, staged, ctx.progress);
+      outs.commit();  // the recording appears under its name complete, or not at all
       const double secs = seconds_since(t0);
       std::size_t frames = 0;
       for (const auto& v : m.views) frames += v.frames.size();
@@ -518,11 +610,11 @@ void add_sim_camera(CLI::App* sim, Context& ctx) {
   auto* cam = sim->add_subcommand("camera",
       "Serve the rig as a GigE Vision camera (Aravis fake camera): each software trigger yields the next pattern "
       "frame of the current view. Type 'view N' on stdin to switch views; EOF or Ctrl-C stops it");
-  cam->add_option("--rig", a->rig, "Rig file (YAML)")->capture_default_str()->check(CLI::ExistingFile);
+  cam->add_option("--rig", a->rig, "Rig file (YAML)")->capture_default_str()->check(input_file());
   cam->add_option("--scene", a->scene, "Scene mesh instead of the rig's");
   cam->add_option("--address", a->address, "Interface address to serve on")->capture_default_str();
   cam->add_option("--serial", a->serial, "Serial number the camera reports")->capture_default_str();
-  cam->add_option("--seconds", a->seconds, "Stop after this long (0: at EOF on stdin)")->check(CLI::NonNegativeNumber);
+  cam->add_option("--seconds", a->seconds, "Stop after this long (0: at EOF on stdin)")->check(non_negative_number());
   cam->callback([&ctx, a] {
     ctx.action = [a] {
       sim::Rig rig = sim::load_rig(a->rig);
@@ -591,23 +683,24 @@ void add_reconstruct(CLI::App& app, Context& ctx) {
   struct Args {
     std::string dir, out, calib, response, maps;
     std::size_t view = 0;
+    CLI::Option* view_option = nullptr;
     DecodeOptions decode;
     OutputFormat format;
   };
   auto a = std::make_shared<Args>();
-  sub->add_option("VIEW_DIR", a->dir, "A recording folder, or one of its view_NNN folders")->required()->check(CLI::ExistingDirectory);
+  sub->add_option("VIEW_DIR", a->dir, "A recording folder, or one of its view_NNN folders")->required()->check(input_folder());
   sub->add_option("-o,--output", a->out, "Output cloud (.ply, .pcd, .xyz)")->required();
-  sub->add_option("--view", a->view, "View of the recording (when VIEW_DIR is the recording)")->capture_default_str();
-  sub->add_option("--calib", a->calib, "Calibration (from scanpipe calibrate) instead of the recording's")->check(CLI::ExistingFile);
+  a->view_option = sub->add_option("--view", a->view, "View of the recording (when VIEW_DIR is the recording)")->capture_default_str();
+  sub->add_option("--calib", a->calib, "Calibration (from scanpipe calibrate) instead of the recording's")->check(input_file());
   sub->add_option("--min-contrast", a->decode.min_contrast, "Shadow: white - black below this (8-bit gray levels)")
-      ->check(CLI::NonNegativeNumber)->capture_default_str();
+      ->check(non_negative_number())->capture_default_str();
   sub->add_option("--min-modulation", a->decode.min_modulation, "Phase modulation below this is invalid (8-bit gray levels)")
-      ->check(CLI::NonNegativeNumber)->capture_default_str();
+      ->check(non_negative_number())->capture_default_str();
   sub->add_option("--gamma", a->decode.gamma, "Projector response exponent to undo before phase decoding")
-      ->check(CLI::PositiveNumber)->capture_default_str();
+      ->check(positive_number())->capture_default_str();
   sub->add_option("--response", a->response,
                   "Measured projector response: normalized camera intensities at evenly spaced projector levels 0..1 (a text file)")
-      ->check(CLI::ExistingFile)->excludes(sub->get_option("--gamma"));
+      ->check(input_file())->excludes(sub->get_option("--gamma"));
   sub->add_option("--maps", a->maps, "Also write pictures of the decoding into this folder: column.png, reasons.png, quality.png");
   sub->add_flag("--local-fit", a->decode.local_fit,
                 "Fit a plane to each pixel's agreeing 3x3 neighbours' columns: about a third of the noise, blurs detail under 3 pixels");
@@ -618,11 +711,14 @@ void add_reconstruct(CLI::App& app, Context& ctx) {
       format_from_path(a->out);
       std::string rec = a->dir;
       std::size_t view = a->view;
-      const std::string name = fs::path(a->dir).lexically_normal().filename().string();
-      if (!fs::exists(fs::path(a->dir) / "manifest.json") && name.rfind("view_", 0) == 0) {
-        rec = fs::path(a->dir).lexically_normal().parent_path().string();
-        view = static_cast<std::size_t>(std::stoul(name.substr(5)));
+      if (const auto named = view_folder(a->dir)) {
+        if (sub_given(a->view_option)) throw CLI::ValidationError("--view", fmt::format("{} names a view already", a->dir));
+        rec = named->first;
+        view = named->second;
       }
+      OutputSet outs({rec});
+      const std::string out = outs.file(a->out);
+      const DecodeMapFiles maps = a->maps.empty() ? DecodeMapFiles{} : stage_maps(outs, a->maps);
       report(ctx.progress, "decode", 0);
       const auto t0 = std::chrono::steady_clock::now();
       Manifest calibration;
@@ -637,9 +733,11 @@ void add_reconstruct(CLI::App& app, Context& ctx) {
       }
       DecodedView decoded;
       const PointCloud c = reconstruct_view(rec, view, a->decode, a->calib.empty() ? nullptr : &calibration, &decoded);
+      if (c.empty()) throw Error(rec, fmt::format("view {}", view), "no pixel decoded into a point: nothing to write (see the frames, or --maps)");
       const double secs = seconds_since(t0);
-      write_cloud(a->out, c, a->format.options());
-      if (!a->maps.empty()) write_decode_maps(decoded, a->maps);
+      write_cloud(out, c, a->format.options());
+      if (!a->maps.empty()) write_decode_maps(decoded, maps);
+      outs.commit();
       json j = describe(c);
       j["recording"] = rec;
       j["view"] = view;
@@ -669,17 +767,20 @@ void add_calibrate(CLI::App& app, Context& ctx) {
     CalibrationOptions opt;
   };
   auto a = std::make_shared<Args>();
-  sub->add_option("DIR", a->dir, "A recording of board views (Gray code and phase rows too)")->required()->check(CLI::ExistingDirectory);
+  sub->add_option("DIR", a->dir, "A recording of board views (Gray code and phase rows too)")->required()->check(input_folder());
   sub->add_option("-o,--output", a->out, "calib.yaml (OpenCV FileStorage)")->required();
-  sub->add_option("--corners-x", a->opt.corners_x, "Inner corners across the board")->check(CLI::Range(2, 100))->capture_default_str();
-  sub->add_option("--corners-y", a->opt.corners_y, "Inner corners down the board")->check(CLI::Range(2, 100))->capture_default_str();
-  sub->add_option("--square", a->opt.square, "Square size, mm")->check(CLI::PositiveNumber)->capture_default_str();
+  sub->add_option("--corners-x", a->opt.corners_x, "Inner corners across the board")->check(number_in(2, 100))->capture_default_str();
+  sub->add_option("--corners-y", a->opt.corners_y, "Inner corners down the board")->check(number_in(2, 100))->capture_default_str();
+  sub->add_option("--square", a->opt.square, "Square size, mm")->check(positive_number())->capture_default_str();
   sub->add_flag("--projector-distortion", a->opt.projector_distortion, "Estimate radial distortion of the projector");
   sub->callback([&ctx, a] {
     ctx.action = [&ctx, a] {
+      OutputSet outs({a->dir});
+      const std::string staged = outs.file(a->out);
       report(ctx.progress, "calibrate", 0);
       const CalibrationResult r = calibrate_recording(a->dir, a->opt);
-      write_calibration(a->out, r);
+      write_calibration(staged, r);
+      outs.commit();
       const auto& c = r.calibration;
       json j{{"recording", a->dir}, {"output", a->out}, {"views", r.views},
              {"camera", {{"fx", c.camera.K(0, 0)}, {"fy", c.camera.K(1, 1)}, {"cx", c.camera.K(0, 2)}, {"cy", c.camera.K(1, 2)}, {"rms_px", r.camera_rms}}},

@@ -1,5 +1,7 @@
 // scanpipe: structured-light scans to simplified point clouds.
-// Exit codes: 0 success, 1 failure (bad input, I/O), 2 usage (bad command line or config).
+// Exit codes: 0 success, 1 failure (bad input, I/O), 2 usage (bad command line or config),
+// 128 + N when stopped by signal N (130 for Ctrl-C, 143 for SIGTERM). With --json every
+// error is also a JSON object on stdout.
 #include <CLI/CLI.hpp>
 #include <cstdio>
 #include <iostream>
@@ -11,14 +13,37 @@
 #include <fmt/format.h>
 
 #include "app/commands.hpp"
+#include "app/options.hpp"
 #include "app/terminal.hpp"
 #include "core/config.hpp"
 #include "core/error.hpp"
+#include "core/outputs.hpp"
 
 namespace {
 
 constexpr int kFailure = 1;
 constexpr int kUsage = 2;
+
+// The error for a person on stderr and, with --json, for a program on stdout.
+int fail(int code, bool json, const std::string& message, const scanpipe::Error* e = nullptr) {
+  std::fprintf(stderr, "scanpipe: %s%s\n", code == kUsage ? "usage error: " : "error: ", message.c_str());
+  if (json) {
+    nlohmann::json j{{"error", {{"message", message}, {"exit_code", code}, {"kind", code == kUsage ? "usage" : "failure"}}}};
+    if (e) {
+      if (!e->file().empty()) j["error"]["file"] = e->file();
+      if (!e->where().empty()) j["error"]["where"] = e->where();
+      j["error"]["problem"] = e->problem();
+    }
+    std::cout << j.dump(2) << std::endl;
+  }
+  return code;
+}
+
+bool asks_for_json(int argc, char** argv) {
+  for (int i = 1; i < argc; ++i)
+    if (std::string(argv[i]) == "--json") return true;
+  return false;
+}
 
 // Applies a YAML configuration: `key: value` for global options and `subcommand: {key:
 // value}` for a subcommand's. The command line wins over the file. Every value goes
@@ -65,6 +90,9 @@ void apply_config(CLI::App& app, const std::string& path) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  // Before any thread exists, so every thread inherits the blocked signals.
+  scanpipe::install_interrupt_cleanup();
+  using namespace scanpipe::app;
   CLI::App app{"scanpipe: structured-light scans to simplified point clouds (Shi, Liang & Liu 2011 k-means simplification)."};
   app.require_subcommand(1);
   app.set_version_flag("--version", "scanpipe 0.1.0");
@@ -72,10 +100,14 @@ int main(int argc, char** argv) {
   app.add_flag("--json", ctx.json, "Print the result as JSON on stdout and progress as JSON lines on stderr");
   app.add_flag("-q,--quiet", ctx.quiet, "No progress display");
   app.add_option("--threads", ctx.threads, "Worker threads for parallel loops (default: all cores)")
-      ->check(CLI::NonNegativeNumber);
+      ->check(non_negative_number());
   app.add_option("--config", ctx.config, "YAML file of option values: 'key: value', or 'subcommand: {key: value}'")
-      ->check(CLI::ExistingFile);
-  app.footer("Exit codes: 0 success, 1 failure, 2 usage error. Run 'scanpipe SUBCOMMAND --help' for details.");
+      ->check(input_file());
+  app.footer("Global options may also follow the subcommand. Exit codes: 0 success, 1 failure (input or I/O), 2 usage error, "
+             "130/143 interrupted (SIGINT/SIGTERM; nothing is left under a final name). "
+             "Run 'scanpipe SUBCOMMAND --help' for details.");
+  // Global options after the subcommand too: subcommands pass what they do not know up.
+  app.fallthrough();
 
   scanpipe::app::add_info(app, ctx);
   scanpipe::app::add_convert(app, ctx);
@@ -87,6 +119,7 @@ int main(int argc, char** argv) {
   scanpipe::app::add_reconstruct(app, ctx);
   scanpipe::app::add_calibrate(app, ctx);
 
+  const bool json_wanted = asks_for_json(argc, argv);
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {
@@ -96,19 +129,16 @@ int main(int argc, char** argv) {
   } catch (const CLI::CallForVersion& e) {
     return app.exit(e);
   } catch (const CLI::ParseError& e) {
-    app.exit(e);
-    return kUsage;
+    return fail(kUsage, json_wanted, std::string(e.what()) + " (see --help)");
   }
 
   try {
     if (!ctx.config.empty()) apply_config(app, ctx.config);
     if (ctx.check) ctx.check();
   } catch (const CLI::ParseError& e) {
-    std::fprintf(stderr, "scanpipe: usage error: %s\n", e.what());
-    return kUsage;
+    return fail(kUsage, ctx.json, e.what());
   } catch (const scanpipe::Error& e) {
-    std::fprintf(stderr, "scanpipe: usage error: %s\n", e.what());
-    return kUsage;
+    return fail(kUsage, ctx.json, e.what(), &e);
   }
 #ifdef _OPENMP
   if (ctx.threads > 0) omp_set_num_threads(ctx.threads);
@@ -125,12 +155,17 @@ int main(int argc, char** argv) {
       scanpipe::app::print_human(result);
   } catch (const scanpipe::Error& e) {
     display.finish();
-    std::fprintf(stderr, "scanpipe: error: %s\n", e.what());
-    return kFailure;
-  } catch (const std::exception& e) {
+    return fail(kFailure, ctx.json, e.what(), &e);
+  } catch (const CLI::ParseError& e) {  // a rule only the action can check
     display.finish();
-    std::fprintf(stderr, "scanpipe: error: %s\n", e.what());
-    return kFailure;
+    return fail(kUsage, ctx.json, e.what());
+  } catch (const std::bad_alloc&) {
+    display.finish();
+    return fail(kFailure, ctx.json, "out of memory: the input needs more memory than this machine can give");
+  } catch (const std::exception& e) {
+    // Not ours: a library's words. Said as such, so they are never mistaken for a diagnosis.
+    display.finish();
+    return fail(kFailure, ctx.json, fmt::format("internal error (please report): {}", e.what()));
   }
   return 0;
 }

@@ -162,6 +162,9 @@ std::vector<Eigen::Vector3d> grid_normals(const PointCloud& c, double max_edge_f
 
 void estimate_normals(PointCloud& cloud, const NormalOptions& opt, const Progress& progress) {
   if (cloud.empty()) throw Error("", "cloud", "is empty: no normals to estimate");
+  if (cloud.size() < 3)
+    throw Error("", "", fmt::format("the cloud has {} points; a normal needs a plane through 3 at least", cloud.size()));
+  check_coordinates(cloud.positions);
   if (opt.k < 3) throw Error("", "k", fmt::format("{} is too few neighbours to fit a plane (need at least 3)", opt.k));
   if (!(opt.max_edge_factor > 0)) throw Error("", "max_edge_factor", "must be positive");
   if (opt.use_grid && cloud.organized()) {

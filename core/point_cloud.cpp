@@ -132,4 +132,21 @@ BoundingBox bounding_box(std::span<const Eigen::Vector3d> pts) {
   return box;
 }
 
+void check_coordinates(std::span<const Eigen::Vector3d> pts, const std::string& source) {
+  constexpr double limit = 1e150;
+  for (std::size_t i = 0; i < pts.size(); ++i)
+    if (!(pts[i].cwiseAbs().maxCoeff() <= limit))
+      throw Error(source, fmt::format("point {}", i),
+                  fmt::format("coordinate {:g} is beyond +-1e150 (distances between such points overflow double precision); "
+                              "rescale the cloud", pts[i].cwiseAbs().maxCoeff()));
+}
+
+void check_grid_cells(const BoundingBox& box, double side, const std::string& what) {
+  if (!(side > 0) || !std::isfinite(side)) throw Error("", what, fmt::format("must be a positive length, got {:g}", side));
+  const double cells = ((box.max - box.min) / side).maxCoeff();
+  if (!(cells < (1 << 21) - 2))
+    throw Error("", what, fmt::format("{:g} is too small for the cloud's extent {:g}: over 2^21 cells an axis",
+                                      side, (box.max - box.min).maxCoeff()));
+}
+
 }  // namespace scanpipe

@@ -73,6 +73,14 @@ struct BoundingBox {
 };
 BoundingBox bounding_box(std::span<const Eigen::Vector3d> points);
 
+// The geometric stages square distances in double precision: coordinates beyond 1e150
+// would overflow them (and silently drop or merge points). Throws Error naming `source`.
+void check_coordinates(std::span<const Eigen::Vector3d> points, const std::string& source = "");
+
+// Cubes of side `side` over `box`, keyed by 21 bits an axis: throws Error naming `what`
+// when an axis would need 2^21 cells or more, or `side` is no positive length.
+void check_grid_cells(const BoundingBox& box, double side, const std::string& what);
+
 // A triangle mesh: vertices (with their attributes) and faces as vertex indices.
 struct Mesh {
   PointCloud vertices;

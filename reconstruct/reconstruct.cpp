@@ -37,14 +37,14 @@ std::array<std::size_t, kReasons> DecodedView::reason_counts() const {
   return n;
 }
 
-void write_decode_maps(const DecodedView& v, const std::string& dir) {
+DecodeMapFiles DecodeMapFiles::in(const std::string& dir) {
   namespace fs = std::filesystem;
-  std::error_code ec;
-  fs::create_directories(dir, ec);
-  if (ec) throw Error(dir, "", fmt::format("cannot create the folder: {}", ec.message()));
+  return {(fs::path(dir) / "column.png").string(), (fs::path(dir) / "reasons.png").string(), (fs::path(dir) / "quality.png").string()};
+}
+
+void write_decode_maps(const DecodedView& v, const DecodeMapFiles& files) {
   const std::size_t n = static_cast<std::size_t>(v.width) * static_cast<std::size_t>(v.height);
-  auto write = [&](const std::string& name, const cv::Mat& bgr) {
-    const std::string path = (fs::path(dir) / name).string();
+  auto write = [&](const std::string& path, const cv::Mat& bgr) {
     std::vector<std::uint8_t> png;
     if (!cv::imencode(".png", bgr, png)) throw Error(path, "", "PNG encoding failed");
     detail::write_file_atomically(path, [&](std::FILE* f) { detail::write_all(f, png.data(), png.size(), path); });
@@ -68,8 +68,8 @@ void write_decode_maps(const DecodedView& v, const std::string& dir) {
       last = std::max(last, c);
     }
   if (!(first <= last)) first = last = 0;
-  write("column.png", false_colour(v.column, first, last));
-  write("quality.png", false_colour(v.quality, 0, 64));
+  write(files.column, false_colour(v.column, first, last));
+  write(files.quality, false_colour(v.quality, 0, 64));
   cv::Mat reasons(v.height, v.width, CV_8UC3);
   float bright = 1;
   for (float w : v.intensity) bright = std::max(bright, w);
@@ -81,7 +81,7 @@ void write_decode_maps(const DecodedView& v, const std::string& dir) {
     reasons.at<cv::Vec3b>(static_cast<int>(i)) =
         v.reason[i] == Invalid::None ? cv::Vec3b(gray, gray, gray) : palette[static_cast<std::size_t>(v.reason[i])];
   }
-  write("reasons.png", reasons);
+  write(files.reasons, reasons);
 }
 
 std::size_t DecodedView::valid() const {

@@ -58,7 +58,11 @@ struct DecodedView {
 // invalid), reasons.png (valid pixels in their white-frame gray; shadow blue, low
 // modulation yellow, saturated red, disagreeing magenta, isolated cyan) and quality.png
 // (modulation over noise, false colour, 0 to 64). Each is written to a temporary and renamed.
-void write_decode_maps(const DecodedView& view, const std::string& dir);
+struct DecodeMapFiles {
+  std::string column, reasons, quality;
+  static DecodeMapFiles in(const std::string& dir);  // DIR/column.png, DIR/reasons.png, DIR/quality.png
+};
+void write_decode_maps(const DecodedView& view, const DecodeMapFiles& files);
 
 // atan2(sum_sin, sum_cos) in [0, 2 pi) as the decoder computes it (a polynomial, not libm).
 float wrapped_phase(float sum_sin, float sum_cos);

@@ -20,11 +20,7 @@ std::uint64_t cell_key(const Eigen::Vector3d& p, const Eigen::Vector3d& origin, 
   return (static_cast<std::uint64_t>(c.x()) << 42) | (static_cast<std::uint64_t>(c.y()) << 21) | static_cast<std::uint64_t>(c.z());
 }
 
-void check_cell_count(const BoundingBox& box, double side, const char* what) {
-  if (!(side > 0) || !std::isfinite(side)) throw Error("", what, fmt::format("must be a positive length, got {}", side));
-  if (((box.max - box.min) / side).maxCoeff() >= (1 << 21) - 1)
-    throw Error("", what, fmt::format("{} is too small for the cloud's extent (over 2^21 cells an axis)", side));
-}
+void check_cell_count(const BoundingBox& box, double side, const char* what) { check_grid_cells(box, side, what); }
 
 // The member of `idx` nearest the centroid of `idx`.
 std::uint32_t nearest_to_centroid(std::span<const Eigen::Vector3d> pts, std::span<const std::uint32_t> idx) {
@@ -45,6 +41,7 @@ std::uint32_t nearest_to_centroid(std::span<const Eigen::Vector3d> pts, std::spa
 
 void require_points(const PointCloud& c) {
   if (c.empty()) throw Error("", "input", "the cloud is empty");
+  check_coordinates(c.positions);
 }
 }  // namespace
 

@@ -501,6 +501,7 @@ void check_normals(const PointCloud& cloud) {
 SimplifyResult simplify_kmeans(const PointCloud& cloud, const SimplifyOptions& o, const Progress& progress) {
   validate(o);
   if (cloud.empty()) throw Error("", "input", "the cloud is empty");
+  check_coordinates(cloud.positions);
   check_normals(cloud);
   const auto& pts = cloud.positions;
   const auto& nrm = cloud.normals;
@@ -516,6 +517,7 @@ SimplifyResult simplify_kmeans(const PointCloud& cloud, const SimplifyOptions& o
     centroids = init_marking(tree, o.space_interval);
     order.assign(tree.spatial_order().begin(), tree.spatial_order().end());
   } else {
+    check_grid_cells(bounding_box(pts), o.space_interval, "interval");  // init_grid packs 21 bits an axis
     centroids = init_grid(pts, o.space_interval, order);
   }
   st.initial_centroids = centroids.size();
@@ -611,6 +613,7 @@ SimplifyResult simplify_kmeans_to_count(const PointCloud& cloud, SimplifyOptions
                                         TargetSearch* search, const Progress& progress) {
   if (target == 0) throw Error("", "target", "must be at least 1 point");
   if (cloud.empty()) throw Error("", "input", "the cloud is empty");
+  check_coordinates(cloud.positions);
   if (target > cloud.size())
     throw Error("", "target", fmt::format("{} points asked of a cloud of {}", target, cloud.size()));
   // On a surface the count falls roughly as DT^-2 (one centroid per DT^2 of area).

@@ -1,0 +1,19 @@
+#pragma once
+// Option checks shared by every subcommand. CLI11's own number checks let NaN through
+// (every comparison with NaN is false), so each of these parses the text itself and
+// refuses NaN and infinities; messages print numbers briefly (%g), never 309 digits.
+#include <CLI/CLI.hpp>
+#include <string>
+
+namespace scanpipe::app {
+
+CLI::Validator finite_number();                      // any finite number
+CLI::Validator positive_number();                    // finite and > 0
+CLI::Validator non_negative_number();                // finite and >= 0
+CLI::Validator number_in(double lo, double hi);      // finite and in [lo, hi]
+// An existing regular file / folder; says what is wrong otherwise (missing, a loop of
+// symbolic links, a folder, a named pipe, unreadable) in words.
+CLI::Validator input_file();
+CLI::Validator input_folder();
+
+}  // namespace scanpipe::app
