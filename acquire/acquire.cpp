@@ -21,7 +21,9 @@ Frame ReplaySource::next() {
   if (next_ >= frames.size()) throw Error(dir_, fmt::format("view {}", view_), "no more frames");
   Frame f;
   f.index = next_;
-  f.pixels = read_frame((std::filesystem::path(dir_) / frames[next_].file).string(), f.width, f.height);
+  f.pixels = read_recorded_frame(dir_, manifest_, view_, next_);
+  f.width = manifest_.camera.width;
+  f.height = manifest_.camera.height;
   ++next_;
   return f;
 }

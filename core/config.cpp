@@ -6,14 +6,23 @@
 #include <filesystem>
 
 #include "core/error.hpp"
+#include "core/io_detail.hpp"
 
 namespace scanpipe {
 namespace {
+YAML::Node load_yaml(std::string_view text, const std::string& path) {
+  try {
+    return YAML::Load(std::string(text));
+  } catch (const YAML::Exception& e) {
+    throw Error(path, fmt::format("line {}", e.mark.line + 1), e.msg);
+  }
+}
+
 void flatten(const YAML::Node& node, const std::string& prefix, const std::string& path, std::vector<ConfigEntry>& out) {
   const int line = node.Mark().line + 1;
   if (node.IsMap()) {
+    check_unique_keys(node, prefix, path);
     for (const auto& kv : node) {
-      if (!kv.first.IsScalar()) throw Error(path, fmt::format("line {}", kv.first.Mark().line + 1), "keys must be plain names");
       const std::string key = prefix.empty() ? kv.first.Scalar() : prefix + "." + kv.first.Scalar();
       flatten(kv.second, key, path, out);
     }
@@ -32,14 +41,32 @@ void flatten(const YAML::Node& node, const std::string& prefix, const std::strin
 }
 }  // namespace
 
-std::vector<ConfigEntry> load_config_entries(const std::string& path) {
-  if (!std::filesystem::is_regular_file(path)) throw Error(path, "", "no such configuration file");
-  YAML::Node root;
-  try {
-    root = YAML::LoadFile(path);
-  } catch (const YAML::Exception& e) {
-    throw Error(path, fmt::format("line {}", e.mark.line + 1), e.msg);
+void check_unique_keys(const YAML::Node& map, const std::string& prefix, const std::string& path) {
+  std::vector<std::pair<std::string, int>> seen;
+  for (const auto& kv : map) {
+    const int line = kv.first.Mark().line + 1;
+    if (!kv.first.IsScalar()) throw Error(path, fmt::format("line {}", line), "keys must be plain names");
+    const std::string& k = kv.first.Scalar();
+    for (const auto& [name, first] : seen)
+      if (name == k)
+        throw Error(path, fmt::format("line {}", line),
+                    fmt::format("key {}{} given twice (first on line {}): which value is meant?", prefix.empty() ? "" : prefix + ".", k, first));
+    seen.emplace_back(k, line);
   }
+}
+
+YAML::Node load_yaml_file(const std::string& path) {
+  const detail::FileBytes bytes(path);
+  return load_yaml(bytes.view(), path);
+}
+
+std::vector<ConfigEntry> load_config_entries(const std::string& path) {
+  const detail::FileBytes bytes(path);
+  return parse_config_entries(bytes.view(), path);
+}
+
+std::vector<ConfigEntry> parse_config_entries(std::string_view text, const std::string& path) {
+  const YAML::Node root = load_yaml(text, path);
   std::vector<ConfigEntry> out;
   if (root.IsNull()) return out;
   if (!root.IsMap()) throw Error(path, "line 1", "a configuration file must be a map of keys");

@@ -1,6 +1,9 @@
 #include "core/recording.hpp"
 
+#include <algorithm>
+#include <cstring>
 #include <filesystem>
+#include <optional>
 
 #include <fmt/format.h>
 #include <nlohmann/json.hpp>
@@ -32,8 +35,14 @@ json device(const DeviceCalibration& d) {
 struct Reader {
   std::string file;
   const json& at(const json& j, const std::string& key, const std::string& path) const {
-    if (!j.is_object() || !j.contains(key)) throw Error(file, "key " + path + key, "missing");
+    if (!j.is_object()) throw Error(file, "key " + (path.empty() ? key : path.substr(0, path.size() - 1)), "must be an object");
+    if (!j.contains(key)) throw Error(file, "key " + path + key, "missing");
     return j.at(key);
+  }
+  const json& array(const json& j, const std::string& key, const std::string& path) const {
+    const json& a = at(j, key, path);
+    if (!a.is_array()) throw Error(file, "key " + path + key, "must be a list");
+    return a;
   }
   template <typename T>
   T get(const json& j, const std::string& key, const std::string& path) const {
@@ -98,15 +107,108 @@ void write_manifest(const std::string& dir, const Manifest& m) {
   detail::write_file_atomically(path, [&](std::FILE* f) { detail::write_all(f, text.data(), text.size(), path); });
 }
 
+// JSON with every object's keys checked for duplicates as it is parsed (nlohmann keeps
+// the last of two silently).
+json parse_strict(std::string_view text, const std::string& path) {
+  std::vector<std::vector<std::string>> keys;
+  std::string duplicate;
+  const json::parser_callback_t check = [&](int /*depth*/, json::parse_event_t event, json& parsed) {
+    if (event == json::parse_event_t::object_start) keys.emplace_back();
+    if (event == json::parse_event_t::object_end && !keys.empty()) keys.pop_back();
+    if (event == json::parse_event_t::key && !keys.empty() && duplicate.empty()) {
+      const std::string k = parsed.get<std::string>();
+      if (std::find(keys.back().begin(), keys.back().end(), k) != keys.back().end()) duplicate = k;
+      keys.back().push_back(k);
+    }
+    return true;
+  };
+  json j;
+  try {
+    j = json::parse(text.begin(), text.end(), check);
+  } catch (const json::parse_error& e) {
+    throw Error(path, fmt::format("byte {}", e.byte), "not valid JSON");
+  } catch (const json::exception& e) {
+    throw Error(path, "", "not valid JSON (a number out of range?)");
+  }
+  if (!duplicate.empty()) throw Error(path, "key " + duplicate, "given twice in one object");
+  return j;
+}
+
+bool finite(const Eigen::MatrixXd& m) { return m.allFinite(); }
+
+void check_device(const DeviceCalibration& d, const std::string& path, const std::string& key) {
+  if (d.width < 1 || d.width > 65535 || d.height < 1 || d.height > 65535)
+    throw Error(path, "key " + key + ".width", fmt::format("{} x {} is no image size", d.width, d.height));
+  const Eigen::Matrix3d& K = d.K;
+  if (!finite(K) || !(K(0, 0) > 0) || !(K(1, 1) > 0) || K(1, 0) != 0 || K(2, 0) != 0 || K(2, 1) != 0 || K(2, 2) != 1)
+    throw Error(path, "key " + key + ".camera_matrix",
+                "is no pinhole camera matrix [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0");
+  for (double v : d.distortion)
+    if (!std::isfinite(v)) throw Error(path, "key " + key + ".distortion", "holds a value that is not finite");
+}
+
+bool is_rotation(const Eigen::Matrix3d& R) {
+  return finite(R) && (R.transpose() * R - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff() < 1e-6 && std::abs(R.determinant() - 1) < 1e-6;
+}
+
+// A frame or truth file: relative, inside the recording.
+void check_relative(const std::string& file, const std::string& path, const std::string& key) {
+  const std::filesystem::path p(file);
+  if (file.empty() || p.is_absolute()) throw Error(path, "key " + key, fmt::format("'{}' must be a path inside the recording", file));
+  for (const auto& part : p)
+    if (part == "..") throw Error(path, "key " + key, fmt::format("'{}' leaves the recording", file));
+}
+
+void check_consistency(const Manifest& m, const std::string& path) {
+  if (m.bit_depth < 8 || m.bit_depth > 16) throw Error(path, "key bit_depth", fmt::format("{} is not 8..16", m.bit_depth));
+  check_device(m.camera, path, "camera");
+  check_device(m.projector, path, "projector");
+  if (!is_rotation(m.R)) throw Error(path, "key projector_from_camera.R", "is not a rotation matrix");
+  if (!m.T.allFinite()) throw Error(path, "key projector_from_camera.T", "holds a value that is not finite");
+  if (!(m.T.norm() > 1e-6))
+    throw Error(path, "key projector_from_camera.T", "is zero: with no baseline between camera and projector nothing can be triangulated");
+  if (m.patterns.width != m.projector.width || m.patterns.height != m.projector.height)
+    throw Error(path, "key patterns.width",
+                fmt::format("the pattern set is {} x {}, the projector {} x {}", m.patterns.width, m.patterns.height, m.projector.width,
+                            m.projector.height));
+  const auto expected = pattern_frames(m.patterns);
+  std::vector<std::string> files;
+  std::vector<int> ids;
+  for (std::size_t i = 0; i < m.views.size(); ++i) {
+    const RecordedView& v = m.views[i];
+    const std::string vp = fmt::format("views[{}].", i);
+    if (std::find(ids.begin(), ids.end(), v.id) != ids.end()) throw Error(path, "key " + vp + "id", fmt::format("view id {} given twice", v.id));
+    ids.push_back(v.id);
+    if (!finite(v.pose) || !is_rotation(v.pose.topLeftCorner<3, 3>()) || v.pose.row(3) != Eigen::RowVector4d(0, 0, 0, 1))
+      throw Error(path, "key " + vp + "pose", "is not a rigid motion (rotation, translation, last row 0 0 0 1)");
+    if (!std::isfinite(v.turntable_deg)) throw Error(path, "key " + vp + "turntable_deg", "is not finite");
+    for (std::size_t k = 0; k < v.frames.size(); ++k) {
+      const RecordedFrame& f = v.frames[k];
+      const std::string fp = fmt::format("{}frames[{}].", vp, k);
+      check_relative(f.file, path, fp + "file");
+      const std::string normal = std::filesystem::path(f.file).lexically_normal().string();
+      if (std::find(files.begin(), files.end(), normal) != files.end())
+        throw Error(path, "key " + fp + "file", fmt::format("'{}' is named by another frame too", f.file));
+      files.push_back(normal);
+      if (f.pattern != frame_name(expected[k]))
+        throw Error(path, "key " + fp + "pattern",
+                    fmt::format("'{}' where the pattern set's frame {} is '{}'", f.pattern, k, frame_name(expected[k])));
+      if (!(f.exposure > 0) || !std::isfinite(f.exposure)) throw Error(path, "key " + fp + "exposure", "must be a positive number");
+      if (!std::isfinite(f.timestamp)) throw Error(path, "key " + fp + "timestamp", "is not finite");
+    }
+    if (!v.truth.empty()) check_relative(v.truth, path, vp + "truth");
+    if (!v.mask.empty()) check_relative(v.mask, path, vp + "mask");
+  }
+}
+
 Manifest read_manifest(const std::string& dir) {
   const std::string path = (std::filesystem::path(dir) / "manifest.json").string();
   const auto bytes = detail::read_file_bytes(path);
-  json j;
-  try {
-    j = json::parse(bytes.data(), bytes.data() + bytes.size());
-  } catch (const json::parse_error& e) {
-    throw Error(path, fmt::format("byte {}", e.byte), "not valid JSON");
-  }
+  return parse_manifest(bytes.view(), path);
+}
+
+Manifest parse_manifest(std::string_view text, const std::string& path) {
+  const json j = parse_strict(text, path);
   const Reader r{path};
   if (r.get<std::string>(j, "format", "") != "scanpipe-recording-1") throw Error(path, "key format", "not a scanpipe recording");
   Manifest m;
@@ -137,7 +239,7 @@ Manifest read_manifest(const std::string& dir) {
   } catch (const Error& e) {
     throw Error(path, "key " + e.where(), e.problem());
   }
-  const json& views = r.at(j, "views", "");
+  const json& views = r.array(j, "views", "");
   for (std::size_t i = 0; i < views.size(); ++i) {
     const std::string vp = fmt::format("views[{}].", i);
     const json& jv = views[i];
@@ -147,7 +249,7 @@ Manifest read_manifest(const std::string& dir) {
     v.pose = r.mat(jv, "pose", vp, 4, 4);
     if (jv.contains("truth")) v.truth = r.get<std::string>(jv, "truth", vp);
     if (jv.contains("mask")) v.mask = r.get<std::string>(jv, "mask", vp);
-    const json& frames = r.at(jv, "frames", vp);
+    const json& frames = r.array(jv, "frames", vp);
     for (std::size_t k = 0; k < frames.size(); ++k) {
       const std::string fp = fmt::format("{}frames[{}].", vp, k);
       v.frames.push_back({r.get<std::string>(frames[k], "file", fp), r.get<std::string>(frames[k], "pattern", fp),
@@ -159,6 +261,8 @@ Manifest read_manifest(const std::string& dir) {
     m.views.push_back(std::move(v));
   }
   if (j.contains("scene")) m.scene = r.get<std::string>(j, "scene", "");
+  if (!m.scene.empty()) check_relative(m.scene, path, "scene");
+  check_consistency(m, path);
   return m;
 }
 
@@ -177,17 +281,77 @@ void write_frame(const std::string& path, const std::vector<std::uint16_t>& px, 
   detail::write_file_atomically(path, [&](std::FILE* f) { detail::write_all(f, png.data(), png.size(), path); });
 }
 
+namespace {
+// A PNG's size, depth and colour type from its header, read before anything is decoded.
+struct PngHeader {
+  std::uint32_t width = 0, height = 0;
+  int depth = 0, colour = 0;
+};
+std::optional<PngHeader> png_header(std::string_view b) {
+  static const char magic[8] = {'\x89', 'P', 'N', 'G', '\r', '\n', '\x1a', '\n'};
+  if (b.size() < 33 || std::memcmp(b.data(), magic, 8) != 0 || b.substr(12, 4) != "IHDR") return std::nullopt;
+  auto be32 = [&](std::size_t at) {
+    return (std::uint32_t{static_cast<unsigned char>(b[at])} << 24) | (std::uint32_t{static_cast<unsigned char>(b[at + 1])} << 16) |
+           (std::uint32_t{static_cast<unsigned char>(b[at + 2])} << 8) | std::uint32_t{static_cast<unsigned char>(b[at + 3])};
+  };
+  return PngHeader{be32(16), be32(20), static_cast<unsigned char>(b[24]), static_cast<unsigned char>(b[25])};
+}
+
+cv::Mat decode_png(const detail::FileBytes& bytes, const std::string& path) {
+  const cv::Mat raw(1, static_cast<int>(bytes.size()), CV_8U, const_cast<char*>(bytes.data()));
+  cv::Mat img;
+  try {
+    img = cv::imdecode(raw, cv::IMREAD_UNCHANGED);
+  } catch (const cv::Exception&) {
+  }
+  if (img.empty()) throw Error(path, "", "not a readable PNG image (truncated or corrupt)");
+  return img;
+}
+
+std::vector<std::uint16_t> pixels_of(const cv::Mat& img) {
+  std::vector<std::uint16_t> px(img.total());
+  for (int y = 0; y < img.rows; ++y)
+    for (int x = 0; x < img.cols; ++x)
+      px[static_cast<std::size_t>(y) * static_cast<std::size_t>(img.cols) + static_cast<std::size_t>(x)] =
+          img.depth() == CV_8U ? img.at<std::uint8_t>(y, x) : img.at<std::uint16_t>(y, x);
+  return px;
+}
+}  // namespace
+
 std::vector<std::uint16_t> read_frame(const std::string& path, int& w, int& h) {
-  const cv::Mat img = cv::imread(path, cv::IMREAD_UNCHANGED);
-  if (img.empty()) throw Error(path, "", "not a readable image");
+  const detail::FileBytes bytes(path);
+  if (bytes.size() > 8 && !png_header(bytes.view())) throw Error(path, "", "not a PNG image");
+  const cv::Mat img = decode_png(bytes, path);
   if (img.channels() != 1) throw Error(path, "", fmt::format("{} channels; frames are single-channel", img.channels()));
+  if (img.depth() != CV_8U && img.depth() != CV_16U) throw Error(path, "", "frames are 8 or 16 bit");
   w = img.cols;
   h = img.rows;
-  std::vector<std::uint16_t> px(static_cast<std::size_t>(w) * static_cast<std::size_t>(h));
-  for (int y = 0; y < h; ++y)
-    for (int x = 0; x < w; ++x)
-      px[static_cast<std::size_t>(y) * w + x] = img.depth() == CV_8U ? img.at<std::uint8_t>(y, x) : img.at<std::uint16_t>(y, x);
-  if (img.depth() != CV_8U && img.depth() != CV_16U) throw Error(path, "", "frames are 8 or 16 bit");
+  return pixels_of(img);
+}
+
+std::vector<std::uint16_t> read_recorded_frame(const std::string& dir, const Manifest& m, std::size_t view, std::size_t index) {
+  const RecordedFrame& f = m.views.at(view).frames.at(index);
+  const std::string path = (std::filesystem::path(dir) / f.file).string();
+  const std::string where = fmt::format("view {} frame {} ({})", m.views[view].id, index, f.pattern);
+  std::error_code ec;
+  if (!std::filesystem::exists(path, ec)) throw Error(path, where, "missing: the manifest names this frame and the file is not there");
+  const detail::FileBytes bytes(path);
+  const auto head = png_header(bytes.view());
+  if (!head) throw Error(path, where, "not a PNG image");
+  const int want_depth = m.bit_depth == 8 ? 8 : 16;
+  if (head->width != static_cast<std::uint32_t>(m.camera.width) || head->height != static_cast<std::uint32_t>(m.camera.height))
+    throw Error(path, where, fmt::format("{} x {} frame in a {} x {} recording", head->width, head->height, m.camera.width, m.camera.height));
+  if (head->colour != 0)
+    throw Error(path, where, "a colour image; frames are single-channel gray");
+  if (head->depth != want_depth)
+    throw Error(path, where, fmt::format("a {}-bit image in a {}-bit recording (frames are {}-bit PNG)", head->depth, m.bit_depth, want_depth));
+  const cv::Mat img = decode_png(bytes, path);
+  if (img.channels() != 1 || img.cols != m.camera.width || img.rows != m.camera.height)
+    throw Error(path, where, "the image does not match its own header");
+  std::vector<std::uint16_t> px = pixels_of(img);
+  const std::uint32_t top = (1u << m.bit_depth) - 1;
+  const auto peak = *std::max_element(px.begin(), px.end());
+  if (peak > top) throw Error(path, where, fmt::format("holds the value {}, above the {}-bit maximum {}", peak, m.bit_depth, top));
   return px;
 }
 

@@ -15,6 +15,7 @@
 #include <array>
 #include <cstdint>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "core/patterns.hpp"
@@ -56,8 +57,19 @@ struct Manifest {
 };
 
 void write_manifest(const std::string& dir, const Manifest& m);
-// Throws Error naming manifest.json, the key and the problem.
+// Throws Error naming manifest.json, the key and the problem. Besides the shape of every
+// key it checks what would decode into a silently wrong cloud: a duplicate key, a camera
+// matrix that is no pinhole, a rotation that is none, a zero baseline, pattern sets that
+// differ from the projector, frame labels other than the pattern set's, a frame file
+// named twice or outside the recording, duplicate view ids.
 Manifest read_manifest(const std::string& dir);
+Manifest parse_manifest(std::string_view text, const std::string& name);  // the same from memory
+
+// Frame `index` of view `view`, checked against the manifest before it is decoded: it
+// exists, is a single-channel PNG of the camera's size and of the recording's depth
+// (8-bit for bit_depth 8, else 16-bit) and holds no value above 2^bit_depth - 1. Errors
+// name the file, the view and the frame.
+std::vector<std::uint16_t> read_recorded_frame(const std::string& dir, const Manifest& m, std::size_t view, std::size_t index);
 
 // Frames as 16-bit values of `bit_depth` bits (8-bit PNG for 8, 16-bit PNG otherwise).
 void write_frame(const std::string& path, const std::vector<std::uint16_t>& pixels, int width, int height, int bit_depth);

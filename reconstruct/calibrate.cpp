@@ -22,6 +22,7 @@ CalibrationResult calibrate_recording(const std::string& dir, const CalibrationO
     for (int i = 0; i < o.corners_x; ++i) object.emplace_back(static_cast<float>(i * o.square), static_cast<float>(j * o.square), 0.0f);
   std::vector<std::vector<cv::Point3f>> objects;
   std::vector<std::vector<cv::Point2f>> cam_pts, proj_pts;
+  std::vector<std::size_t> view_of;  // the recording's view of each accepted board
   const double to8 = 255.0 / (std::pow(2.0, m.bit_depth) - 1);
   for (std::size_t v = 0; v < m.views.size(); ++v) {
     std::vector<std::uint16_t> white;
@@ -59,6 +60,17 @@ CalibrationResult calibrate_recording(const std::string& dir, const CalibrationO
       proj.push_back(out[0]);
     }
     if (!ok) continue;
+    // The same board pose twice (a repeated capture, two frames naming one file) adds no
+    // information and would weigh that pose double: refuse it, naming both views.
+    for (std::size_t k = 0; k < cam_pts.size(); ++k) {
+      double sum = 0;
+      for (std::size_t c = 0; c < corners.size(); ++c) sum += cv::norm(corners[c] - cam_pts[k][c]);
+      if (sum / static_cast<double>(corners.size()) < 0.05)
+        throw Error(dir, fmt::format("view {}", m.views[v].id),
+                    fmt::format("shows the board where view {} did (corners within 0.05 px): a duplicated view; remove one",
+                                m.views[view_of[k]].id));
+    }
+    view_of.push_back(v);
     objects.push_back(object);
     cam_pts.push_back(corners);
     proj_pts.push_back(proj);

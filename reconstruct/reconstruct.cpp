@@ -690,10 +690,7 @@ DecodedView decode_recorded_view(const std::string& recording, const Manifest& m
   Decoder dec(m.patterns, m.camera.width, m.camera.height, m.bit_depth, o);
   const auto& frames = m.views[view].frames;
   for (std::size_t f = 0; f < frames.size(); ++f) {
-    int w = 0, h = 0;
-    auto px = read_frame((std::filesystem::path(recording) / frames[f].file).string(), w, h);
-    if (w != m.camera.width || h != m.camera.height)
-      throw Error(frames[f].file, "", fmt::format("{} x {} frame in a {} x {} recording", w, h, m.camera.width, m.camera.height));
+    auto px = read_recorded_frame(recording, m, view, f);
     dec.add(px.data());
     if (f == 0 && white) *white = std::move(px);  // the set starts with the white reference
   }

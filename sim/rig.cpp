@@ -2,15 +2,28 @@
 
 #include <yaml-cpp/yaml.h>
 
+#include <cmath>
 #include <filesystem>
+#include <type_traits>
 #include <numbers>
 
 #include <fmt/format.h>
 
+#include "core/config.hpp"
 #include "core/error.hpp"
 
 namespace scanpipe::sim {
 namespace {
+
+template <typename T>
+bool all_finite(const T& v) {
+  if constexpr (std::is_floating_point_v<T>) return std::isfinite(v);
+  else if constexpr (requires { v.begin(); } && !std::is_same_v<T, std::string>) {
+    for (const auto& x : v)
+      if (!all_finite(x)) return false;
+    return true;
+  } else return true;
+}
 
 // Typed reads that name the key (and its line) on every problem.
 struct Reader {
@@ -24,6 +37,8 @@ struct Reader {
     } catch (const YAML::Exception&) {
       throw Error(file, fmt::format("line {}", v.Mark().line + 1), fmt::format("key {}: '{}' is not a valid value", path + key, YAML::Dump(v)));
     }
+    if (!all_finite(out))
+      throw Error(file, fmt::format("line {}", v.Mark().line + 1), fmt::format("key {}: '{}' is not a finite number", path + key, YAML::Dump(v)));
   }
   void vec3(const YAML::Node& node, const std::string& key, const std::string& path, Eigen::Vector3d& out) const {
     const YAML::Node v = node[key];
@@ -37,6 +52,7 @@ struct Reader {
   void check_keys(const YAML::Node& node, const std::string& path, std::initializer_list<const char*> known) const {
     if (!node) return;
     if (!node.IsMap()) throw Error(file, fmt::format("line {}", node.Mark().line + 1), fmt::format("key {}: must be a map", path.empty() ? "(top)" : path.substr(0, path.size() - 1)));
+    check_unique_keys(node, path.empty() ? "" : path.substr(0, path.size() - 1), file);
     for (const auto& kv : node) {
       const std::string k = kv.first.Scalar();
       if (std::find_if(known.begin(), known.end(), [&](const char* n) { return k == n; }) == known.end())
@@ -94,14 +110,22 @@ std::string read_size(const Reader& r, const YAML::Node& node, const std::string
 }
 }  // namespace
 
-Rig load_rig(const std::string& path) {
-  if (!std::filesystem::is_regular_file(path)) throw Error(path, "", "no such rig file");
+static Rig rig_from_yaml(const YAML::Node& root, const std::string& path);
+
+Rig load_rig(const std::string& path) { return rig_from_yaml(load_yaml_file(path), path); }
+
+Rig parse_rig(std::string_view text, const std::string& path) {
   YAML::Node root;
   try {
-    root = YAML::LoadFile(path);
+    root = YAML::Load(std::string(text));
   } catch (const YAML::Exception& e) {
     throw Error(path, fmt::format("line {}", e.mark.line + 1), e.msg);
   }
+  return rig_from_yaml(root, path);
+}
+
+static Rig rig_from_yaml(const YAML::Node& root, const std::string& path) {
+  if (!root.IsMap()) throw Error(path, "line 1", "a rig file must be a map of keys (camera:, projector:, ...)");
   const Reader r{path};
   Rig rig;
   r.check_keys(root, "", {"camera", "projector", "turntable", "views", "noise", "scene", "patterns"});

@@ -4,6 +4,7 @@
 // is in millimetres and in the camera frame of OpenCV (x right, y down, z forward).
 #include <Eigen/Geometry>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "core/patterns.hpp"
@@ -71,6 +72,7 @@ struct Rig {
 // Reads a rig file (YAML); an error names the file, the key and the problem. Relative
 // mesh paths are resolved against the rig file's folder.
 Rig load_rig(const std::string& path);
+Rig parse_rig(std::string_view text, const std::string& path);  // the same from memory
 
 // The pose of the scene (mesh frame -> camera frame) in view `view`, and how many views.
 Eigen::Isometry3d view_pose(const Rig& rig, std::size_t view);
