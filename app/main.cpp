@@ -62,15 +62,16 @@ void apply_config(CLI::App& app, const std::string& path) {
       } catch (const CLI::OptionNotFound&) {
         throw scanpipe::Error(path, fmt::format("line {}", e.line), fmt::format("key {}: no subcommand '{}'", e.key, sub));
       }
-      if (!scope->parsed()) continue;  // settings of another subcommand
     }
     CLI::Option* opt = nullptr;
     try {
       opt = scope->get_option("--" + name);
     } catch (const CLI::OptionNotFound&) {
     }
+    // Checked for every subcommand's keys, so a misspelt key never goes unnoticed.
     if (!opt || name == "config" || opt->get_positional())
       throw scanpipe::Error(path, fmt::format("line {}", e.line), fmt::format("key {}: no such option", e.key));
+    if (scope != &app && !scope->parsed()) continue;  // settings of another subcommand
     if (opt->count() > 0) continue;  // given on the command line
     try {
       if (opt->get_type_size() == 0) {  // a flag
