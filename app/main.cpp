@@ -156,7 +156,9 @@ int main(int argc, char** argv) {
       scanpipe::app::print_human(result);
   } catch (const scanpipe::Error& e) {
     display.finish();
-    return fail(kFailure, ctx.json, e.what(), &e);
+    // Outputs are written under staged names: say the name the user gave.
+    const scanpipe::Error named(scanpipe::final_name_of(e.file()), e.where(), e.problem());
+    return fail(kFailure, ctx.json, named.what(), &named);
   } catch (const CLI::ParseError& e) {  // a rule only the action can check
     display.finish();
     return fail(kUsage, ctx.json, e.what());

@@ -28,6 +28,7 @@ namespace {
 struct Registry {
   std::mutex mutex;
   std::list<std::pair<std::string, bool>> paths;  // path, is_folder
+  std::list<std::pair<std::string, std::string>> names;  // staged -> final, for messages
 };
 Registry& registry() {
   static Registry r;
@@ -90,6 +91,16 @@ bool put_in_place(const std::string& staged, const std::string& final_path, bool
 
 }  // namespace
 
+std::string final_name_of(const std::string& path) {
+  std::lock_guard lock(registry().mutex);
+  for (const auto& [staged, final_path] : registry().names) {
+    if (path == staged) return final_path;
+    if (path.size() > staged.size() && path.compare(0, staged.size(), staged) == 0 && path[staged.size()] == '/')
+      return final_path + path.substr(staged.size());
+  }
+  return path;
+}
+
 void check_output_file(const std::string& path, std::span<const std::string> inputs) {
   if (path.empty()) throw Error("", "output", "an empty path");
   std::error_code ec;
@@ -139,6 +150,7 @@ std::string OutputSet::file(const std::string& final_path) {
   Entry e{final_path, staged_name(fs::path(final_path)), false};
   std::lock_guard lock(registry().mutex);
   registry().paths.emplace_back(e.staged, false);
+  registry().names.emplace_back(e.staged, final_path);
   entries_.push_back(std::move(e));
   return entries_.back().staged;
 }
@@ -162,6 +174,7 @@ std::string OutputSet::folder(const std::string& final_path) {
   {
     std::lock_guard lock(registry().mutex);
     registry().paths.emplace_back(e.staged, true);
+    registry().names.emplace_back(e.staged, clean);
   }
   if (!fs::create_directory(e.staged, ec)) throw Error(clean, "", fmt::format("cannot create a folder beside it: {}", ec.message()));
   entries_.push_back(std::move(e));

@@ -49,6 +49,10 @@ class OutputSet {
   bool committed_ = false;
 };
 
+// The name a user knows for `path`: a staged output (or a file inside a staged folder)
+// maps to its final name, anything else to itself. Error messages use it.
+std::string final_name_of(const std::string& path);
+
 // A temporary to remove if the run is interrupted or fails (RAII). Used by
 // write_file_atomically and by OutputSet.
 class Temporary {

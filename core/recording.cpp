@@ -297,14 +297,31 @@ std::optional<PngHeader> png_header(std::string_view b) {
   return PngHeader{be32(16), be32(20), static_cast<unsigned char>(b[24]), static_cast<unsigned char>(b[25])};
 }
 
-cv::Mat decode_png(const detail::FileBytes& bytes, const std::string& path) {
+// Walks the chunks (length, type, data, CRC) up to IEND, so a truncated file is told
+// here rather than by libpng's own messages. "" when whole, else what is wrong.
+std::string png_structure_problem(std::string_view b) {
+  std::size_t at = 8;
+  while (true) {
+    if (b.size() - at < 12) return fmt::format("truncated at byte {} (no IEND chunk)", b.size());
+    const std::uint32_t len = (std::uint32_t{static_cast<unsigned char>(b[at])} << 24) | (std::uint32_t{static_cast<unsigned char>(b[at + 1])} << 16) |
+                              (std::uint32_t{static_cast<unsigned char>(b[at + 2])} << 8) | std::uint32_t{static_cast<unsigned char>(b[at + 3])};
+    if (len > b.size() - at - 12) return fmt::format("truncated: the chunk at byte {} runs past the end", at);
+    const bool end = b.substr(at + 4, 4) == "IEND";
+    at += 12 + len;
+    if (end) return at == b.size() ? "" : fmt::format("{} bytes follow the IEND chunk", b.size() - at);
+  }
+}
+
+cv::Mat decode_png(const detail::FileBytes& bytes, const std::string& path, const std::string& where = "") {
+  if (const std::string problem = png_structure_problem(bytes.view()); !problem.empty())
+    throw Error(path, where, "not a readable PNG image: " + problem);
   const cv::Mat raw(1, static_cast<int>(bytes.size()), CV_8U, const_cast<char*>(bytes.data()));
   cv::Mat img;
   try {
     img = cv::imdecode(raw, cv::IMREAD_UNCHANGED);
   } catch (const cv::Exception&) {
   }
-  if (img.empty()) throw Error(path, "", "not a readable PNG image (truncated or corrupt)");
+  if (img.empty()) throw Error(path, where, "not a readable PNG image (corrupt)");
   return img;
 }
 
@@ -345,7 +362,7 @@ std::vector<std::uint16_t> read_recorded_frame(const std::string& dir, const Man
     throw Error(path, where, "a colour image; frames are single-channel gray");
   if (head->depth != want_depth)
     throw Error(path, where, fmt::format("a {}-bit image in a {}-bit recording (frames are {}-bit PNG)", head->depth, m.bit_depth, want_depth));
-  const cv::Mat img = decode_png(bytes, path);
+  const cv::Mat img = decode_png(bytes, path, where);
   if (img.channels() != 1 || img.cols != m.camera.width || img.rows != m.camera.height)
     throw Error(path, where, "the image does not match its own header");
   std::vector<std::uint16_t> px = pixels_of(img);

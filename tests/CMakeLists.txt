@@ -28,3 +28,8 @@ gtest_discover_tests(test_reconstruct DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 30
 add_executable(test_registration test_registration.cpp)
 target_link_libraries(test_registration PRIVATE scanpipe_test_support scanpipe_registration GTest::gtest_main scanpipe_warnings)
 gtest_discover_tests(test_registration DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
+
+add_executable(test_bad_recordings test_bad_recordings.cpp)
+target_link_libraries(test_bad_recordings PRIVATE scanpipe_test_support GTest::gtest_main scanpipe_warnings)
+add_dependencies(test_bad_recordings scanpipe)
+gtest_discover_tests(test_bad_recordings DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
