@@ -11,9 +11,12 @@ packages=(
   libfmt-dev libgtest-dev
   libopencv-dev libaravis-dev aravis-tools libusb-1.0-0-dev libceres-dev
   libcgal-demo
+  python3-open3d python3-numpy
 )
 # Benchmark-only peers (CGAL, OpenCV's structured_light module): SCANPIPE_BENCH=1.
 if [[ "${SCANPIPE_BENCH:-0}" == 1 ]]; then packages+=(libcgal-dev libtbb-dev libopencv-contrib-dev); fi
+# The sanitizer builds and fuzzers (scripts/sanitize.sh, scripts/fuzz.sh): clang and its runtimes.
+if [[ "${SCANPIPE_SANITIZERS:-0}" == 1 ]]; then packages+=(clang-14 libclang-rt-14-dev libomp-14-dev); fi
 
 as_root() { if [[ $(id -u) -eq 0 ]]; then "$@"; else sudo "$@"; fi; }
 

@@ -1,0 +1,27 @@
+#!/usr/bin/env bash
+# The sanitizer builds, with clang: the whole project and its libFuzzer targets under
+# AddressSanitizer + UndefinedBehaviorSanitizer in build-asan/, where the whole test
+# suite runs once more; then the camera tests (their threads are plain threads) under
+# ThreadSanitizer in build-tsan/. Any report fails the run (no error is recovered from).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+SCANPIPE_SANITIZERS=1 scripts/setup.sh
+here=$(pwd)
+werror=OFF
+[[ "${CI:-}" == true ]] && werror=ON
+common=(-G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_CXX_COMPILER=clang++-14 -DSCANPIPE_WERROR=$werror -DSCANPIPE_TESTS=ON)
+
+echo "sanitize: AddressSanitizer + UndefinedBehaviorSanitizer"
+cmake -S . -B build-asan "${common[@]}" -DSCANPIPE_SANITIZE=address,undefined -DSCANPIPE_FUZZ=ON >/dev/null
+cmake --build build-asan -j"$(nproc)"
+export ASAN_OPTIONS=detect_leaks=1:abort_on_error=1:strict_string_checks=1
+export LSAN_OPTIONS=suppressions=$here/tests/sanitizers/lsan.supp:print_suppressions=0
+export UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
+ctest --test-dir build-asan --output-on-failure -j"$(nproc)"
+
+echo "sanitize: ThreadSanitizer (camera tests)"
+cmake -S . -B build-tsan "${common[@]}" -DSCANPIPE_SANITIZE=thread >/dev/null
+cmake --build build-tsan -j"$(nproc)" --target test_sim_camera scanpipe
+export TSAN_OPTIONS="halt_on_error=1:second_deadlock_stack=1:suppressions=$here/tests/sanitizers/tsan.supp"
+# One OpenMP thread: the OpenMP runtime is not instrumented, and the camera's threads are the subject.
+OMP_NUM_THREADS=1 build-tsan/tests/test_sim_camera
