@@ -605,7 +605,8 @@ void Renderer::expose(const ViewGeometry& g, std::size_t view, std::size_t frame
   auto radiance = [&](std::size_t t) -> float {
     if (gain[t] == 0) return base[t];  // in shadow, or no surface (0)
     const float p = pattern(t);
-    return base[t] + gain[t] * (black + range * (linear ? p : static_cast<float>(std::pow(p, pr.gamma))));
+    // The polynomial sine can dip a hair below 0, where pow() of a fractional exponent is NaN.
+    return base[t] + gain[t] * (black + range * (linear ? p : static_cast<float>(std::pow(std::max(p, 0.0f), pr.gamma))));
   };
   const std::size_t n = g.centre.size();
   const std::size_t first_edge = g.terms.size() - g.edge_samples.size();
