@@ -10,6 +10,13 @@ namespace {
 bool is_float(ScalarType t) { return t == ScalarType::Float32 || t == ScalarType::Float64; }
 bool fits_int32(ScalarType t) { return t != ScalarType::Float32 && t != ScalarType::Float64 && t != ScalarType::UInt32; }
 
+// Component `k` of the first element of an array of small vectors; null when the array
+// is empty (no pointer arithmetic on a null pointer: an empty file has no records).
+template <typename V>
+auto* component(V& v, int k) {
+  return v.empty() ? nullptr : v.data()->data() + k;
+}
+
 // The type that holds every value of a and b (for x/y/z or nx/ny/nz stored differently).
 ScalarType wider(ScalarType a, ScalarType b) { return a == b ? a : ScalarType::Float64; }
 }  // namespace
@@ -86,7 +93,7 @@ std::vector<Column> bind_columns(PointCloud& c, std::size_t n, const std::vector
       case Known::Y:
       case Known::Z: {
         const int axis = static_cast<int>(kinds[i]) - static_cast<int>(Known::X);
-        col.data = c.positions.data()->data() + axis;
+        col.data = component(c.positions, axis);
         col.stride = 3;
         c.storage.position = first_pos ? p.type : wider(c.storage.position, p.type);
         first_pos = false;
@@ -96,7 +103,7 @@ std::vector<Column> bind_columns(PointCloud& c, std::size_t n, const std::vector
       case Known::NY:
       case Known::NZ: {
         const int axis = static_cast<int>(kinds[i]) - static_cast<int>(Known::NX);
-        col.data = c.normals.data()->data() + axis;
+        col.data = component(c.normals, axis);
         col.stride = 3;
         c.storage.normal = first_nrm ? p.type : wider(c.storage.normal, p.type);
         first_nrm = false;
@@ -106,7 +113,7 @@ std::vector<Column> bind_columns(PointCloud& c, std::size_t n, const std::vector
       case Known::Green:
       case Known::Blue:
         col.dest = Dest::U8;
-        col.data = c.colors.data()->data() + (static_cast<int>(kinds[i]) - static_cast<int>(Known::Red));
+        col.data = component(c.colors, static_cast<int>(kinds[i]) - static_cast<int>(Known::Red));
         col.stride = 3;
         break;
       case Known::Intensity:
@@ -120,7 +127,7 @@ std::vector<Column> bind_columns(PointCloud& c, std::size_t n, const std::vector
       case Known::PixelU:
       case Known::PixelV:
         col.dest = Dest::I32;
-        col.data = c.pixels.data()->data() + (kinds[i] == Known::PixelU ? 0 : 1);
+        col.data = component(c.pixels, kinds[i] == Known::PixelU ? 0 : 1);
         col.stride = 2;
         break;
       case Known::ViewId:
@@ -146,19 +153,19 @@ std::vector<Column> columns_of(const PointCloud& c, bool pcd) {
   const char* nrm_ply[] = {"nx", "ny", "nz"};
   const char* nrm_pcd[] = {"normal_x", "normal_y", "normal_z"};
   for (int a = 0; a < 3; ++a)
-    add(xyz[a], c.storage.position, Dest::F64, c.positions.data()->data() + a, 3);
+    add(xyz[a], c.storage.position, Dest::F64, component(c.positions, a), 3);
   if (c.has_normals())
     for (int a = 0; a < 3; ++a)
-      add(pcd ? nrm_pcd[a] : nrm_ply[a], c.storage.normal, Dest::F64, c.normals.data()->data() + a, 3);
+      add(pcd ? nrm_pcd[a] : nrm_ply[a], c.storage.normal, Dest::F64, component(c.normals, a), 3);
   if (!c.colors.empty() && !pcd) {
     const char* rgb[] = {"red", "green", "blue"};
-    for (int a = 0; a < 3; ++a) add(rgb[a], ScalarType::UInt8, Dest::U8, c.colors.data()->data() + a, 3);
+    for (int a = 0; a < 3; ++a) add(rgb[a], ScalarType::UInt8, Dest::U8, component(c.colors, a), 3);
   }
   if (!c.intensity.empty()) add("intensity", c.storage.intensity, Dest::F64, c.intensity.data(), 1);
   if (!c.quality.empty()) add("quality", c.storage.quality, Dest::F64, c.quality.data(), 1);
   if (!c.pixels.empty()) {
-    add("pixel_u", ScalarType::Int32, Dest::I32, c.pixels.data()->data(), 2);
-    add("pixel_v", ScalarType::Int32, Dest::I32, c.pixels.data()->data() + 1, 2);
+    add("pixel_u", ScalarType::Int32, Dest::I32, component(c.pixels, 0), 2);
+    add("pixel_v", ScalarType::Int32, Dest::I32, component(c.pixels, 1), 2);
   }
   if (!c.view_ids.empty()) add("view_id", ScalarType::Int32, Dest::I32, c.view_ids.data(), 1);
   for (const auto& e : c.extras) add(e.name, e.type, Dest::F64, e.values.data(), 1);

@@ -28,6 +28,7 @@ if [[ ! -f $seeds/.made ]]; then
   for f in data/meshes/*.off; do [[ $(stat -c %s "$f") -lt 200000 ]] && cp "$f" "$seeds/off/"; done
   for f in data/points_3/*.xyz; do [[ $(stat -c %s "$f") -lt 200000 ]] && { printf '\0'; cat "$f"; } > "$seeds/xyz/$(basename "$f")"; done
   tmp=$(mktemp -d)
+  exec 3>&1 >/dev/null  # the commands' summaries
   $sp -q sample data/meshes/cube.off -n 60 --seed 1 -o "$tmp/c.ply"
   $sp -q convert "$tmp/c.ply" "$seeds/ply/binary.ply"
   $sp -q convert "$tmp/c.ply" "$seeds/ply/ascii.ply" --ascii
@@ -48,6 +49,7 @@ YAML
   cp config/*.yaml "$tmp/small.yaml" "$seeds/rig/"
   printf 'threads: 2\nsimplify:\n  normal-tol: 0.3\n  init: grid\n  boundary: angle\n' > "$seeds/config/simplify.yaml"
   printf 'reconstruct:\n  min-contrast: 10\n  local-fit: true\nsim:\n  render:\n    scale: 2\n' > "$seeds/config/nested.yaml"
+  exec >&3 3>&-
   rm -rf "$tmp"
   touch "$seeds/.made"
 fi

@@ -33,3 +33,7 @@ add_executable(test_bad_recordings test_bad_recordings.cpp)
 target_link_libraries(test_bad_recordings PRIVATE scanpipe_test_support GTest::gtest_main scanpipe_warnings)
 add_dependencies(test_bad_recordings scanpipe)
 gtest_discover_tests(test_bad_recordings DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
+
+add_executable(test_fuzz_regressions test_fuzz_regressions.cpp)
+target_link_libraries(test_fuzz_regressions PRIVATE scanpipe_test_support scanpipe_sim GTest::gtest_main scanpipe_warnings)
+gtest_discover_tests(test_fuzz_regressions DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
