@@ -244,3 +244,11 @@ TEST(Cli, HeterodyneRecordingRoundTripsAndReconstructs) {
   EXPECT_NE(bad.err.find("patterns.heterodyne_periods"), std::string::npos) << bad.err;
   EXPECT_NE(bad.err.find("84.0"), std::string::npos) << bad.err;
 }
+
+TEST(Cli, GlobalOptionsAfterTheSubcommand) {
+  const RunResult r = run_scanpipe("info " + data_file("meshes/fandisk.off") + " --json");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_EQ(json::parse(r.out)["points"], 6475);
+  const RunResult q = run_scanpipe("info " + data_file("meshes/fandisk.off") + " --threads 1 --quiet");
+  EXPECT_EQ(q.exit_code, 0) << q.err;
+}

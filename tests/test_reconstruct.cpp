@@ -338,4 +338,10 @@ TEST(Calibrate, RecoversTheRigFromBoardViews) {
   EXPECT_NEAR((back.camera.K - c.camera.K).norm(), 0, 1e-9);
   write_text(s.path("bad.yaml"), "%YAML:1.0\n---\ncamera_width: 640\n");
   expect_error([&] { read_calibration(s.path("bad.yaml"), back); }, {"bad.yaml", "camera_height"});
+  // The same board pose twice (view 1's frames replaced by copies of view 0's) is
+  // refused, naming both views, rather than counted as a new view.
+  for (const auto& f : std::filesystem::directory_iterator(s.path("board/view_000")))
+    std::filesystem::copy_file(f.path(), s.path("board/view_001/" + f.path().filename().string()),
+                               std::filesystem::copy_options::overwrite_existing);
+  expect_error([&] { calibrate_recording(s.path("board")); }, {"board", "view 1", "where view 0 did", "duplicated view"});
 }
