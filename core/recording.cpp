@@ -107,6 +107,7 @@ void write_manifest(const std::string& dir, const Manifest& m) {
   detail::write_file_atomically(path, [&](std::FILE* f) { detail::write_all(f, text.data(), text.size(), path); });
 }
 
+namespace {
 // JSON with every object's keys checked for duplicates as it is parsed (nlohmann keeps
 // the last of two silently).
 json parse_strict(std::string_view text, const std::string& path) {
@@ -159,14 +160,11 @@ void check_relative(const std::string& file, const std::string& path, const std:
     if (part == "..") throw Error(path, "key " + key, fmt::format("'{}' leaves the recording", file));
 }
 
-void check_consistency(const Manifest& m, const std::string& path) {
+}  // namespace
+
+static void check_consistency(const Manifest& m, const std::string& path) {
   if (m.bit_depth < 8 || m.bit_depth > 16) throw Error(path, "key bit_depth", fmt::format("{} is not 8..16", m.bit_depth));
-  check_device(m.camera, path, "camera");
-  check_device(m.projector, path, "projector");
-  if (!is_rotation(m.R)) throw Error(path, "key projector_from_camera.R", "is not a rotation matrix");
-  if (!m.T.allFinite()) throw Error(path, "key projector_from_camera.T", "holds a value that is not finite");
-  if (!(m.T.norm() > 1e-6))
-    throw Error(path, "key projector_from_camera.T", "is zero: with no baseline between camera and projector nothing can be triangulated");
+  check_calibration(m, path);
   if (m.patterns.width != m.projector.width || m.patterns.height != m.projector.height)
     throw Error(path, "key patterns.width",
                 fmt::format("the pattern set is {} x {}, the projector {} x {}", m.patterns.width, m.patterns.height, m.projector.width,
@@ -199,6 +197,15 @@ void check_consistency(const Manifest& m, const std::string& path) {
     if (!v.truth.empty()) check_relative(v.truth, path, vp + "truth");
     if (!v.mask.empty()) check_relative(v.mask, path, vp + "mask");
   }
+}
+
+void check_calibration(const Manifest& m, const std::string& path) {
+  check_device(m.camera, path, "camera");
+  check_device(m.projector, path, "projector");
+  if (!is_rotation(m.R)) throw Error(path, "key projector_from_camera.R", "is not a rotation matrix");
+  if (!m.T.allFinite()) throw Error(path, "key projector_from_camera.T", "holds a value that is not finite");
+  if (!(m.T.norm() > 1e-6))
+    throw Error(path, "key projector_from_camera.T", "is zero: with no baseline between camera and projector nothing can be triangulated");
 }
 
 Manifest read_manifest(const std::string& dir) {

@@ -65,6 +65,10 @@ void write_manifest(const std::string& dir, const Manifest& m);
 Manifest read_manifest(const std::string& dir);
 Manifest parse_manifest(std::string_view text, const std::string& name);  // the same from memory
 
+// The calibration part of those checks (pinhole matrices, a rotation, a baseline), for
+// calibration files read on their own. Errors name `path` and the key.
+void check_calibration(const Manifest& m, const std::string& path);
+
 // Frame `index` of view `view`, checked against the manifest before it is decoded: it
 // exists, is a single-channel PNG of the camera's size and of the recording's depth
 // (8-bit for bit_depth 8, else 16-bit) and holds no value above 2^bit_depth - 1. Errors

@@ -156,6 +156,19 @@ void read_calibration(const std::string& path, Manifest& m) {
   Eigen::MatrixXd T;
   cv::cv2eigen(mat("T", 3, 1), T);
   m.T = T.col(0);
+  try {
+    check_calibration(m, path);
+  } catch (const Error& e) {  // said in this file's key names
+    static const std::pair<const char*, const char*> names[] = {
+        {"key camera.camera_matrix", "key camera_matrix"}, {"key projector.camera_matrix", "key projector_matrix"},
+        {"key camera.distortion", "key camera_distortion"}, {"key projector.distortion", "key projector_distortion"},
+        {"key camera.width", "key camera_width"},           {"key projector.width", "key projector_width"},
+        {"key projector_from_camera.R", "key R"},           {"key projector_from_camera.T", "key T"}};
+    std::string where = e.where();
+    for (const auto& [manifest_key, file_key] : names)
+      if (where == manifest_key) where = file_key;
+    throw Error(path, where, e.problem());
+  }
 }
 
 }  // namespace scanpipe

@@ -199,6 +199,37 @@ TEST_F(Recordings, ManifestsThatContradictThemselves) {
                  {"{rec}/manifest.json", "key views[0].pose", "not a rigid motion"});
 }
 
+TEST_F(Recordings, DegenerateCalibrationFilesAndMapsFolders) {
+  Scratch s;
+  const std::string calib = s.path("calib.yaml");
+  write_text(calib,
+             "%YAML:1.0\n---\ncamera_width: 320\ncamera_height: 256\nprojector_width: 320\nprojector_height: 200\n"
+             "camera_matrix: !!opencv-matrix\n  rows: 3\n  cols: 3\n  dt: d\n  data: [750, 0, 160, 0, 750, 128, 0, 0, 1]\n"
+             "camera_distortion: !!opencv-matrix\n  rows: 1\n  cols: 5\n  dt: d\n  data: [0, 0, 0, 0, 0]\n"
+             "projector_matrix: !!opencv-matrix\n  rows: 3\n  cols: 3\n  dt: d\n  data: [550, 0, 160, 0, 550, 100, 0, 0, 1]\n"
+             "projector_distortion: !!opencv-matrix\n  rows: 1\n  cols: 5\n  dt: d\n  data: [0, 0, 0, 0, 0]\n"
+             "R: !!opencv-matrix\n  rows: 3\n  cols: 3\n  dt: d\n  data: [1, 0, 0, 0, 1, 0, 0, 0, 1]\n"
+             "T: !!opencv-matrix\n  rows: 3\n  cols: 1\n  dt: d\n  data: [0, 0, 0]\n");
+  const auto before = snapshot(s.dir());
+  const RunResult r = run_scanpipe("reconstruct " + original().string() + "/view_000 -o " + s.path("c.ply") + " --calib " + calib);
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find(calib + ": key T: is zero"), std::string::npos) << r.err;
+  // Pictures into a folder whose parent is missing: refused before the work, no cloud.
+  const RunResult m = run_scanpipe("reconstruct " + original().string() + "/view_000 -o " + s.path("c.ply") + " --maps " + s.path("no/maps"));
+  EXPECT_EQ(m.exit_code, 1);
+  EXPECT_NE(m.err.find(s.path("no/maps")), std::string::npos) << m.err;
+  EXPECT_EQ(snapshot(s.dir()), before);
+  // Into a new folder, and into an existing one that holds other things (kept).
+  fs::create_directory(s.dir() / "mine");
+  write_text(s.path("mine/notes.txt"), "keep");
+  for (const char* maps : {"fresh", "mine"}) {
+    const RunResult ok = run_scanpipe("reconstruct " + original().string() + "/view_000 -o " + s.path("c.ply") + " --maps " + s.path(maps));
+    ASSERT_EQ(ok.exit_code, 0) << ok.err;
+    for (const char* f : {"column.png", "reasons.png", "quality.png"}) EXPECT_TRUE(fs::exists(s.dir() / maps / f)) << maps << "/" << f;
+  }
+  EXPECT_EQ(read_text(s.path("mine/notes.txt")), "keep");
+}
+
 TEST_F(Recordings, ViewsThatAreNotThere) {
   Scratch s;
   const RunResult bad = run_scanpipe("reconstruct " + original().string() + " --view 5 -o " + s.path("c.ply"));
