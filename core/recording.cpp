@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <cstring>
 #include <filesystem>
+#include <limits>
+#include <type_traits>
 #include <optional>
 
 #include <fmt/format.h>
@@ -46,8 +48,19 @@ struct Reader {
   }
   template <typename T>
   T get(const json& j, const std::string& key, const std::string& path) const {
+    const json& v = at(j, key, path);
+    // nlohmann converts 4e65 to int by a plain cast (undefined, found by fuzzing): an
+    // integer key takes an integer JSON number within the type's range only.
+    if constexpr (std::is_integral_v<T> && !std::is_same_v<T, bool>) {
+      const bool fits = v.is_number_unsigned() ? v.get<std::uint64_t>() <= static_cast<std::uint64_t>(std::numeric_limits<T>::max())
+                        : v.is_number_integer() ? v.get<std::int64_t>() >= static_cast<std::int64_t>(std::numeric_limits<T>::min()) &&
+                                                      (v.get<std::int64_t>() < 0 || static_cast<std::uint64_t>(v.get<std::int64_t>()) <=
+                                                                                        static_cast<std::uint64_t>(std::numeric_limits<T>::max()))
+                                                : false;
+      if (v.is_number() && !fits) throw Error(file, "key " + path + key, fmt::format("must be an integer in {}..{} ({})", std::numeric_limits<T>::min(), std::numeric_limits<T>::max(), v.dump()));
+    }
     try {
-      return at(j, key, path).get<T>();
+      return v.get<T>();
     } catch (const json::exception&) {
       throw Error(file, "key " + path + key, fmt::format("has the wrong type ({})", at(j, key, path).dump()));
     }
