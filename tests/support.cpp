@@ -33,6 +33,18 @@ void write_text(const std::string& path, const std::string& text) {
   f << text;
 }
 
+std::map<std::string, std::string> snapshot(const std::filesystem::path& dir) {
+  std::map<std::string, std::string> files;
+  if (!std::filesystem::exists(dir)) return files;
+  for (const auto& e : std::filesystem::recursive_directory_iterator(dir)) {
+    const auto st = e.symlink_status();
+    files[e.path().lexically_relative(dir).string()] = std::filesystem::is_regular_file(st) ? read_text(e.path().string())
+                                                       : std::filesystem::is_directory(st) ? "<folder>"
+                                                                                           : "<special>";
+  }
+  return files;
+}
+
 std::string read_text(const std::string& path) {
   std::ifstream f(path, std::ios::binary);
   std::stringstream s;

@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <filesystem>
+#include <map>
 #include <string>
 
 #include "core/point_cloud.hpp"
@@ -27,6 +28,10 @@ class Scratch {
 };
 
 void write_text(const std::string& path, const std::string& text);
+
+// Every entry below `dir` (hidden ones too) with a regular file's content: what a failed
+// run must leave exactly as it was. Empty when `dir` does not exist.
+std::map<std::string, std::string> snapshot(const std::filesystem::path& dir);
 std::string read_text(const std::string& path);
 
 // Runs `scanpipe ARGS`; returns the exit code and captures stdout and stderr.

@@ -31,20 +31,6 @@ using nlohmann::json;
 
 namespace {
 
-// Every file below `dir` (hidden ones too) with its content: what a failed run must not change.
-std::map<std::string, std::string> snapshot(const fs::path& dir) {
-  std::map<std::string, std::string> files;
-  for (const auto& e : fs::recursive_directory_iterator(dir)) {
-    const std::string rel = e.path().lexically_relative(dir).string();
-    const auto st = e.symlink_status();
-    if (!fs::is_regular_file(st)) {
-      files[rel] = fs::is_directory(st) ? "<dir>" : "<special>";
-      continue;
-    }
-    files[rel] = read_text(e.path().string());
-  }
-  return files;
-}
 
 std::string binary(const std::string& header, std::initializer_list<float> values) {
   std::string s = header;

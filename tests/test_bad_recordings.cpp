@@ -29,15 +29,6 @@ using nlohmann::json;
 
 namespace {
 
-std::map<std::string, std::string> snapshot(const fs::path& dir) {
-  std::map<std::string, std::string> files;
-  if (!fs::exists(dir)) return files;
-  for (const auto& e : fs::recursive_directory_iterator(dir)) {
-    const auto st = e.symlink_status();
-    files[e.path().lexically_relative(dir).string()] = fs::is_regular_file(st) ? read_text(e.path().string()) : "<not a file>";
-  }
-  return files;
-}
 
 // A small rig: 320 x 256 camera, 2 views of the built-in part, 24 frames a view.
 const char* kSmallRig =
