@@ -38,7 +38,7 @@ class ReplaySource final : public FrameSource {
 };
 
 // A GigE Vision camera in software-trigger mode, opened by address without discovery
-// (ARAVIS-NOTES.md). Each next() triggers once and waits for that frame; a frame that
+// (docs/aravis.md). Each next() triggers once and waits for that frame; a frame that
 // times out or arrives damaged is triggered again, up to `retries` times.
 struct GigeOptions {
   std::string address = "127.0.0.1";

@@ -1,5 +1,5 @@
 #pragma once
-// The one progress callback type every long step reports through (ARCHITECTURE.md).
+// The one progress callback type every long step reports through (docs/architecture.md).
 // The command turns it into a terminal bar or JSON lines; libraries only call it.
 #include <functional>
 #include <string_view>

@@ -5,7 +5,7 @@
 // select_view() (the side channel; `scanpipe sim camera` reads "view N" lines on stdin)
 // renders and switches the view. Any GigE Vision client can capture from it.
 //
-// See ../shared/design/ARAVIS-NOTES.md: one fake per address (127.0.0.x), frame ids are
+// See docs/aravis.md: one fake per address (127.0.0.x), frame ids are
 // 16-bit and wrap (the server counts patterns itself), triggers are polled (200 Hz here).
 #include <memory>
 #include <string>

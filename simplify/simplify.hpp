@@ -1,8 +1,8 @@
 #pragma once
 // Adaptive simplification by k-means clustering: Shi, Liang & Liu, "Adaptive
 // simplification of point cloud using k-means clustering", CAD 43 (2011) 910-922.
-// Read ../shared/design/SIMPLIFY-SPEC.md beside this: it fixes how the paper's ambiguous
-// steps are read, and names the knobs below.
+// docs/simplification.md says how the paper's ambiguous steps are read and what the
+// knobs below do.
 //
 // The output is a true subset: the indices of kept input points (the paper, section 1.3).
 // Results are deterministic for a given input and options, whatever the thread count.

@@ -27,7 +27,7 @@ Rig small_rig() {
 TEST(SimCamera, ClientReceivesTheRenderedFramesInOrder) {
   const Rig rig = small_rig();
   const Renderer ren(rig, builtin_part());
-  // Two fakes on one address collide (ARAVIS-NOTES.md): this suite alone serves one and
+  // Two fakes on one address collide (docs/aravis.md): this suite alone serves one and
   // CTest runs it alone (RUN_SERIAL); the serial check proves which camera answered.
   FakeCameraServer server(ren, "127.0.0.1", "SCANPIPE-TEST-1");
   GigeOptions o;
