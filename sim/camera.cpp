@@ -98,7 +98,7 @@ std::size_t FakeCameraServer::frames_served() const {
   std::lock_guard lock(state_->mutex);
   return state_->served;
 }
-const std::vector<std::uint16_t>& FakeCameraServer::frame(std::size_t i) const {
+std::vector<std::uint16_t> FakeCameraServer::frame(std::size_t i) const {
   std::lock_guard lock(state_->mutex);
   return state_->frames.at(i);
 }

@@ -27,7 +27,9 @@ class FakeCameraServer {
   std::size_t view() const;
   std::size_t frames_per_view() const;
   std::size_t frames_served() const;         // since start
-  const std::vector<std::uint16_t>& frame(std::size_t index) const;  // of the current view
+  // A copy of frame `index` of the current view: select_view() may replace the view's
+  // frames at any time (from another thread too), so no reference into them is handed out.
+  std::vector<std::uint16_t> frame(std::size_t index) const;
   const std::string& serial() const { return serial_; }
 
   struct State;
