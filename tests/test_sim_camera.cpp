@@ -81,3 +81,16 @@ TEST(Replay, ReadsARecordingBackFrameByFrame) {
   expect_error([&] { replay.next(); }, {"no more frames"});
   expect_error([&] { ReplaySource(s.path("rec"), 3); }, {"3 is not a view"});
 }
+
+TEST(SimCamera, AFrameOutlivesTheViewItCameFrom) {
+  const Rig rig = small_rig();
+  const Renderer ren(rig, builtin_part());
+  FakeCameraServer server(ren, "127.0.0.1", "SCANPIPE-TEST-2");
+  // Bound to a reference on purpose: with a reference into the server's frames (the old
+  // API) this dangles once select_view replaces them, which the ASan build reports.
+  const auto& kept = server.frame(3);
+  server.select_view(1);
+  const auto patterns = pattern_frames(rig.patterns);
+  EXPECT_EQ(kept, ren.shade(ren.geometry(0), patterns[3], 0, 3));
+  EXPECT_NE(kept, server.frame(3));
+}
