@@ -86,6 +86,12 @@ const Row kReaderRows[] = {
                                               {0, 0, 0, 1, 0, 0, 0, 1, 0, std::numeric_limits<float>::quiet_NaN()}));
      },
      1, {"{d}/a.ply", "line 8", "list 'vertex_indices'", "count type must be an integer"}},
+    {"ply: a double face-list count of 2^62",
+     [](const fs::path& d) {
+       return "info " + file(d, "a.ply", binary(kBinPly + "element face 1\nproperty list double int vertex_indices\nend_header\n",
+                                              {0, 0, 0, 1, 0, 0, 0, 1, 0}) + bytes_of<double>(4611686018427387904.0));
+     },
+     1, {"{d}/a.ply", "line 8", "count type must be an integer type, not double"}},
     {"ply: a list count of 2^31 entries",
      [](const fs::path& d) {
        return "info " + file(d, "a.ply", binary(kBinPly + "element face 1\nproperty list uint int vertex_indices\nend_header\n",
@@ -180,6 +186,8 @@ const Row kReaderRows[] = {
      1, {"{d}/a.pcd", "line 10", "point 1", "NaN or infinite"}},
     {"xyz: a first line that is no count", [](const fs::path& d) { return "info " + file(d, "a.xyz", "hello\n1 2 3\n"); },
      1, {"{d}/a.xyz", "line 1", "point count 'hello' is not an integer"}},
+    {"xyz: a count of 1e10", [](const fs::path& d) { return "info " + file(d, "a.xyz", "10000000000\n1 2 3\n"); },
+     1, {"{d}/a.xyz", "line 1", "declares 10000000000 points, the file holds 1"}},
     {"xyz: a count that disagrees", [](const fs::path& d) { return "info " + file(d, "a.xyz", "3\n1 2 3\n4 5 6\n"); },
      1, {"{d}/a.xyz", "line 1", "declares 3 points, the file holds 2"}},
     {"xyz: four values", [](const fs::path& d) { return "info " + file(d, "a.xyz", "1 2 3 4\n"); },
