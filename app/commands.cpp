@@ -98,6 +98,18 @@ double median_spacing(const PointCloud& c) {
 
 bool sub_given(const CLI::Option* o) { return o && o->count() > 0; }
 
+// Runs `step`; an Error it throws that names no file is said of `file`, the input the
+// step works on (the libraries know parameters, not file names).
+template <typename F>
+auto about(const std::string& file, F&& step) -> decltype(step()) {
+  try {
+    return step();
+  } catch (const Error& e) {
+    if (!e.file().empty()) throw;
+    throw Error(file, e.where(), e.problem());
+  }
+}
+
 // "REC/view_007" names view 7 of REC (when it holds no manifest itself).
 std::optional<std::pair<std::string, std::size_t>> view_folder(const std::string& dir) {
   namespace fs = std::filesystem;
@@ -171,24 +183,19 @@ json run_baseline(const SimplifyArgs& a, const PointCloud& c, const json& pre, C
                   const std::string& out, const std::string& report_path) {
   const auto t0 = std::chrono::steady_clock::now();
   report(ctx.progress, a.method, 0);
-  std::vector<std::uint32_t> kept;
-  double parameter = a.interval;
-  try {
-    if (a.method == "voxel") {
-      kept = a.target > 0 ? voxel_grid_to_count(c, a.target) : voxel_grid(c, a.interval);
-    } else if (a.method == "grid3d") {
+  const double parameter = a.method == "hierarchy" ? static_cast<double>(a.max_size) : a.interval;
+  const std::vector<std::uint32_t> kept = about(a.in, [&] {
+    if (a.method == "voxel") return a.target > 0 ? voxel_grid_to_count(c, a.target) : voxel_grid(c, a.interval);
+    if (a.method == "grid3d") {
       const Grid3dOptions o{a.interval, a.normal_std, 8};
-      kept = a.target > 0 ? grid3d_lee_to_count(c, a.target, o) : grid3d_lee(c, o);
-    } else if (a.method == "hierarchy") {
-      const HierarchyOptions o{a.max_size, a.max_variation};
-      kept = a.target > 0 ? hierarchy_pauly_to_count(c, a.target, o) : hierarchy_pauly(c, o);
-      parameter = static_cast<double>(a.max_size);
-    } else {
-      kept = random_subset(c, a.target, a.seed);
+      return a.target > 0 ? grid3d_lee_to_count(c, a.target, o) : grid3d_lee(c, o);
     }
-  } catch (const Error& e) {
-    throw Error(a.in, e.where(), e.problem());
-  }
+    if (a.method == "hierarchy") {
+      const HierarchyOptions o{a.max_size, a.max_variation};
+      return a.target > 0 ? hierarchy_pauly_to_count(c, a.target, o) : hierarchy_pauly(c, o);
+    }
+    return random_subset(c, a.target, a.seed);
+  });
   const double secs = seconds_since(t0);
   write_cloud(out, select(c, kept), a.format.options());
   json j{{"input", a.in},
@@ -313,11 +320,7 @@ void add_normals(CLI::App& app, Context& ctx) {
       a->opt.use_grid = !a->no_grid;
       const auto t0 = std::chrono::steady_clock::now();
       const bool grid = a->opt.use_grid && c.organized();
-      try {
-        estimate_normals(c, a->opt, ctx.progress);
-      } catch (const Error& e) {
-        throw Error(a->in, e.where(), e.problem());
-      }
+      about(a->in, [&] { estimate_normals(c, a->opt, ctx.progress); });
       const double secs = seconds_since(t0);
       write_cloud(staged, c, a->format.options());
       outs.commit();
@@ -392,11 +395,7 @@ void add_simplify(CLI::App& app, Context& ctx) {
       report(ctx.progress, "read", 0);
       PointCloud c = read_cloud(a->in);
       if (c.empty()) throw Error(a->in, "", "the cloud is empty: nothing to simplify");
-      try {
-        check_coordinates(c.positions);
-      } catch (const Error& e) {
-        throw Error(a->in, e.where(), e.problem());
-      }
+      about(a->in, [&] { check_coordinates(c.positions); });
       json pre = json::object();
       if (a->outliers) {
         const auto kept = statistical_outlier_removal(c, {a->outlier_k, a->outlier_std});
@@ -408,11 +407,7 @@ void add_simplify(CLI::App& app, Context& ctx) {
         const auto t0 = std::chrono::steady_clock::now();
         NormalOptions no;
         no.k = a->k;
-        try {
-          estimate_normals(c, no, ctx.progress);
-        } catch (const Error& e) {
-          throw Error(a->in, e.where(), e.problem());
-        }
+        about(a->in, [&] { estimate_normals(c, no, ctx.progress); });
         normal_seconds = seconds_since(t0);
       }
       if (a->denoise) {
@@ -434,15 +429,9 @@ void add_simplify(CLI::App& app, Context& ctx) {
       o.repeat_boundary_split = a->repeat_split;
       o.coverage_spacing = a->coverage_spacing;
       TargetSearch search;
-      SimplifyResult r;
-      try {
-        if (a->target > 0)
-          r = simplify_kmeans_to_count(c, o, a->target, 0.01, &search, ctx.progress);
-        else
-          r = simplify_kmeans(c, o, ctx.progress);
-      } catch (const Error& e) {
-        throw Error(a->in, e.where(), e.problem());
-      }
+      const SimplifyResult r = about(a->in, [&] {
+        return a->target > 0 ? simplify_kmeans_to_count(c, o, a->target, 0.01, &search, ctx.progress) : simplify_kmeans(c, o, ctx.progress);
+      });
       if (a->target > 0) o.space_interval = search.space_interval;
       write_cloud(out, select(c, r.kept), a->format.options());
       const auto& s = r.stats;
@@ -520,13 +509,8 @@ void add_eval(CLI::App& app, Context& ctx) {
       const std::string report_path = a->report.empty() ? "" : outs.file(a->report);
       const PointCloud original = read_cloud(a->original);
       PointCloud simplified = read_cloud(a->simplified);
-      if (!simplified.has_normals()) estimate_normals(simplified, NormalOptions{}, ctx.progress);
-      SimplificationError e;
-      try {
-        e = simplification_error(original, simplified, a->tri, ctx.progress);
-      } catch (const Error& err) {
-        throw Error(a->simplified, err.where(), err.problem());
-      }
+      if (!simplified.has_normals()) about(a->simplified, [&] { estimate_normals(simplified, NormalOptions{}, ctx.progress); });
+      const SimplificationError e = about(a->simplified, [&] { return simplification_error(original, simplified, a->tri, ctx.progress); });
       if (!mesh_out.empty()) write_mesh(mesh_out, Mesh{simplified, umbrella_triangulation(simplified, a->tri)});
       const double ratio = static_cast<double>(e.simplified_points) / static_cast<double>(e.original_points);
       json j{{"original", a->original},
@@ -725,11 +709,7 @@ void add_reconstruct(CLI::App& app, Context& ctx) {
       if (!a->calib.empty()) read_calibration(a->calib, calibration);
       if (!a->response.empty()) {
         a->decode.response = read_response(a->response);
-        try {
-          validate(a->decode);
-        } catch (const Error& e) {
-          throw Error(a->response, e.where(), e.problem());
-        }
+        about(a->response, [&] { validate(a->decode); });
       }
       DecodedView decoded;
       const PointCloud c = reconstruct_view(rec, view, a->decode, a->calib.empty() ? nullptr : &calibration, &decoded);

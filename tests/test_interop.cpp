@@ -61,7 +61,8 @@ TEST(Open3d, ReadsWhatScanpipeWrites) {
   std::string args = "read";
   for (const auto& [name, opt] : files) {
     write_cloud(s.path(name), c, opt);
-    args += " " + s.path(name);
+    args += ' ';  // (not " " + path: GCC 12 warns falsely of an overlapping copy there)
+    args += s.path(name);
   }
   const json got = open3d(args);
   ASSERT_TRUE(got.is_object()) << "Open3D printed no result";
@@ -116,7 +117,9 @@ TEST(Open3d, ScanpipeReadsWhatOpen3dWrites) {
     const double tol = path.ends_with(".pcd") ? 1e-4 : path.ends_with("ascii.ply") ? 1e-3 : 1e-5;
     for (std::size_t i = 0; i < c.size(); ++i)
       for (int k = 0; k < 3; ++k) ASSERT_NEAR(c.positions[i][k], want["positions"][i][k].get<double>(), tol) << i;
-    if (mesh) EXPECT_EQ(m.triangles.size(), want["triangles"].get<std::size_t>());
+    if (mesh) {
+      EXPECT_EQ(m.triangles.size(), want["triangles"].get<std::size_t>());
+    }
     if (!want["normals"].empty() && !path.ends_with(".xyzrgb")) {
       ASSERT_EQ(c.normals.size(), c.size());
       EXPECT_NEAR(c.normals[3][2], want["normals"][3][2].get<double>(), 1e-4);
