@@ -155,10 +155,10 @@ SCANPIPE_TARGET_CLONES void first_pass(const FirstPass& p, long begin, long end)
     // The first failed test in order: shadow, saturation, low modulation, disagreement.
     std::uint8_t why = ok ? 0 : static_cast<std::uint8_t>(Invalid::Disagree);
     why = modulation < min_modulation ? static_cast<std::uint8_t>(Invalid::LowModulation) : why;
-    why = (saturated[i] != 0) | (w >= full) ? static_cast<std::uint8_t>(Invalid::Saturated) : why;
+    why = ((saturated[i] != 0) | (w >= full)) ? static_cast<std::uint8_t>(Invalid::Saturated) : why;
     why = contrast < min_contrast ? static_cast<std::uint8_t>(Invalid::Shadow) : why;
     reason[i] = static_cast<Invalid>(why);
-    column[i] = (why == 0) & gray_only ? x - 0.5f : nan;  // OpenCV convention: column centres at integers
+    column[i] = ((why == 0) & gray_only) ? x - 0.5f : nan;  // OpenCV convention: column centres at integers
   }
 }
 

@@ -7,9 +7,10 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 SCANPIPE_SANITIZERS=1 scripts/setup.sh
 here=$(pwd)
-werror=OFF
-[[ "${CI:-}" == true ]] && werror=ON
-common=(-G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_CXX_COMPILER=clang++-14 -DSCANPIPE_WERROR=$werror -DSCANPIPE_TESTS=ON)
+# Warnings are the release build's business (-Werror there in CI): instrumented code
+# defeats the vectorizer, and clang then warns about every `omp simd` loop it could not
+# vectorize. Here only the sanitizers' reports count.
+common=(-G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_CXX_COMPILER=clang++-14 -DSCANPIPE_WERROR=OFF -DSCANPIPE_TESTS=ON)
 
 echo "sanitize: AddressSanitizer + UndefinedBehaviorSanitizer"
 cmake -S . -B build-asan "${common[@]}" -DSCANPIPE_SANITIZE=address,undefined -DSCANPIPE_FUZZ=ON >/dev/null
