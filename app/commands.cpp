@@ -545,7 +545,7 @@ void add_sim(CLI::App& app, Context& ctx) {
   auto* sim = app.add_subcommand("sim", "The virtual scanner rig: render recordings, or serve frames as a GigE Vision camera");
   sim->require_subcommand(1);
   struct Args {
-    std::string rig = "config/sim.yaml", scene, out;
+    std::string rig = sim::default_rig_path(), scene, out;
     double scale = 0;
   };
   auto a = std::make_shared<Args>();
@@ -587,7 +587,7 @@ void add_sim(CLI::App& app, Context& ctx) {
 
 void add_sim_camera(CLI::App* sim, Context& ctx) {
   struct Args {
-    std::string rig = "config/sim.yaml", scene, address = "127.0.0.1", serial = "SCANPIPE-SIM";
+    std::string rig = sim::default_rig_path(), scene, address = "127.0.0.1", serial = "SCANPIPE-SIM";
     double seconds = 0;
   };
   auto a = std::make_shared<Args>();

@@ -230,6 +230,18 @@ static Rig rig_from_yaml(const YAML::Node& root, const std::string& path) {
   return rig;
 }
 
+std::string default_rig_path() {
+  namespace fs = std::filesystem;
+  std::error_code ec;
+  const fs::path exe = fs::read_symlink("/proc/self/exe", ec);
+  if (!ec)
+    for (const char* rel : {"../../config/sim.yaml", "../share/scanpipe/config/sim.yaml", "../config/sim.yaml"}) {
+      const fs::path p = (exe.parent_path() / rel).lexically_normal();
+      if (fs::is_regular_file(p, ec)) return p.string();
+    }
+  return SCANPIPE_SOURCE_CONFIG "/sim.yaml";
+}
+
 std::size_t view_count(const Rig& rig) {
   return rig.free_views.camera_from_mesh.empty() ? rig.turntable.angles_deg.size() : rig.free_views.camera_from_mesh.size();
 }

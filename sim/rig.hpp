@@ -72,6 +72,11 @@ struct Rig {
 // Reads a rig file (YAML); an error names the file, the key and the problem. Relative
 // mesh paths are resolved against the rig file's folder.
 Rig load_rig(const std::string& path);
+
+// The embedded default rig, config/sim.yaml, found from where the running executable is
+// (a build tree's ../../config, or an installation's ../share/scanpipe/config), not from
+// the current folder; the source tree's copy when neither exists.
+std::string default_rig_path();
 Rig parse_rig(std::string_view text, const std::string& path);  // the same from memory
 
 // The pose of the scene (mesh frame -> camera frame) in view `view`, and how many views.

@@ -252,3 +252,15 @@ TEST(Cli, GlobalOptionsAfterTheSubcommand) {
   const RunResult q = run_scanpipe("info " + data_file("meshes/fandisk.off") + " --threads 1 --quiet");
   EXPECT_EQ(q.exit_code, 0) << q.err;
 }
+
+TEST(Cli, TheDefaultRigIsFoundFromAnyFolder) {
+  // The test runs in the build tree's tests/ folder, where no config/ lies: the default
+  // rig is found from the executable's place, not the current folder.
+  ASSERT_FALSE(std::filesystem::exists("config/sim.yaml"));
+  Scratch s;
+  const RunResult r = run_scanpipe("--json sim render -o " + s.path("rec"));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_EQ(std::filesystem::path(json::parse(r.out)["rig"].get<std::string>()),
+            std::filesystem::path(SCANPIPE_CONFIG_DIR) / "sim.yaml");
+  EXPECT_EQ(read_manifest(s.path("rec")).views.size(), 3u);
+}
