@@ -28,7 +28,9 @@ namespace {
 struct Registry {
   std::mutex mutex;
   std::list<std::pair<std::string, bool>> paths;  // path, is_folder
-  std::list<std::pair<std::string, std::string>> names;  // staged -> final, for messages
+  // staged -> final, for messages. Kept after the set is gone: an error is printed after
+  // the failed run's OutputSet has been unwound (a few strings per output, per process).
+  std::list<std::pair<std::string, std::string>> names;
 };
 Registry& registry() {
   static Registry r;
