@@ -153,6 +153,12 @@ long long parse_integer(std::string_view t, const std::string& file, std::size_t
   return v;
 }
 
+int organized_size(std::string_view token, const std::string& file, std::size_t line, std::string_view what) {
+  const long long v = parse_integer(token, file, line, what);
+  if (v < 1 || v > 65535) throw Error(file, line_at(line), fmt::format("{} {} is not an image size (1..65535)", what, v));
+  return static_cast<int>(v);
+}
+
 double checked_for_type(double v, ScalarType type, const std::string& path, std::string_view what) {
   auto in_range = [&](double lo, double hi) { return v >= lo && v <= hi && v == std::floor(v); };
   bool ok = true;

@@ -43,6 +43,10 @@ void write_file_atomically(const std::string& path, const std::function<void(std
 void check_record_count(std::size_t count, std::size_t remaining, std::size_t min_bytes, const std::string& file,
                         const std::string& where, std::string_view what);
 
+// An image side from a `scanpipe_organized W H` comment (PLY and PCD): a camera's, so
+// 1..65535; anything else is refused, never clamped.
+int organized_size(std::string_view token, const std::string& file, std::size_t line, std::string_view what);
+
 // Why open(2) failed, in words ("no such file", "a loop of symbolic links").
 std::string open_problem(int err);
 

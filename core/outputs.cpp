@@ -3,7 +3,6 @@
 #include <fcntl.h>
 #include <signal.h>
 #include <stdio.h>
-#include <sys/stat.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -66,14 +65,11 @@ void check_parent(const std::string& path) {
   if (::access(dir.c_str(), W_OK | X_OK) != 0)
     throw Error(path, "", fmt::format("the folder {} is not writable: {}", dir.string(), std::strerror(errno)));
   // As root access() says yes to anything; a read-only mount still refuses: ask it.
-  struct stat sb {};
-  if (::stat(dir.c_str(), &sb) == 0) {
-    const std::string probe = staged_name(fs::path(path));
-    const int fd = ::open(probe.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0600);
-    if (fd < 0) throw Error(path, "", fmt::format("cannot create files in {}: {}", dir.string(), std::strerror(errno)));
-    ::close(fd);
-    ::unlink(probe.c_str());
-  }
+  const std::string probe = staged_name(fs::path(path));
+  const int fd = ::open(probe.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0600);
+  if (fd < 0) throw Error(path, "", fmt::format("cannot create files in {}: {}", dir.string(), std::strerror(errno)));
+  ::close(fd);
+  ::unlink(probe.c_str());
 }
 
 void check_not_input(const std::string& path, std::span<const std::string> inputs) {
@@ -169,9 +165,7 @@ std::string OutputSet::folder(const std::string& final_path) {
       throw Error(clean, "", "exists and is not a recording (no manifest.json): refusing to replace it; name a new folder");
   }
   check_parent(clean);
-  for (const auto& in : inputs_)
-    if (fs::exists(in, ec) && fs::exists(clean, ec) && fs::equivalent(in, clean, ec))
-      throw Error(clean, "", "is also an input of this run");
+  check_not_input(clean, inputs_);
   Entry e{clean, staged_name(fs::path(clean)), true};
   {
     std::lock_guard lock(registry().mutex);

@@ -118,8 +118,8 @@ PcdHeader parse_pcd_header(std::string_view bytes, const std::string& path) {
     if (tok.empty()) continue;
     if (tok[0][0] == '#') {
       if (tok.size() == 4 && tok[1] == "scanpipe_organized") {
-        h.organized_w = static_cast<int>(std::min<long long>(header_count(tok[2], path, ln, "organized width"), 65536));
-        h.organized_h = static_cast<int>(std::min<long long>(header_count(tok[3], path, ln, "organized height"), 65536));
+        h.organized_w = organized_size(tok[2], path, ln, "organized width");
+        h.organized_h = organized_size(tok[3], path, ln, "organized height");
       }
       continue;
     }

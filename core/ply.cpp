@@ -27,13 +27,6 @@ std::optional<ScalarType> ply_type(std::string_view s) {
   return std::nullopt;
 }
 
-// An image side from a scanpipe_organized comment: a camera's, so 1..65535.
-int organized_size(std::string_view token, const std::string& file, std::size_t line, std::string_view what) {
-  const long long v = parse_integer(token, file, line, what);
-  if (v < 1 || v > 65535) throw Error(file, line_at(line), fmt::format("{} {} is not an image size (1..65535)", what, v));
-  return static_cast<int>(v);
-}
-
 struct PlyProperty {
   std::string name;
   ScalarType type;

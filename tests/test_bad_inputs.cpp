@@ -179,6 +179,9 @@ const Row kReaderRows[] = {
                                              bytes_of<std::uint32_t>(20) + std::string("\x00\x01", 2));
      },
      1, {"{d}/a.pcd", "uncompressed size 20 is not 2 points of 12 bytes"}},
+    {"pcd: an organized size of no image",
+     [](const fs::path& d) { return "info " + file(d, "a.pcd", "# scanpipe_organized 70000 2\n" + kPcdHead + "WIDTH 1\nHEIGHT 1\nDATA ascii\n1 2 3\n"); },
+     1, {"{d}/a.pcd", "line 1", "organized width 70000 is not an image size"}},
     {"pcd: unknown DATA", [](const fs::path& d) { return "info " + file(d, "a.pcd", kPcdHead + "WIDTH 1\nHEIGHT 1\nDATA lzma\n"); },
      1, {"{d}/a.pcd", "line 8", "unknown DATA 'lzma'"}},
     {"pcd: NaN in an unorganized cloud",
