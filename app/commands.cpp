@@ -585,50 +585,6 @@ void add_sim(CLI::App& app, Context& ctx) {
   });
 }
 
-void add_sim_camera(CLI::App* sim, Context& ctx) {
-  struct Args {
-    std::string rig = sim::default_rig_path(), scene, address = "127.0.0.1", serial = "SCANPIPE-SIM";
-    double seconds = 0;
-  };
-  auto a = std::make_shared<Args>();
-  auto* cam = sim->add_subcommand("camera",
-      "Serve the rig as a GigE Vision camera (Aravis fake camera): each software trigger yields the next pattern "
-      "frame of the current view. Type 'view N' on stdin to switch views; EOF or Ctrl-C stops it");
-  cam->add_option("--rig", a->rig, "Rig file (YAML)")->capture_default_str()->check(input_file());
-  cam->add_option("--scene", a->scene, "Scene mesh instead of the rig's");
-  cam->add_option("--address", a->address, "Interface address to serve on")->capture_default_str();
-  cam->add_option("--serial", a->serial, "Serial number the camera reports")->capture_default_str();
-  cam->add_option("--seconds", a->seconds, "Stop after this long (0: at EOF on stdin)")->check(non_negative_number());
-  cam->callback([&ctx, a] {
-    ctx.action = [a] {
-      sim::Rig rig = sim::load_rig(a->rig);
-      if (!a->scene.empty()) rig.scene.mesh = a->scene;
-      const sim::Renderer ren(rig, sim::load_scene(rig));
-      sim::FakeCameraServer server(ren, a->address, a->serial);
-      std::fprintf(stderr, "serving %s on %s: %zu views, %zu frames each; 'view N' switches\n", a->serial.c_str(),
-                   a->address.c_str(), sim::view_count(rig), server.frames_per_view());
-      if (a->seconds > 0) {
-        std::this_thread::sleep_for(std::chrono::duration<double>(a->seconds));
-      } else {
-        std::string line;
-        while (std::getline(std::cin, line)) {
-          std::size_t v = 0;
-          if (std::sscanf(line.c_str(), "view %zu", &v) == 1) {
-            try {
-              server.select_view(v);
-              std::fprintf(stderr, "view %zu selected\n", v);
-            } catch (const Error& e) {
-              std::fprintf(stderr, "%s\n", e.what());
-            }
-          }
-        }
-      }
-      return json{{"served_frames", server.frames_served()}, {"address", a->address}, {"serial", a->serial},
-                  {"summary", fmt::format("served {} frames as {} on {}", server.frames_served(), a->serial, a->address)}};
-    };
-  });
-}
-
 // A measured response curve: numbers separated by blanks, commas or line breaks; '#'
 // starts a comment. Errors name the file and line.
 std::vector<double> read_response(const std::string& path) {

@@ -34,6 +34,8 @@ void add_sim(CLI::App& app, Context& ctx);
 void add_reconstruct(CLI::App& app, Context& ctx);
 void add_calibrate(CLI::App& app, Context& ctx);
 void add_sim_camera(CLI::App* sim, Context& ctx);
+void add_cameras(CLI::App& app, Context& ctx);
+void add_record(CLI::App& app, Context& ctx);
 
 // Prints a result for a person (used when --json is not given).
 void print_human(const nlohmann::json& result);

@@ -119,6 +119,8 @@ int main(int argc, char** argv) {
   scanpipe::app::add_sim(app, ctx);
   scanpipe::app::add_reconstruct(app, ctx);
   scanpipe::app::add_calibrate(app, ctx);
+  scanpipe::app::add_cameras(app, ctx);
+  scanpipe::app::add_record(app, ctx);
 
   const bool json_wanted = asks_for_json(argc, argv);
   try {

@@ -3,6 +3,6 @@ add_library(scanpipe_core STATIC
   outputs.cpp sampling.cpp kdtree.cpp normals.cpp config.cpp patterns.cpp recording.cpp camera_model.cpp)
 target_include_directories(scanpipe_core PUBLIC ${PROJECT_SOURCE_DIR} ${NANOFLANN_INCLUDE_DIR})
 target_link_libraries(scanpipe_core
-  PUBLIC Eigen3::Eigen fmt::fmt OpenMP::OpenMP_CXX yaml-cpp opencv_core opencv_imgcodecs
-  PRIVATE nlohmann_json::nlohmann_json
+  PUBLIC Eigen3::Eigen fmt::fmt OpenMP::OpenMP_CXX yaml-cpp opencv_core opencv_imgcodecs nlohmann_json::nlohmann_json
+  PRIVATE
   scanpipe_warnings)

@@ -1,19 +1,24 @@
 #include "core/recording.hpp"
 
 #include <algorithm>
+#include <cctype>
 #include <cstring>
 #include <filesystem>
 #include <limits>
 #include <type_traits>
 #include <optional>
 
+#include <cstring>
+
 #include <fmt/format.h>
 #include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
+#include <opencv2/core/eigen.hpp>
 #include <opencv2/imgcodecs.hpp>
 
 #include "core/error.hpp"
 #include "core/io_detail.hpp"
+#include "core/yaml_reader.hpp"
 
 namespace scanpipe {
 namespace {
@@ -94,8 +99,15 @@ void write_manifest(const std::string& dir, const Manifest& m) {
   json views = json::array();
   for (const auto& v : m.views) {
     json frames = json::array();
-    for (const auto& f : v.frames)
-      frames.push_back({{"file", f.file}, {"pattern", f.pattern}, {"exposure", f.exposure}, {"timestamp", f.timestamp}});
+    for (const auto& f : v.frames) {
+      json jf{{"file", f.file}, {"pattern", f.pattern}, {"exposure", f.exposure}, {"timestamp", f.timestamp}};
+      if (f.frame_id || f.camera_timestamp_ns) {
+        jf["frame_id"] = f.frame_id;
+        jf["camera_timestamp_ns"] = f.camera_timestamp_ns;
+        jf["attempts"] = f.attempts;
+      }
+      frames.push_back(jf);
+    }
     json jv{{"id", v.id}, {"turntable_deg", v.turntable_deg}, {"pose", matrix(v.pose)}, {"frames", frames}};
     if (!v.truth.empty()) jv["truth"] = v.truth;
     if (!v.mask.empty()) jv["mask"] = v.mask;
@@ -113,8 +125,10 @@ void write_manifest(const std::string& dir, const Manifest& m) {
           {{"width", p.width}, {"height", p.height}, {"gray_columns", p.gray_columns}, {"gray_rows", p.gray_rows},
            {"inverse", p.inverse}, {"phase_steps", p.phase_steps}, {"phase_period", p.phase_period}, {"phase_rows", p.phase_rows},
            {"heterodyne_periods", p.heterodyne_periods}}},
-         {"views", views}};
+         {"views", views},
+         {"complete", m.complete}};
   if (!m.scene.empty()) j["scene"] = m.scene;
+  if (!m.capture.empty()) j["capture"] = m.capture;
   const std::string path = (std::filesystem::path(dir) / "manifest.json").string();
   const std::string text = j.dump(2) + "\n";
   detail::write_file_atomically(path, [&](std::FILE* f) { detail::write_all(f, text.data(), text.size(), path); });
@@ -221,8 +235,81 @@ void check_calibration(const Manifest& m, const std::string& path) {
     throw Error(path, "key projector_from_camera.T", "is zero: with no baseline between camera and projector nothing can be triangulated");
 }
 
+namespace {
+// The images of a plain folder in the order their numbers say: "img_7.png" before
+// "img_10.png". A number used twice (img1.png, img01.png) is ambiguous and refused.
+std::vector<std::string> numbered_images(const std::string& dir, const std::string& described_by) {
+  namespace fs = std::filesystem;
+  std::vector<std::pair<std::uint64_t, std::string>> found;
+  for (const auto& e : fs::directory_iterator(dir)) {
+    const std::string ext = e.path().extension().string();
+    if (!e.is_regular_file() || (ext != ".png" && ext != ".pgm")) continue;
+    const std::string stem = e.path().stem().string();
+    std::size_t k = stem.size();
+    while (k > 0 && std::isdigit(static_cast<unsigned char>(stem[k - 1]))) --k;
+    if (k == stem.size() || stem.size() - k > 18) continue;  // no number: not a frame
+    found.emplace_back(std::stoull(stem.substr(k)), e.path().filename().string());
+  }
+  std::sort(found.begin(), found.end());
+  for (std::size_t i = 1; i < found.size(); ++i)
+    if (found[i].first == found[i - 1].first)
+      throw Error(described_by, "images", fmt::format("{} and {} carry the same number", found[i - 1].second, found[i].second));
+  std::vector<std::string> names;
+  for (auto& f : found) names.push_back(std::move(f.second));
+  return names;
+}
+
+// A plain folder of numbered images and a small images.yaml: the calibration file, the
+// pattern set (a rig file's patterns: keys), the bit depth and the turntable angles.
+// Consecutive runs of the pattern set's frame count make the views.
+Manifest read_image_folder(const std::string& dir) {
+  const std::string path = (std::filesystem::path(dir) / "images.yaml").string();
+  const YAML::Node root = load_yaml_file(path);
+  const YamlReader r{path};
+  r.check_keys(root, "", {"calibration", "bit_depth", "patterns", "turntable_deg"});
+  Manifest m;
+  m.source = "images";
+  std::string calibration;
+  r.get(root, "calibration", "", calibration);
+  if (calibration.empty()) throw Error(path, "key calibration", "missing: name the calibration file (scanpipe calibrate writes one)");
+  check_relative(calibration, path, "calibration");
+  read_calibration((std::filesystem::path(dir) / calibration).string(), m);
+  r.get(root, "bit_depth", "", m.bit_depth);
+  if (m.bit_depth < 8 || m.bit_depth > 16) throw Error(path, "key bit_depth", fmt::format("must be 8 to 16, got {}", m.bit_depth));
+  m.patterns.width = m.projector.width;
+  m.patterns.height = m.projector.height;
+  read_pattern_set(r, root["patterns"], "patterns.", m.patterns);
+  try {
+    validate(m.patterns);
+  } catch (const Error& e) {
+    throw Error(path, "key patterns." + e.where(), e.problem());
+  }
+  const auto frames = pattern_frames(m.patterns);
+  const auto images = numbered_images(dir, path);
+  if (images.empty() || images.size() % frames.size() != 0)
+    throw Error(path, "images", fmt::format("{} numbered images (.png, .pgm) in {}: not whole views of {} frames", images.size(), dir, frames.size()));
+  std::vector<double> angles;
+  r.get(root, "turntable_deg", "", angles);
+  const std::size_t views = images.size() / frames.size();
+  if (!angles.empty() && angles.size() != views)
+    throw Error(path, "key turntable_deg", fmt::format("{} angles for {} views", angles.size(), views));
+  for (std::size_t v = 0; v < views; ++v) {
+    RecordedView view;
+    view.id = static_cast<int>(v);
+    view.turntable_deg = angles.empty() ? 0 : angles[v];
+    for (std::size_t k = 0; k < frames.size(); ++k) view.frames.push_back({images[v * frames.size() + k], frame_name(frames[k]), 1.0, 0});
+    m.views.push_back(std::move(view));
+  }
+  check_consistency(m, path);
+  return m;
+}
+}  // namespace
+
 Manifest read_manifest(const std::string& dir) {
   const std::string path = (std::filesystem::path(dir) / "manifest.json").string();
+  std::error_code ec;
+  if (!std::filesystem::exists(path, ec) && std::filesystem::is_regular_file(std::filesystem::path(dir) / "images.yaml", ec))
+    return read_image_folder(dir);
   const auto bytes = detail::read_file_bytes(path);
   return parse_manifest(bytes.view(), path);
 }
@@ -272,8 +359,14 @@ Manifest parse_manifest(std::string_view text, const std::string& path) {
     const json& frames = r.array(jv, "frames", vp);
     for (std::size_t k = 0; k < frames.size(); ++k) {
       const std::string fp = fmt::format("{}frames[{}].", vp, k);
-      v.frames.push_back({r.get<std::string>(frames[k], "file", fp), r.get<std::string>(frames[k], "pattern", fp),
-                          r.get<double>(frames[k], "exposure", fp), r.get<double>(frames[k], "timestamp", fp)});
+      RecordedFrame f{r.get<std::string>(frames[k], "file", fp), r.get<std::string>(frames[k], "pattern", fp),
+                      r.get<double>(frames[k], "exposure", fp), r.get<double>(frames[k], "timestamp", fp)};
+      if (frames[k].contains("frame_id")) {
+        f.frame_id = r.get<std::uint64_t>(frames[k], "frame_id", fp);
+        f.camera_timestamp_ns = r.get<std::uint64_t>(frames[k], "camera_timestamp_ns", fp);
+        f.attempts = r.get<int>(frames[k], "attempts", fp);
+      }
+      v.frames.push_back(std::move(f));
     }
     const auto expected = pattern_frames(s).size();
     if (v.frames.size() != expected)
@@ -281,24 +374,51 @@ Manifest parse_manifest(std::string_view text, const std::string& path) {
     m.views.push_back(std::move(v));
   }
   if (j.contains("scene")) m.scene = r.get<std::string>(j, "scene", "");
+  if (j.contains("complete")) m.complete = r.get<bool>(j, "complete", "");
+  if (j.contains("capture")) {
+    if (!j["capture"].is_object()) throw Error(path, "key capture", "must be an object");
+    m.capture = j["capture"];
+  }
   if (!m.scene.empty()) check_relative(m.scene, path, "scene");
   check_consistency(m, path);
   return m;
 }
 
+namespace {
+bool is_pgm_name(const std::string& path) { return std::filesystem::path(path).extension() == ".pgm"; }
+
+// Binary Netpbm: "P5 <width> <height> <maxval>", one blank, then the samples (16-bit
+// ones big endian, as the format says).
+std::vector<std::uint8_t> encode_pgm(const std::vector<std::uint16_t>& px, int w, int h, int bit_depth) {
+  const bool wide = bit_depth > 8;
+  const std::string head = fmt::format("P5\n{} {}\n{}\n", w, h, wide ? 65535 : 255);
+  std::vector<std::uint8_t> out(head.begin(), head.end());
+  out.reserve(head.size() + px.size() * (wide ? 2 : 1));
+  for (const std::uint16_t v : px) {
+    if (wide) out.push_back(static_cast<std::uint8_t>(v >> 8));
+    out.push_back(static_cast<std::uint8_t>(wide ? v & 0xff : v));
+  }
+  return out;
+}
+}  // namespace
+
 void write_frame(const std::string& path, const std::vector<std::uint16_t>& px, int w, int h, int bit_depth) {
   if (px.size() != static_cast<std::size_t>(w) * static_cast<std::size_t>(h))
     throw Error(path, "", fmt::format("{} pixels for a {} x {} frame", px.size(), w, h));
-  cv::Mat img;
-  if (bit_depth <= 8) {
-    img.create(h, w, CV_8U);
-    for (std::size_t i = 0; i < px.size(); ++i) img.data[i] = static_cast<std::uint8_t>(px[i]);
+  std::vector<std::uint8_t> bytes;
+  if (is_pgm_name(path)) {
+    bytes = encode_pgm(px, w, h, bit_depth);
   } else {
-    img = cv::Mat(h, w, CV_16U, const_cast<std::uint16_t*>(px.data())).clone();
+    cv::Mat img;
+    if (bit_depth <= 8) {
+      img.create(h, w, CV_8U);
+      for (std::size_t i = 0; i < px.size(); ++i) img.data[i] = static_cast<std::uint8_t>(px[i]);
+    } else {
+      img = cv::Mat(h, w, CV_16U, const_cast<std::uint16_t*>(px.data())).clone();
+    }
+    if (!cv::imencode(".png", img, bytes, {cv::IMWRITE_PNG_COMPRESSION, 1})) throw Error(path, "", "PNG encoding failed");
   }
-  std::vector<std::uint8_t> png;
-  if (!cv::imencode(".png", img, png, {cv::IMWRITE_PNG_COMPRESSION, 1})) throw Error(path, "", "PNG encoding failed");
-  detail::write_file_atomically(path, [&](std::FILE* f) { detail::write_all(f, png.data(), png.size(), path); });
+  detail::write_file_atomically(path, [&](std::FILE* f) { detail::write_all(f, bytes.data(), bytes.size(), path); });
 }
 
 namespace {
@@ -345,6 +465,47 @@ cv::Mat decode_png(const detail::FileBytes& bytes, const std::string& path, cons
   return img;
 }
 
+struct PgmImage {
+  std::uint32_t width = 0, height = 0, maxval = 0;
+  std::size_t data = 0;  // offset of the first sample
+};
+// The header of a binary PGM; an error names what is wrong with it.
+PgmImage pgm_header(std::string_view b, const std::string& path, const std::string& where) {
+  if (b.size() < 2 || b.substr(0, 2) != "P5") throw Error(path, where, "not a binary PGM image (no P5)");
+  std::size_t at = 2;
+  std::uint32_t v[3] = {0, 0, 0};
+  for (auto& x : v) {
+    while (at < b.size() && (std::isspace(static_cast<unsigned char>(b[at])) || b[at] == '#')) {
+      if (b[at] == '#')
+        while (at < b.size() && b[at] != '\n') ++at;
+      else
+        ++at;
+    }
+    std::size_t digits = 0;
+    std::uint64_t n = 0;
+    while (at < b.size() && std::isdigit(static_cast<unsigned char>(b[at])) && digits < 10) n = n * 10 + static_cast<std::uint64_t>(b[at++] - '0'), ++digits;
+    if (!digits || n == 0 || n > 0xffffffu) throw Error(path, where, "a PGM header with a missing or bad width, height or maxval");
+    x = static_cast<std::uint32_t>(n);
+  }
+  if (at >= b.size() || !std::isspace(static_cast<unsigned char>(b[at]))) throw Error(path, where, "a PGM header not ended by a blank");
+  const PgmImage img{v[0], v[1], v[2], at + 1};
+  if (img.maxval != 255 && img.maxval != 65535) throw Error(path, where, fmt::format("PGM maxval {}; frames are 255 or 65535", img.maxval));
+  const std::size_t need = std::size_t{img.width} * img.height * (img.maxval > 255 ? 2 : 1);
+  if (b.size() - img.data != need)
+    throw Error(path, where, fmt::format("{} bytes of samples for a {} x {} PGM, {} expected", b.size() - img.data, img.width, img.height, need));
+  return img;
+}
+
+std::vector<std::uint16_t> pgm_pixels(std::string_view b, const PgmImage& img) {
+  std::vector<std::uint16_t> px(std::size_t{img.width} * img.height);
+  const auto* d = reinterpret_cast<const unsigned char*>(b.data() + img.data);
+  if (img.maxval > 255)
+    for (std::size_t i = 0; i < px.size(); ++i) px[i] = static_cast<std::uint16_t>((d[2 * i] << 8) | d[2 * i + 1]);
+  else
+    for (std::size_t i = 0; i < px.size(); ++i) px[i] = d[i];
+  return px;
+}
+
 std::vector<std::uint16_t> pixels_of(const cv::Mat& img) {
   std::vector<std::uint16_t> px(img.total());
   for (int y = 0; y < img.rows; ++y)
@@ -357,6 +518,12 @@ std::vector<std::uint16_t> pixels_of(const cv::Mat& img) {
 
 std::vector<std::uint16_t> read_frame(const std::string& path, int& w, int& h) {
   const detail::FileBytes bytes(path);
+  if (is_pgm_name(path)) {
+    const PgmImage img = pgm_header(bytes.view(), path, "");
+    w = static_cast<int>(img.width);
+    h = static_cast<int>(img.height);
+    return pgm_pixels(bytes.view(), img);
+  }
   if (bytes.size() > 8 && !png_header(bytes.view())) throw Error(path, "", "not a PNG image");
   const cv::Mat img = decode_png(bytes, path);
   if (img.channels() != 1) throw Error(path, "", fmt::format("{} channels; frames are single-channel", img.channels()));
@@ -366,16 +533,21 @@ std::vector<std::uint16_t> read_frame(const std::string& path, int& w, int& h) {
   return pixels_of(img);
 }
 
-std::vector<std::uint16_t> read_recorded_frame(const std::string& dir, const Manifest& m, std::size_t view, std::size_t index) {
-  const RecordedFrame& f = m.views.at(view).frames.at(index);
-  const std::string path = (std::filesystem::path(dir) / f.file).string();
-  const std::string where = fmt::format("view {} frame {} ({})", m.views[view].id, index, f.pattern);
-  std::error_code ec;
-  if (!std::filesystem::exists(path, ec)) throw Error(path, where, "missing: the manifest names this frame and the file is not there");
-  const detail::FileBytes bytes(path);
+namespace {
+std::vector<std::uint16_t> read_pgm_frame(std::string_view b, const Manifest& m, const std::string& path, const std::string& where, int want_depth) {
+  const PgmImage img = pgm_header(b, path, where);
+  if (img.width != static_cast<std::uint32_t>(m.camera.width) || img.height != static_cast<std::uint32_t>(m.camera.height))
+    throw Error(path, where, fmt::format("{} x {} frame in a {} x {} recording", img.width, img.height, m.camera.width, m.camera.height));
+  const int depth = img.maxval > 255 ? 16 : 8;
+  if (depth != want_depth)
+    throw Error(path, where, fmt::format("a {}-bit image in a {}-bit recording (frames are {}-bit)", depth, m.bit_depth, want_depth));
+  return pgm_pixels(b, img);
+}
+
+std::vector<std::uint16_t> read_png_frame(const detail::FileBytes& bytes, const Manifest& m, const std::string& path, const std::string& where,
+                                          int want_depth) {
   const auto head = png_header(bytes.view());
   if (!head) throw Error(path, where, "not a PNG image");
-  const int want_depth = m.bit_depth == 8 ? 8 : 16;
   if (head->width != static_cast<std::uint32_t>(m.camera.width) || head->height != static_cast<std::uint32_t>(m.camera.height))
     throw Error(path, where, fmt::format("{} x {} frame in a {} x {} recording", head->width, head->height, m.camera.width, m.camera.height));
   if (head->colour != 0)
@@ -385,11 +557,77 @@ std::vector<std::uint16_t> read_recorded_frame(const std::string& dir, const Man
   const cv::Mat img = decode_png(bytes, path, where);
   if (img.channels() != 1 || img.cols != m.camera.width || img.rows != m.camera.height)
     throw Error(path, where, "the image does not match its own header");
-  std::vector<std::uint16_t> px = pixels_of(img);
+  return pixels_of(img);
+}
+}  // namespace
+
+std::vector<std::uint16_t> read_recorded_frame(const std::string& dir, const Manifest& m, std::size_t view, std::size_t index) {
+  const RecordedFrame& f = m.views.at(view).frames.at(index);
+  const std::string path = (std::filesystem::path(dir) / f.file).string();
+  const std::string where = fmt::format("view {} frame {} ({})", m.views[view].id, index, f.pattern);
+  std::error_code ec;
+  if (!std::filesystem::exists(path, ec)) throw Error(path, where, "missing: the manifest names this frame and the file is not there");
+  const detail::FileBytes bytes(path);
+  const int want_depth = m.bit_depth == 8 ? 8 : 16;
+  std::vector<std::uint16_t> px;
+  if (is_pgm_name(path)) {
+    px = read_pgm_frame(bytes.view(), m, path, where, want_depth);
+  } else {
+    px = read_png_frame(bytes, m, path, where, want_depth);
+  }
   const std::uint32_t top = (1u << m.bit_depth) - 1;
   const auto peak = *std::max_element(px.begin(), px.end());
   if (peak > top) throw Error(path, where, fmt::format("holds the value {}, above the {}-bit maximum {}", peak, m.bit_depth, top));
   return px;
+}
+
+
+void read_calibration(const std::string& path, Manifest& m) {
+  cv::FileStorage fs;
+  try {
+    if (!fs.open(path, cv::FileStorage::READ)) throw Error(path, "", "cannot read the calibration file");
+  } catch (const cv::Exception& e) {
+    throw Error(path, "", fmt::format("not a calibration file ({})", e.msg));
+  }
+  auto mat = [&](const char* key, int rows, int cols) {
+    cv::Mat v;
+    fs[key] >> v;
+    if (v.rows * v.cols != rows * cols) throw Error(path, fmt::format("key {}", key), fmt::format("needs {} x {} values", rows, cols));
+    v.convertTo(v, CV_64F);
+    return v.reshape(1, rows);
+  };
+  auto integer = [&](const char* key) {
+    if (fs[key].empty()) throw Error(path, fmt::format("key {}", key), "missing");
+    return static_cast<int>(fs[key]);
+  };
+  m.camera.width = integer("camera_width");
+  m.camera.height = integer("camera_height");
+  m.projector.width = integer("projector_width");
+  m.projector.height = integer("projector_height");
+  cv::cv2eigen(mat("camera_matrix", 3, 3), m.camera.K);
+  cv::cv2eigen(mat("projector_matrix", 3, 3), m.projector.K);
+  const cv::Mat dc = mat("camera_distortion", 1, 5), dp = mat("projector_distortion", 1, 5);
+  for (int i = 0; i < 5; ++i) {
+    m.camera.distortion[static_cast<std::size_t>(i)] = dc.at<double>(i);
+    m.projector.distortion[static_cast<std::size_t>(i)] = dp.at<double>(i);
+  }
+  cv::cv2eigen(mat("R", 3, 3), m.R);
+  Eigen::MatrixXd T;
+  cv::cv2eigen(mat("T", 3, 1), T);
+  m.T = T.col(0);
+  try {
+    check_calibration(m, path);
+  } catch (const Error& e) {  // said in this file's key names
+    static const std::pair<const char*, const char*> names[] = {
+        {"key camera.camera_matrix", "key camera_matrix"}, {"key projector.camera_matrix", "key projector_matrix"},
+        {"key camera.distortion", "key camera_distortion"}, {"key projector.distortion", "key projector_distortion"},
+        {"key camera.width", "key camera_width"},           {"key projector.width", "key projector_width"},
+        {"key projector_from_camera.R", "key R"},           {"key projector_from_camera.T", "key T"}};
+    std::string where = e.where();
+    for (const auto& [manifest_key, file_key] : names)
+      if (where == manifest_key) where = file_key;
+    throw Error(path, where, e.problem());
+  }
 }
 
 }  // namespace scanpipe

@@ -18,6 +18,8 @@
 #include <string_view>
 #include <vector>
 
+#include <nlohmann/json.hpp>
+
 #include "core/patterns.hpp"
 
 namespace scanpipe {
@@ -33,6 +35,9 @@ struct RecordedFrame {
   std::string pattern;    // frame_name() of the pattern shown
   double exposure = 1.0;
   double timestamp = 0;   // seconds since the recording started
+  std::uint64_t frame_id = 0;             // a camera's: its frame id and clock (0: none)
+  std::uint64_t camera_timestamp_ns = 0;
+  int attempts = 1;                       // triggers the frame took
 };
 
 struct RecordedView {
@@ -54,6 +59,10 @@ struct Manifest {
   std::vector<RecordedView> views;
   std::string scene;  // simulator: the scene mesh file
   std::uint64_t seed = 0;
+  // False while a recorder is still adding views: the views listed are complete on disk,
+  // later ones may be missing (an interrupted recording stays readable up to there).
+  bool complete = true;
+  nlohmann::json capture = nlohmann::json::object();  // camera settings as accepted, stream statistics
 };
 
 void write_manifest(const std::string& dir, const Manifest& m);
@@ -69,13 +78,20 @@ Manifest parse_manifest(std::string_view text, const std::string& name);  // the
 // calibration files read on their own. Errors name `path` and the key.
 void check_calibration(const Manifest& m, const std::string& path);
 
+// A calibration file (scanpipe calibrate's calib.yaml, OpenCV FileStorage: camera_matrix,
+// camera_distortion, projector_matrix, ..., R, T) into a manifest's calibration fields,
+// with check_calibration's checks said in that file's key names.
+void read_calibration(const std::string& path, Manifest& into);
+
 // Frame `index` of view `view`, checked against the manifest before it is decoded: it
 // exists, is a single-channel PNG of the camera's size and of the recording's depth
 // (8-bit for bit_depth 8, else 16-bit) and holds no value above 2^bit_depth - 1. Errors
 // name the file, the view and the frame.
 std::vector<std::uint16_t> read_recorded_frame(const std::string& dir, const Manifest& m, std::size_t view, std::size_t index);
 
-// Frames as 16-bit values of `bit_depth` bits (8-bit PNG for 8, 16-bit PNG otherwise).
+// Frames as 16-bit values of `bit_depth` bits (8-bit image for 8, 16-bit otherwise), in
+// the format the file name says: .png (lossless, compressed) or .pgm (binary Netpbm,
+// uncompressed: several times faster to write and read, docs/acquisition.md).
 void write_frame(const std::string& path, const std::vector<std::uint16_t>& pixels, int width, int height, int bit_depth);
 std::vector<std::uint16_t> read_frame(const std::string& path, int& width, int& height);
 

@@ -30,7 +30,6 @@ CalibrationResult calibrate_recording(const std::string& recording, const Calibr
 
 // calib.yaml in OpenCV's FileStorage layout (camera_matrix, distortion, R, T ...).
 void write_calibration(const std::string& path, const CalibrationResult& result);
-// Reads one back into a manifest's calibration fields; errors name the file and key.
-void read_calibration(const std::string& path, Manifest& into);
+// read_calibration (core/recording.hpp) reads one back.
 
 }  // namespace scanpipe

@@ -16,6 +16,7 @@ struct FakeCameraServer::State {
   ArvGvFakeCamera* gv = nullptr;
   mutable std::mutex mutex;
   std::size_t view = 0, next = 0, served = 0;
+  bool advance = true;  // no projector attached: each trigger moves to the next pattern
   std::vector<std::vector<std::uint16_t>> frames;
 };
 
@@ -46,7 +47,7 @@ void fill(ArvBuffer* buffer, void* data, guint32 /*exposure_us*/, guint32 /*gain
         out[k] = static_cast<std::uint8_t>(std::min<std::uint16_t>(v, 255));
       }
     }
-  s->next = (s->next + 1) % s->frames.size();
+  if (s->advance) s->next = (s->next + 1) % s->frames.size();
   ++s->served;
 }
 }  // namespace
@@ -84,6 +85,19 @@ void FakeCameraServer::select_view(std::size_t view) {
   state_->frames = std::move(frames);
   state_->view = view;
   state_->next = 0;
+}
+
+void FakeCameraServer::show_pattern(std::size_t pattern) {
+  std::lock_guard lock(state_->mutex);
+  if (pattern >= state_->frames.size())
+    throw Error("", "pattern", fmt::format("{} is not a pattern of the rig (it has {})", pattern, state_->frames.size()));
+  state_->next = pattern;
+  state_->advance = false;
+}
+
+void SimProjector::load(const std::vector<std::vector<std::uint8_t>>& images, int /*width*/, int /*height*/) {
+  if (images.size() != server_.frames_per_view())
+    throw Error("", name(), fmt::format("{} patterns to show, the rig's pattern set has {}", images.size(), server_.frames_per_view()));
 }
 
 std::size_t FakeCameraServer::view() const {

@@ -10,61 +10,13 @@
 #include <fmt/format.h>
 
 #include "core/config.hpp"
+#include "core/yaml_reader.hpp"
 #include "core/error.hpp"
 
 namespace scanpipe::sim {
 namespace {
 
-template <typename T>
-bool all_finite(const T& v) {
-  if constexpr (std::is_floating_point_v<T>) return std::isfinite(v);
-  else if constexpr (requires { v.begin(); } && !std::is_same_v<T, std::string>) {
-    for (const auto& x : v)
-      if (!all_finite(x)) return false;
-    return true;
-  } else return true;
-}
-
-// Typed reads that name the key (and its line) on every problem.
-struct Reader {
-  std::string file;
-  template <typename T>
-  void get(const YAML::Node& node, const std::string& key, const std::string& path, T& out) const {
-    const YAML::Node v = node[key];
-    if (!v) return;  // keep the default
-    try {
-      out = v.as<T>();
-    } catch (const YAML::Exception&) {
-      throw Error(file, fmt::format("line {}", v.Mark().line + 1), fmt::format("key {}: '{}' is not a valid value", path + key, YAML::Dump(v)));
-    }
-    if (!all_finite(out))
-      throw Error(file, fmt::format("line {}", v.Mark().line + 1), fmt::format("key {}: '{}' is not a finite number", path + key, YAML::Dump(v)));
-  }
-  void vec3(const YAML::Node& node, const std::string& key, const std::string& path, Eigen::Vector3d& out) const {
-    const YAML::Node v = node[key];
-    if (!v) return;
-    if (!v.IsSequence() || v.size() != 3)
-      throw Error(file, fmt::format("line {}", v.Mark().line + 1), fmt::format("key {}: needs [x, y, z]", path + key));
-    std::vector<double> xyz;
-    get(node, key, path, xyz);
-    out = {xyz[0], xyz[1], xyz[2]};
-  }
-  void check_keys(const YAML::Node& node, const std::string& path, std::initializer_list<const char*> known) const {
-    if (!node) return;
-    if (!node.IsMap()) throw Error(file, fmt::format("line {}", node.Mark().line + 1), fmt::format("key {}: must be a map", path.empty() ? "(top)" : path.substr(0, path.size() - 1)));
-    check_unique_keys(node, path.empty() ? "" : path.substr(0, path.size() - 1), file);
-    for (const auto& kv : node) {
-      const std::string k = kv.first.Scalar();
-      if (std::find_if(known.begin(), known.end(), [&](const char* n) { return k == n; }) == known.end())
-        throw Error(file, fmt::format("line {}", kv.first.Mark().line + 1), fmt::format("key {}{}: unknown", path, k));
-    }
-  }
-  void positive(double v, const std::string& key) const {
-    if (!(v > 0)) throw Error(file, "key " + key, fmt::format("must be positive, got {}", v));
-  }
-};
-
-Eigen::Isometry3d pose_from(const Reader& r, const YAML::Node& node, const std::string& path) {
+Eigen::Isometry3d pose_from(const YamlReader& r, const YAML::Node& node, const std::string& path) {
   Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
   if (!node) return T;
   r.check_keys(node, path, {"translation", "rotation_deg"});
@@ -87,7 +39,7 @@ struct Preset {
   int width, height;
   double focal;  // pixels
 };
-std::string read_size(const Reader& r, const YAML::Node& node, const std::string& path, std::initializer_list<Preset> presets, int& width,
+std::string read_size(const YamlReader& r, const YAML::Node& node, const std::string& path, std::initializer_list<Preset> presets, int& width,
                       int& height, double& fx, double& fy, double& cx, double& cy) {
   std::string name;
   r.get(node, "preset", path, name);
@@ -110,6 +62,72 @@ std::string read_size(const Reader& r, const YAML::Node& node, const std::string
 }
 }  // namespace
 
+static void read_capture_camera(const YamlReader& r, const YAML::Node& c, CameraSettings& s) {
+  if (!c) return;
+  const std::string p = "capture.camera.";
+  r.check_keys(c, p, {"device", "pixel_format", "exposure_us", "gain", "frame_rate", "trigger", "region", "binning", "packet_size",
+                      "packet_delay", "buffers", "frame_retention_ms", "timeout_ms", "retries"});
+  r.get(c, "device", p, s.device);
+  r.get(c, "pixel_format", p, s.pixel_format);
+  r.get(c, "trigger", p, s.trigger);
+  auto optional = [&](const char* key, auto& out) {
+    if (!c[key]) return;
+    typename std::remove_reference_t<decltype(out)>::value_type v{};
+    r.get(c, key, p, v);
+    out = v;
+  };
+  optional("exposure_us", s.exposure_us);
+  optional("gain", s.gain);
+  optional("frame_rate", s.frame_rate);
+  optional("binning", s.binning);
+  optional("packet_size", s.packet_size);
+  optional("packet_delay", s.packet_delay);
+  if (c["region"]) {
+    std::vector<int> xywh;
+    r.get(c, "region", p, xywh);
+    if (xywh.size() != 4 || xywh[2] <= 0 || xywh[3] <= 0 || xywh[0] < 0 || xywh[1] < 0)
+      throw Error(r.file, "key " + p + "region", "needs [x, y, width, height] with x, y >= 0 and a positive size");
+    s.region = Region{xywh[0], xywh[1], xywh[2], xywh[3]};
+  }
+  r.get(c, "buffers", p, s.buffers);
+  r.get(c, "frame_retention_ms", p, s.frame_retention_ms);
+  r.get(c, "timeout_ms", p, s.timeout_ms);
+  r.get(c, "retries", p, s.retries);
+  if (s.device.empty()) throw Error(r.file, "key " + p + "device", "must not be empty (an id, a serial, an address, or sim)");
+  if (s.buffers < 1 || s.buffers > 256) throw Error(r.file, "key " + p + "buffers", fmt::format("must be 1 to 256, got {}", s.buffers));
+  if (s.retries < 0 || s.retries > 100) throw Error(r.file, "key " + p + "retries", fmt::format("must be 0 to 100, got {}", s.retries));
+  r.positive(s.timeout_ms, p + "timeout_ms");
+  r.positive(s.frame_retention_ms, p + "frame_retention_ms");
+  if (s.exposure_us) r.positive(*s.exposure_us, p + "exposure_us");
+  if (s.frame_rate) r.positive(*s.frame_rate, p + "frame_rate");
+  if (s.gain && *s.gain < 0) throw Error(r.file, "key " + p + "gain", fmt::format("must not be negative, got {}", *s.gain));
+  if (s.binning && *s.binning < 1) throw Error(r.file, "key " + p + "binning", fmt::format("must be at least 1, got {}", *s.binning));
+  if (s.packet_size && *s.packet_size < 64) throw Error(r.file, "key " + p + "packet_size", fmt::format("must be at least 64 bytes, got {}", *s.packet_size));
+  if (s.packet_delay && *s.packet_delay < 0) throw Error(r.file, "key " + p + "packet_delay", "must not be negative");
+}
+
+static void read_capture(const YamlReader& r, const YAML::Node& node, CaptureSpec& spec) {
+  if (!node) return;
+  r.check_keys(node, "capture.", {"camera", "projector"});
+  read_capture_camera(r, node["camera"], spec.camera);
+  if (const YAML::Node pj = node["projector"]) {
+    const std::string p = "capture.projector.";
+    auto& s = spec.projector;
+    r.check_keys(pj, p, {"kind", "display", "screen_x", "screen_y", "settle_ms", "exposure_us", "period_us"});
+    r.get(pj, "display", p, s.display);
+    for (auto [k, v] : {std::pair{"screen_x", &s.screen_x}, {"screen_y", &s.screen_y}}) r.get(pj, k, p, *v);
+    for (auto [k, v] : {std::pair{"settle_ms", &s.settle_ms}, {"exposure_us", &s.exposure_us}, {"period_us", &s.period_us}}) r.get(pj, k, p, *v);
+    r.get(pj, "kind", p, s.kind);
+    if (s.kind != "sim" && s.kind != "window" && s.kind != "dlpc350")
+      throw Error(r.file, "key " + p + "kind", fmt::format("'{}' is none of sim, window, dlpc350", s.kind));
+    if (s.settle_ms < 0) throw Error(r.file, "key " + p + "settle_ms", "must not be negative");
+    r.positive(s.exposure_us, p + "exposure_us");
+    r.positive(s.period_us, p + "period_us");
+  }
+  if ((spec.camera.device == "sim") != (spec.projector.kind == "sim"))
+    throw Error(r.file, "key capture", "the simulator's camera (device: sim) goes with the simulator's projector (kind: sim) and only with it");
+}
+
 static Rig rig_from_yaml(const YAML::Node& root, const std::string& path);
 
 Rig load_rig(const std::string& path) { return rig_from_yaml(load_yaml_file(path), path); }
@@ -126,9 +144,9 @@ Rig parse_rig(std::string_view text, const std::string& path) {
 
 static Rig rig_from_yaml(const YAML::Node& root, const std::string& path) {
   if (!root.IsMap()) throw Error(path, "line 1", "a rig file must be a map of keys (camera:, projector:, ...)");
-  const Reader r{path};
+  const YamlReader r{path};
   Rig rig;
-  r.check_keys(root, "", {"camera", "projector", "turntable", "views", "noise", "scene", "patterns"});
+  r.check_keys(root, "", {"camera", "projector", "turntable", "views", "noise", "scene", "patterns", "capture"});
   if (auto c = root["camera"]) {
     r.check_keys(c, "camera.", {"preset", "width", "height", "fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3", "bit_depth", "exposure", "gain",
                          "pixel_size", "focal_length"});
@@ -209,17 +227,8 @@ static Rig rig_from_yaml(const YAML::Node& root, const std::string& path) {
     if (rig.scene.mesh.rfind("builtin:", 0) != 0 && std::filesystem::path(rig.scene.mesh).is_relative())
       rig.scene.mesh = (std::filesystem::path(path).parent_path() / rig.scene.mesh).string();
   }
-  if (auto p = root["patterns"]) {
-    r.check_keys(p, "patterns.", {"gray_columns", "gray_rows", "inverse", "phase_steps", "phase_period", "phase_rows", "heterodyne_periods"});
-    auto& s = rig.patterns;
-    r.get(p, "gray_columns", "patterns.", s.gray_columns);
-    r.get(p, "gray_rows", "patterns.", s.gray_rows);
-    r.get(p, "inverse", "patterns.", s.inverse);
-    r.get(p, "phase_steps", "patterns.", s.phase_steps);
-    r.get(p, "phase_period", "patterns.", s.phase_period);
-    r.get(p, "phase_rows", "patterns.", s.phase_rows);
-    r.get(p, "heterodyne_periods", "patterns.", s.heterodyne_periods);
-  }
+  read_pattern_set(r, root["patterns"], "patterns.", rig.patterns);
+  read_capture(r, root["capture"], rig.capture);
   rig.patterns.width = rig.projector.width;
   rig.patterns.height = rig.projector.height;
   try {

@@ -7,6 +7,7 @@
 #include <string_view>
 #include <vector>
 
+#include "core/acquisition.hpp"
 #include "core/patterns.hpp"
 
 namespace scanpipe::sim {
@@ -59,6 +60,14 @@ struct SceneSpec {
   Eigen::Isometry3d turntable_from_mesh = Eigen::Isometry3d::Identity();
 };
 
+// How the rig is driven: which camera and projector, with which settings. The default
+// drives the simulator (its fake GigE Vision camera and its projector); a real rig names
+// its camera and projector here and keeps the rest of the file (docs/acquisition.md).
+struct CaptureSpec {
+  CameraSettings camera;
+  ProjectorSettings projector;
+};
+
 struct Rig {
   CameraModel camera;
   ProjectorModel projector;
@@ -67,6 +76,7 @@ struct Rig {
   NoiseModel noise;
   SceneSpec scene;
   PatternSet patterns;
+  CaptureSpec capture;
 };
 
 // Reads a rig file (YAML); an error names the file, the key and the problem. Relative

@@ -17,9 +17,9 @@ add_executable(test_sim test_sim.cpp)
 target_link_libraries(test_sim PRIVATE scanpipe_test_support scanpipe_sim GTest::gtest_main scanpipe_warnings)
 gtest_discover_tests(test_sim DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
 
-add_executable(test_sim_camera test_sim_camera.cpp)
-target_link_libraries(test_sim_camera PRIVATE scanpipe_test_support scanpipe_acquire scanpipe_reconstruct scanpipe_sim GTest::gtest_main scanpipe_warnings)
-gtest_discover_tests(test_sim_camera DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300 RUN_SERIAL TRUE)
+add_executable(test_camera test_camera.cpp)
+target_link_libraries(test_camera PRIVATE scanpipe_test_support scanpipe_pipeline scanpipe_reconstruct GTest::gtest_main scanpipe_warnings)
+gtest_discover_tests(test_camera DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300 RUN_SERIAL TRUE)
 
 add_executable(test_reconstruct test_reconstruct.cpp)
 target_link_libraries(test_reconstruct PRIVATE scanpipe_test_support scanpipe_reconstruct scanpipe_sim GTest::gtest_main scanpipe_warnings)
@@ -37,3 +37,9 @@ gtest_discover_tests(test_bad_recordings DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT
 add_executable(test_fuzz_regressions test_fuzz_regressions.cpp)
 target_link_libraries(test_fuzz_regressions PRIVATE scanpipe_test_support scanpipe_sim GTest::gtest_main scanpipe_warnings)
 gtest_discover_tests(test_fuzz_regressions DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
+
+# The standalone fake camera of Debian's aravis-tools: a camera program of its own.
+add_executable(test_camera_standalone test_camera_standalone.cpp)
+target_link_libraries(test_camera_standalone PRIVATE scanpipe_test_support scanpipe_acquire GTest::gtest_main scanpipe_warnings)
+add_dependencies(test_camera_standalone scanpipe)
+gtest_discover_tests(test_camera_standalone DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300 RUN_SERIAL TRUE)

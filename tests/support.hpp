@@ -1,4 +1,7 @@
 #pragma once
+#include <sys/types.h>
+
+#include <functional>
 // Shared helpers for the suites: the extracted CGAL data, scratch folders, running the
 // command.
 #include <gtest/gtest.h>
@@ -40,6 +43,13 @@ struct RunResult {
   std::string out, err;
 };
 RunResult run_scanpipe(const std::string& args);
+
+// Starts `program ARGS` (scanpipe's when `program` is empty) with stderr into `err`,
+// stdout to /dev/null; waits for a child's exit (128 + N... as a shell reports it: 1000 +
+// N when a signal N ended it); waits until `ready` holds, at most `seconds`.
+pid_t spawn(const std::vector<std::string>& args, const std::string& err, const std::string& program = "");
+int wait_exit(pid_t pid);
+bool wait_for(const std::function<bool()>& ready, double seconds);
 
 // Expects `f` to throw scanpipe::Error whose message contains every one of `parts`.
 template <typename F>
