@@ -43,3 +43,13 @@ add_executable(test_camera_standalone test_camera_standalone.cpp)
 target_link_libraries(test_camera_standalone PRIVATE scanpipe_test_support scanpipe_acquire GTest::gtest_main scanpipe_warnings)
 add_dependencies(test_camera_standalone scanpipe)
 gtest_discover_tests(test_camera_standalone DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300 RUN_SERIAL TRUE)
+
+add_executable(test_acquire_units test_acquire_units.cpp)
+target_link_libraries(test_acquire_units PRIVATE scanpipe_test_support scanpipe_acquire scanpipe_sim GTest::gtest_main scanpipe_warnings)
+gtest_discover_tests(test_acquire_units DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
+
+# The window projector on Xvfb (installed by scripts/setup.sh).
+find_package(X11 REQUIRED)
+add_executable(test_window_projector test_window_projector.cpp)
+target_link_libraries(test_window_projector PRIVATE scanpipe_test_support scanpipe_acquire X11::X11 GTest::gtest_main scanpipe_warnings)
+gtest_discover_tests(test_window_projector DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300 RUN_SERIAL TRUE)
