@@ -29,13 +29,13 @@ void check_belongs(const FrameSource& source, const Frame& f, const Frame* previ
 }
 }  // namespace
 
-ViewCapture capture_view(FrameSource& source, PatternProjector& projector, const PatternSet& patterns, std::size_t view, const FrameSink& sink) {
+namespace {
+// One view with the projector already loaded with `count` patterns.
+ViewCapture run_view(FrameSource& source, PatternProjector& projector, std::size_t count, std::size_t view, const FrameSink& sink) {
   const auto t0 = std::chrono::steady_clock::now();
-  const auto images = projector_images(patterns);
-  projector.load(images, patterns.width, patterns.height);
   const bool software = !projector.hardware_trigger();
   Frame previous;
-  for (std::size_t i = 0; i < images.size(); ++i) {
+  for (std::size_t i = 0; i < count; ++i) {
     // A projector running its own sequence is started once and triggers the camera itself.
     if (software || i == 0) projector.show(i);
     Frame f = source.capture(view, i, software);
@@ -47,19 +47,29 @@ ViewCapture capture_view(FrameSource& source, PatternProjector& projector, const
   projector.stop();
   ViewCapture c;
   c.view = view;
-  c.frames = images.size();
+  c.frames = count;
   c.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   c.stats = source.stats();
   return c;
+}
+}  // namespace
+
+ViewCapture capture_view(FrameSource& source, PatternProjector& projector, const PatternSet& patterns, std::size_t view, const FrameSink& sink) {
+  const auto images = projector_images(patterns);
+  projector.load(images, patterns.width, patterns.height);
+  return run_view(source, projector, images.size(), view, sink);
 }
 
 std::vector<ViewCapture> capture_views(FrameSource& source, PatternProjector& projector, const PatternSet& patterns,
                                        const std::vector<std::size_t>& views, const Positioner& position, const FrameSink& sink,
                                        const std::function<void(const ViewCapture&)>& view_done) {
+  // The pattern images and the projector's sequence are the same for every view: once.
+  const auto images = projector_images(patterns);
+  projector.load(images, patterns.width, patterns.height);
   std::vector<ViewCapture> out;
   for (std::size_t v : views) {
     if (position) position(v);
-    out.push_back(capture_view(source, projector, patterns, v, sink));
+    out.push_back(run_view(source, projector, images.size(), v, sink));
     if (view_done) view_done(out.back());
   }
   return out;

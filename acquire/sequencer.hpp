@@ -31,8 +31,8 @@ std::vector<std::vector<std::uint8_t>> projector_images(const PatternSet& patter
 // pattern, or a frame id or camera timestamp that does not advance.
 ViewCapture capture_view(FrameSource& source, PatternProjector& projector, const PatternSet& patterns, std::size_t view, const FrameSink& sink);
 
-// A run of views: positions, then captures each; `view_done` is called after each
-// complete view (a recorder writes its manifest there).
+// A run of views: loads the projector once, then positions and captures each view;
+// `view_done` is called after each complete view (a recorder writes its manifest there).
 std::vector<ViewCapture> capture_views(FrameSource& source, PatternProjector& projector, const PatternSet& patterns,
                                        const std::vector<std::size_t>& views, const Positioner& position, const FrameSink& sink,
                                        const std::function<void(const ViewCapture&)>& view_done = {});

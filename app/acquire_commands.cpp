@@ -36,7 +36,7 @@ void add_cameras(CLI::App& app, Context& ctx) {
 
 void add_record(CLI::App& app, Context& ctx) {
   struct Args {
-    std::string rig = sim::default_rig_path(), out, format = "png", address = "127.0.0.1";
+    std::string rig = sim::default_rig_path(), out, format = "pgm", address = "127.0.0.1";
     std::vector<std::size_t> views;
   };
   auto a = std::make_shared<Args>();
@@ -46,7 +46,7 @@ void add_record(CLI::App& app, Context& ctx) {
       "before the next begins; an interrupted recording keeps its complete views");
   sub->add_option("--rig", a->rig, "Rig file (YAML)")->capture_default_str()->check(input_file());
   sub->add_option("-o,--output", a->out, "Recording folder (new or empty)")->required();
-  sub->add_option("--frame-format", a->format, "Frame files: png (compressed) or pgm (uncompressed, faster)")
+  sub->add_option("--frame-format", a->format, "Frame files: pgm (uncompressed; a 1280x1024 frame takes about 3 ms to write, 1 ms to read) or png (40% of the size, about 50 ms to write, 16 ms to read: too slow for 30 frames per second; bench_capture measures both)")
       ->capture_default_str()->check(CLI::IsMember({"png", "pgm"}));
   sub->add_option("--views", a->views, "Only these views of the rig (0-based), in this order");
   sub->add_option("--sim-address", a->address, "Where the simulator's camera is served (127.0.0.x)")->capture_default_str();

@@ -47,3 +47,19 @@ patterns:
   inverse: true
   phase_steps: 4
   phase_period: 16
+# How the rig is driven (scanpipe record). The simulator by default: its fake GigE Vision
+# camera, reached through the real Aravis client, and its projector. A real rig names its
+# camera (an Aravis id, a serial number or an IP address) and projector (window or
+# dlpc350); every camera setting is read back and each adjustment reported.
+capture:
+  camera:
+    device: sim
+    pixel_format: Mono8   # Mono8, Mono10, Mono12, Mono16, Mono10Packed, Mono12Packed, Mono10p, Mono12p
+    trigger: Software     # or the hardware line the projector's trigger output drives (Line0 ...)
+    buffers: 4
+    frame_retention_ms: 1000
+    timeout_ms: 1000
+    retries: 3            # re-triggers of a frame that timed out or arrived damaged
+  projector:
+    kind: sim             # sim, window (a screen, through OpenCV's highgui) or dlpc350 (USB)
+    settle_ms: 0          # wait after a pattern is up, before the trigger

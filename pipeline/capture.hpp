@@ -40,7 +40,7 @@ struct CaptureOptions {
 CaptureRig open_rig(const sim::Rig& rig, const std::string& rig_path, const CaptureOptions& options = {});
 
 struct RecordOptions {
-  FrameFormat format = FrameFormat::png;
+  FrameFormat format = FrameFormat::pgm;  // keeps up with 30 fps where PNG does not (docs/acquisition.md)
   std::vector<std::size_t> views;  // empty: every view of the rig
   CaptureOptions capture;
 };

@@ -18,11 +18,16 @@ cmake --build build-asan -j"$(nproc)"
 export ASAN_OPTIONS=detect_leaks=1:abort_on_error=1:strict_string_checks=1
 export LSAN_OPTIONS=suppressions=$here/tests/sanitizers/lsan.supp:print_suppressions=0
 export UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
-ctest --test-dir build-asan --output-on-failure -j"$(nproc)"
+ctest --test-dir build-asan --output-on-failure -j"$(nproc)" -E '^WindowProjector'
+# Qt's X11 layer hands libxkbcommon a keymap name that is not NUL-terminated within its
+# buffer and strndup's length bounds the copy: correct, but strict_string_checks reads
+# to the NUL. Only here, where our code under test is a window, is that check off.
+ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 ctest --test-dir build-asan --output-on-failure -R '^WindowProjector'
 
-echo "sanitize: ThreadSanitizer (camera tests)"
+echo "sanitize: ThreadSanitizer (camera and recorder tests)"
 cmake -S . -B build-tsan "${common[@]}" -DSCANPIPE_SANITIZE=thread >/dev/null
-cmake --build build-tsan -j"$(nproc)" --target test_sim_camera scanpipe
+cmake --build build-tsan -j"$(nproc)" --target test_camera test_acquire_units scanpipe
 export TSAN_OPTIONS="halt_on_error=1:second_deadlock_stack=1:suppressions=$here/tests/sanitizers/tsan.supp"
 # One OpenMP thread: the OpenMP runtime is not instrumented, and the camera's threads are the subject.
-OMP_NUM_THREADS=1 build-tsan/tests/test_sim_camera
+OMP_NUM_THREADS=1 build-tsan/tests/test_camera
+OMP_NUM_THREADS=1 build-tsan/tests/test_acquire_units
