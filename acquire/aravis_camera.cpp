@@ -365,7 +365,10 @@ Frame AravisCamera::capture(std::size_t view, std::size_t pattern, bool trigger)
         continue;
       }
     }
-    if (wait_frame(f, trigger_ns, view, pattern)) return f;
+    if (wait_frame(f, trigger_ns, view, pattern)) {
+      f.stats = stats();
+      return f;
+    }
   }
   const StreamStats st = stats();
   throw Error("", h_->label,

@@ -46,7 +46,8 @@ void add_record(CLI::App& app, Context& ctx) {
       "before the next begins; an interrupted recording keeps its complete views");
   sub->add_option("--rig", a->rig, "Rig file (YAML)")->capture_default_str()->check(input_file());
   sub->add_option("-o,--output", a->out, "Recording folder (new or empty)")->required();
-  sub->add_option("--frame-format", a->format, "Frame files: pgm (uncompressed; a 1280x1024 frame takes about 3 ms to write, 1 ms to read) or png (40% of the size, about 50 ms to write, 16 ms to read: too slow for 30 frames per second; bench_capture measures both)")
+  sub->add_option("--frame-format", a->format, "Frame files: pgm (uncompressed; a 1280x1024 frame took 2 ms to write, 0.7 ms to read here) or png "
+      "(40% of the size; 31 ms to write, 9 ms to read: recording kept 26 frames per second; bench_capture measures both)")
       ->capture_default_str()->check(CLI::IsMember({"png", "pgm"}));
   sub->add_option("--views", a->views, "Only these views of the rig (0-based), in this order");
   sub->add_option("--sim-address", a->address, "Where the simulator's camera is served (127.0.0.x)")->capture_default_str();

@@ -32,6 +32,7 @@ struct Frame {
   double host_time = 0;               // seconds since the source opened, when it arrived
   double trigger_latency = 0;         // seconds from the trigger to the frame's arrival
   int attempts = 1;                   // triggers it took
+  StreamStats stats;                  // the source's counters when it arrived
 };
 
 // Where frames come from: a camera, a recording, an image folder. capture() returns the

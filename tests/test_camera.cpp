@@ -124,6 +124,7 @@ TEST(Camera, SequencerCapturesWholeViewsByteExactAndInOrder) {
     ASSERT_EQ(order[i], view * 1000 + p) << "frames out of order";
     EXPECT_EQ(got[i].pixels, s.ren.shade(s.ren.geometry(view), patterns[p], view, p)) << "view " << view << " pattern " << p;
     EXPECT_GT(got[i].camera_timestamp_ns, 0u);
+    EXPECT_GE(got[i].stats.completed, i + 1) << "a frame carries the stream's counters";
     if (p) {
       EXPECT_GT(got[i].camera_timestamp_ns, got[i - 1].camera_timestamp_ns);
     }
@@ -319,7 +320,7 @@ TEST(Camera, AnInterruptedRecordingReplaysItsCompleteViews) {
   // Mid-view: once a view is listed and frames of the next one are on disk.
   ASSERT_TRUE(wait_for([&] {
     try {
-      return read_manifest(rec.string()).views.size() == 1 && fs::exists(rec / "view_001" / "frame_003.png");
+      return read_manifest(rec.string()).views.size() == 1 && fs::exists(rec / "view_001" / "frame_003.pgm");
     } catch (const Error&) {
       return false;
     }
