@@ -547,6 +547,7 @@ void add_sim(CLI::App& app, Context& ctx) {
   struct Args {
     std::string rig = sim::default_rig_path(), scene, out;
     double scale = 0;
+    int turntable = 0;
   };
   auto a = std::make_shared<Args>();
   add_sim_camera(sim, ctx);
@@ -555,6 +556,8 @@ void add_sim(CLI::App& app, Context& ctx) {
   render->add_option("--scene", a->scene, "Scene mesh (.off/.ply) instead of the rig's")->check(input_file());
   render->add_option("--scale", a->scale, "Mesh units to millimetres for --scene (CGAL's demo meshes are about 1 unit: try 100)")
       ->check(positive_number());
+  render->add_option("--turntable", a->turntable, "A full turn of N equally spaced views instead of the rig's angles (8, 12 ...)")
+      ->check(CLI::Range(1, 3600));
   render->add_option("-o,--output", a->out, "Recording folder")->required();
   render->callback([&ctx, a, render] {
     ctx.check = [render] {
@@ -569,6 +572,7 @@ void add_sim(CLI::App& app, Context& ctx) {
       sim::Rig rig = sim::load_rig(a->rig);
       if (!a->scene.empty()) rig.scene.mesh = a->scene;
       if (a->scale > 0) rig.scene.scale = a->scale;
+      if (a->turntable > 0) sim::set_turntable_run(rig, a->turntable);
       const auto t0 = std::chrono::steady_clock::now();
       const sim::Renderer ren(rig, sim::load_scene(rig));
       const Manifest m = sim::render_recording(ren, staged, ctx.progress);

@@ -36,6 +36,7 @@ void add_calibrate(CLI::App& app, Context& ctx);
 void add_sim_camera(CLI::App* sim, Context& ctx);
 void add_cameras(CLI::App& app, Context& ctx);
 void add_record(CLI::App& app, Context& ctx);
+void add_merge(CLI::App& app, Context& ctx);
 
 // Prints a result for a person (used when --json is not given).
 void print_human(const nlohmann::json& result);

@@ -121,6 +121,7 @@ int main(int argc, char** argv) {
   scanpipe::app::add_calibrate(app, ctx);
   scanpipe::app::add_cameras(app, ctx);
   scanpipe::app::add_record(app, ctx);
+  scanpipe::app::add_merge(app, ctx);
 
   const bool json_wanted = asks_for_json(argc, argv);
   try {

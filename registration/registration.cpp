@@ -3,7 +3,11 @@
 #include <ceres/ceres.h>
 #include <ceres/rotation.h>
 
+#include <algorithm>
+#include <array>
 #include <cmath>
+#include <numbers>
+#include <numeric>
 
 #include <fmt/format.h>
 
@@ -11,70 +15,179 @@
 #include "core/kdtree.hpp"
 
 namespace scanpipe {
+
+std::vector<IcpLevel> default_levels(double d) {
+  return {{0.027 * d, 0.053 * d, 30}, {0.013 * d, 0.027 * d, 20}, {0.007 * d, 0.010 * d, 15}, {0, 0.005 * d, 10}};
+}
+
+PointCloud voxel_reduce(const PointCloud& c, double voxel) {
+  if (voxel <= 0) return c;
+  using Cell = std::array<std::int64_t, 3>;
+  std::vector<Cell> cell(c.size());
+  for (std::size_t i = 0; i < c.size(); ++i)
+    for (int a = 0; a < 3; ++a) cell[i][static_cast<std::size_t>(a)] = static_cast<std::int64_t>(std::floor(c.positions[i][a] / voxel));
+  std::vector<std::uint32_t> order(c.size());
+  std::iota(order.begin(), order.end(), 0u);
+  std::sort(order.begin(), order.end(), [&](std::uint32_t a, std::uint32_t b) { return cell[a] < cell[b]; });
+  PointCloud out;
+  const bool normals = c.has_normals();
+  for (std::size_t s = 0; s < order.size();) {
+    std::size_t e = s;
+    Eigen::Vector3d p = Eigen::Vector3d::Zero(), n = Eigen::Vector3d::Zero();
+    while (e < order.size() && cell[order[e]] == cell[order[s]]) {
+      p += c.positions[order[e]];
+      if (normals) n += c.normals[order[e]];
+      ++e;
+    }
+    out.positions.push_back(p / static_cast<double>(e - s));
+    if (normals) out.normals.push_back(n.norm() > 0 ? Eigen::Vector3d(n.normalized()) : c.normals[order[s]]);
+    s = e;
+  }
+  return out;
+}
+
 namespace {
-// r = n . (R p + t - q): the distance of the moved source point to the target's tangent plane.
+
+// Where a residual block looks: refreshed every iteration, read by Ceres through a pointer.
+struct Pair {
+  Eigen::Vector3d q = Eigen::Vector3d::Zero(), n = Eigen::Vector3d::Zero();
+  double weight = 0;  // 0: no pair this iteration (the block contributes nothing)
+};
+
+// r = w n . (R(x) p + t - q), p centred on the source's centroid (so the rotation turns
+// about the part, not about the camera 500 mm away: the step sizes stay comparable).
 struct PointToPlane {
-  Eigen::Vector3d p, q, n;
+  Eigen::Vector3d p;
+  const Pair* pair;
   template <typename T>
-  bool operator()(const T* rotation, const T* translation, T* residual) const {
-    const Eigen::Map<const Eigen::Quaternion<T>> R(rotation);
-    const Eigen::Map<const Eigen::Matrix<T, 3, 1>> t(translation);
-    const Eigen::Matrix<T, 3, 1> moved = R * p.cast<T>() + t;
-    residual[0] = n.cast<T>().dot(moved - q.cast<T>());
+  bool operator()(const T* x, T* r) const {
+    const T pt[3] = {T(p.x()), T(p.y()), T(p.z())};
+    T moved[3];
+    ceres::AngleAxisRotatePoint(x, pt, moved);
+    T d = T(0);
+    for (int k = 0; k < 3; ++k) d += T(pair->n[k]) * (moved[k] + x[3 + k] - T(pair->q[k]));
+    r[0] = T(pair->weight) * d;
     return true;
   }
 };
+
+Eigen::Matrix3d rotation_of(const double* x) {
+  Eigen::Matrix3d R;
+  ceres::AngleAxisToRotationMatrix(x, ceres::ColumnMajorAdapter3x3(R.data()));
+  return R;
+}
+
+struct Level {
+  std::vector<Eigen::Vector3d> p, n;  // source samples, centred
+  std::vector<Pair> pairs;
+};
+
+Level source_samples(const PointCloud& reduced, const Eigen::Vector3d& centroid, std::size_t max_points) {
+  Level L;
+  const std::size_t stride = std::max<std::size_t>(1, (reduced.size() + max_points - 1) / std::max<std::size_t>(1, max_points));
+  for (std::size_t i = 0; i < reduced.size(); i += stride) {
+    L.p.push_back(reduced.positions[i] - centroid);
+    L.n.push_back(reduced.normals[i]);
+  }
+  L.pairs.resize(L.p.size());
+  return L;
+}
+
+// Nearest target point of every moved sample, in parallel; returns how many are pairs.
+std::size_t refresh_pairs(Level& L, const KdTree& tree, const PointCloud& target, const double* x, const Eigen::Vector3d& centroid,
+                          double max_d, double cos_agree) {
+  const Eigen::Matrix3d R = rotation_of(x);
+  const Eigen::Vector3d t(x[3], x[4], x[5]);
+  std::size_t found = 0;
+#pragma omp parallel for schedule(static) reduction(+ : found)
+  for (std::size_t i = 0; i < L.p.size(); ++i) {
+    Pair& pr = L.pairs[i];
+    pr.weight = 0;
+    const Eigen::Vector3d moved = R * L.p[i] + t + centroid;
+    std::uint32_t j;
+    double d2;
+    if (tree.knn(moved, 1, &j, &d2) == 0 || d2 > max_d * max_d) continue;
+    if ((R * L.n[i]).dot(target.normals[j]) < cos_agree) continue;
+    pr.q = target.positions[j] - centroid;
+    pr.n = target.normals[j];
+    pr.weight = 1;
+    ++found;
+  }
+  return found;
+}
+
 }  // namespace
 
-IcpResult icp_point_to_plane(const PointCloud& source, const PointCloud& target, const IcpOptions& o,
-                             const Eigen::Isometry3d& initial) {
+IcpResult icp_point_to_plane(const PointCloud& source, const PointCloud& target, const IcpOptions& o, const Eigen::Isometry3d& initial) {
   if (source.empty() || target.empty()) throw Error("", "icp", "both clouds need points");
-  if (!target.has_normals()) throw Error("", "icp", "the target needs normals for point-to-plane distances");
-  if (o.max_iterations < 1) throw Error("", "max_iterations", "must be at least 1");
+  if (!target.has_normals() || !source.has_normals()) throw Error("", "icp", "both clouds need normals for point-to-plane distances and normal agreement");
   const double diag = bounding_box(target.positions).diagonal();
-  const double max_d = o.max_correspondence > 0 ? o.max_correspondence : 0.05 * diag;
-  const double huber = o.huber > 0 ? o.huber : 0.25 * max_d;
-  const KdTree tree(target.positions);
-  const std::size_t stride = std::max<std::size_t>(1, source.size() / std::max<std::size_t>(1, o.max_points));
+  const std::vector<IcpLevel> levels = o.levels.empty() ? default_levels(diag) : o.levels;
+  for (const auto& l : levels)
+    if (!(l.max_distance > 0) || l.iterations < 1 || l.voxel < 0) throw Error("", "icp levels", "each needs max_distance > 0, iterations >= 1, voxel >= 0");
+  const double cos_agree = std::cos(o.normal_agreement_deg * std::numbers::pi / 180);
 
-  Eigen::Quaterniond q(initial.linear());
-  Eigen::Vector3d t = initial.translation();
-  IcpResult res;
-  for (int it = 0; it < o.max_iterations; ++it) {
-    ceres::Problem problem;
-    double rot[4] = {q.x(), q.y(), q.z(), q.w()};  // Eigen's storage order
-    double tr[3] = {t.x(), t.y(), t.z()};
-    std::size_t pairs = 0;
-    for (std::size_t i = 0; i < source.size(); i += stride) {
-      const Eigen::Vector3d moved = q * source.positions[i] + t;
-      std::uint32_t j;
-      double d2;
-      if (tree.knn(moved, 1, &j, &d2) == 0 || d2 > max_d * max_d) continue;
-      problem.AddResidualBlock(new ceres::AutoDiffCostFunction<PointToPlane, 1, 4, 3>(
-                                   new PointToPlane{source.positions[i], target.positions[j], target.normals[j]}),
-                               new ceres::HuberLoss(huber), rot, tr);
-      ++pairs;
-    }
-    if (pairs < 6) throw Error("", "icp", fmt::format("only {} pairs within {:.4g}: the clouds do not overlap from this start", pairs, max_d));
-    problem.SetManifold(rot, new ceres::EigenQuaternionManifold());
-    ceres::Solver::Options so;
-    so.linear_solver_type = ceres::DENSE_QR;
-    so.max_num_iterations = 10;
-    so.num_threads = 1;
-    ceres::Solver::Summary summary;
-    ceres::Solve(so, &problem, &summary);
-    const Eigen::Quaterniond q_new(rot[3], rot[0], rot[1], rot[2]);
-    const Eigen::Vector3d t_new(tr[0], tr[1], tr[2]);
-    const double change = q_new.angularDistance(q) + (t_new - t).norm() / diag;
-    q = q_new.normalized();
-    t = t_new;
-    res.iterations = it + 1;
-    res.pairs = pairs;
-    res.rms = std::sqrt(2 * summary.final_cost / static_cast<double>(pairs));
-    if (change < o.convergence) break;
+  // x: angle-axis and translation of target_from_source about the source centroid c:
+  // target_from_source(p) = R (p - c) + c + t.
+  Eigen::Vector3d c = Eigen::Vector3d::Zero();
+  for (const auto& p : source.positions) c += p;
+  c /= static_cast<double>(source.size());
+  double x[6];
+  {
+    const Eigen::AngleAxisd aa(initial.linear());
+    const Eigen::Vector3d w = aa.angle() * aa.axis();
+    const Eigen::Vector3d t = initial * c - c;
+    for (int k = 0; k < 3; ++k) x[k] = w[k], x[3 + k] = t[k];
   }
-  res.target_from_source.linear() = q.toRotationMatrix();
-  res.target_from_source.translation() = t;
+  IcpResult res;
+  Level L;
+  for (const IcpLevel& lv : levels) {
+    const PointCloud s = voxel_reduce(source, lv.voxel), tg = voxel_reduce(target, lv.voxel);
+    const KdTree tree(tg.positions);
+    L = source_samples(s, c, o.max_points);
+    // The problem is built once per level: blocks point at L.pairs, refreshed below.
+    ceres::Problem::Options po;
+    po.loss_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
+    ceres::Problem problem(po);
+    ceres::TukeyLoss tukey(o.tukey_factor * lv.max_distance);
+    for (std::size_t i = 0; i < L.p.size(); ++i)
+      problem.AddResidualBlock(new ceres::AutoDiffCostFunction<PointToPlane, 1, 6>(new PointToPlane{L.p[i], &L.pairs[i]}), &tukey, x);
+    ceres::Solver::Options so;
+    so.linear_solver_type = ceres::DENSE_NORMAL_CHOLESKY;
+    so.max_num_iterations = 2;  // the pairs move with the motion: refresh them rather than polish
+    so.num_threads = 2;
+    for (int it = 0; it < lv.iterations; ++it) {
+      res.pairs = refresh_pairs(L, tree, tg, x, c, lv.max_distance, cos_agree);
+      if (res.pairs < o.min_pairs)
+        throw Error("", "icp", fmt::format("{} pairs within {:.4g} (at least {} needed): the clouds do not overlap from this start", res.pairs,
+                                           lv.max_distance, o.min_pairs));
+      double before[6];
+      std::copy(x, x + 6, before);
+      ceres::Solver::Summary summary;
+      ceres::Solve(so, &problem, &summary);
+      ++res.iterations;
+      double dw = 0, dt = 0;
+      for (int k = 0; k < 3; ++k) dw += (x[k] - before[k]) * (x[k] - before[k]), dt += (x[3 + k] - before[3 + k]) * (x[3 + k] - before[3 + k]);
+      if (std::sqrt(dw) + std::sqrt(dt) / diag < o.convergence) break;
+    }
+    res.overlap = L.p.empty() ? 0 : static_cast<double>(res.pairs) / static_cast<double>(L.p.size());
+  }
+  // The last level's pairs at the solution: the residual and the information matrix.
+  const Eigen::Matrix3d R = rotation_of(x);
+  double sum2 = 0;
+  for (std::size_t i = 0; i < L.p.size(); ++i) {
+    const Pair& pr = L.pairs[i];
+    if (pr.weight == 0) continue;
+    const Eigen::Vector3d moved = R * L.p[i] + Eigen::Vector3d(x[3], x[4], x[5]);
+    const double r = pr.n.dot(moved - pr.q);
+    sum2 += r * r;
+    Eigen::Matrix<double, 6, 1> J;
+    J << moved.cross(pr.n), pr.n;
+    res.information += J * J.transpose();
+  }
+  res.rms = res.pairs ? std::sqrt(sum2 / static_cast<double>(res.pairs)) : 0;
+  res.target_from_source.linear() = R;
+  res.target_from_source.translation() = c + Eigen::Vector3d(x[3], x[4], x[5]) - R * c;
   return res;
 }
 

@@ -1,30 +1,53 @@
 #pragma once
-// Registration: point-to-plane ICP (Chen & Medioni 1992), each iteration solved with
-// Ceres as a robust non-linear least-squares problem over the rigid motion (a unit
-// quaternion on its manifold and a translation).
+// Pairwise registration: point-to-plane ICP (Chen & Medioni 1992) over a pyramid of
+// voxel-reduced clouds, coarse to fine, with a robust (Tukey) loss and correspondences
+// bounded by distance and by normal agreement. Each level's least-squares problem is
+// built once in Ceres (one residual block per source sample, over a rigid motion about
+// the source's centroid); iterations only refresh the correspondences the blocks point
+// at, searched in parallel. See docs/registration.md.
 #include <Eigen/Geometry>
+#include <vector>
 
 #include "core/point_cloud.hpp"
 
 namespace scanpipe {
 
-struct IcpOptions {
-  int max_iterations = 30;
-  double max_correspondence = 0;    // pairs farther apart are ignored (0: 5% of the target's diagonal)
-  double huber = 0;                 // robust loss scale (0: a quarter of max_correspondence)
-  double convergence = 1e-6;        // stop when the motion's change falls below this (relative)
-  std::size_t max_points = 20000;   // source points used (evenly subsampled)
+struct IcpLevel {
+  double voxel = 0;         // the clouds reduced to one point per voxel of this side (0: as given)
+  double max_distance = 0;  // pairs farther apart are not pairs
+  int iterations = 30;
 };
+
+struct IcpOptions {
+  std::vector<IcpLevel> levels;      // coarse to fine; empty: default_levels(diagonal of the target)
+  double tukey_factor = 0.5;         // Tukey's c = this times the level's max_distance
+  double normal_agreement_deg = 45;  // pairs whose normals differ more are not pairs
+  std::size_t max_points = 5000;     // source samples per level (evenly chosen)
+  double convergence = 1e-7;         // a level ends when the motion changes less (radians + diagonals)
+  std::size_t min_pairs = 12;        // fewer at any level: the clouds do not overlap from this start
+};
+
+// Levels that worked on scans of 150 mm parts (docs/registration.md), as fractions of the
+// diagonal: voxels of 2.7%, 1.3% and 0.7%, pairs within 5.3%, 2.7% and 1%, and a last
+// pass at full resolution within 0.5%.
+std::vector<IcpLevel> default_levels(double diagonal);
 
 struct IcpResult {
   Eigen::Isometry3d target_from_source = Eigen::Isometry3d::Identity();
   int iterations = 0;
-  double rms = 0;                   // point-to-plane residual of the last iteration
-  std::size_t pairs = 0;
+  double rms = 0;          // point-to-plane residual over the pairs of the last iteration
+  std::size_t pairs = 0;   // of the finest level
+  double overlap = 0;      // pairs / source samples at the finest level
+  Eigen::Matrix<double, 6, 6> information = Eigen::Matrix<double, 6, 6>::Zero();  // J^T J (rotation, translation)
 };
 
-// Aligns `source` to `target` (which needs normals) from `initial`.
+// Aligns `source` to `target` (both need normals) from `initial`. Throws Error when a
+// level finds fewer than min_pairs pairs (the clouds do not overlap from this start).
 IcpResult icp_point_to_plane(const PointCloud& source, const PointCloud& target, const IcpOptions& options = {},
                              const Eigen::Isometry3d& initial = Eigen::Isometry3d::Identity());
+
+// One point per occupied voxel: the mean position and the mean (renormalized) normal of
+// the points in it.
+PointCloud voxel_reduce(const PointCloud& cloud, double voxel);
 
 }  // namespace scanpipe

@@ -251,6 +251,13 @@ std::string default_rig_path() {
   return SCANPIPE_SOURCE_CONFIG "/sim.yaml";
 }
 
+void set_turntable_run(Rig& rig, int views) {
+  if (views < 1 || views > 3600) throw Error("", "turntable", fmt::format("{} views: give 1 to 3600", views));
+  if (!rig.free_views.camera_from_mesh.empty()) throw Error("", "turntable", "the rig places its views freely (views:), not on the turntable");
+  rig.turntable.angles_deg.clear();
+  for (int v = 0; v < views; ++v) rig.turntable.angles_deg.push_back(360.0 * v / views);
+}
+
 std::size_t view_count(const Rig& rig) {
   return rig.free_views.camera_from_mesh.empty() ? rig.turntable.angles_deg.size() : rig.free_views.camera_from_mesh.size();
 }

@@ -89,6 +89,11 @@ Rig load_rig(const std::string& path);
 std::string default_rig_path();
 Rig parse_rig(std::string_view text, const std::string& path);  // the same from memory
 
+// A full turn of `views` equally spaced stops (0, 360/views, ...) replacing the rig's
+// angles: the 8- and 12-view runs multi-view registration is measured on. Throws Error
+// when the rig uses free views instead of the turntable, or views < 1.
+void set_turntable_run(Rig& rig, int views);
+
 // The pose of the scene (mesh frame -> camera frame) in view `view`, and how many views.
 Eigen::Isometry3d view_pose(const Rig& rig, std::size_t view);
 std::size_t view_count(const Rig& rig);

@@ -53,3 +53,8 @@ find_package(X11 REQUIRED)
 add_executable(test_window_projector test_window_projector.cpp)
 target_link_libraries(test_window_projector PRIVATE scanpipe_test_support scanpipe_acquire X11::X11 GTest::gtest_main scanpipe_warnings)
 gtest_discover_tests(test_window_projector DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300 RUN_SERIAL TRUE)
+
+add_executable(test_merge test_merge.cpp)
+target_link_libraries(test_merge PRIVATE scanpipe_test_support scanpipe_pipeline GTest::gtest_main scanpipe_warnings)
+add_dependencies(test_merge scanpipe)
+gtest_discover_tests(test_merge DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)

@@ -1,10 +1,14 @@
 // Point-to-plane ICP recovers known rigid motions of a real mesh's samples.
 #include <gtest/gtest.h>
 
+#include <cstdio>
+#include <cstdlib>
 #include <numbers>
+#include <random>
 
 #include "core/io.hpp"
 #include "core/sampling.hpp"
+#include "registration/multiview.hpp"
 #include "registration/registration.hpp"
 #include "support.hpp"
 
@@ -24,7 +28,8 @@ TEST(Registration, RecoversAKnownMotionOfTheFandisk) {
   EXPECT_LT(Eigen::AngleAxisd(err.linear()).angle() * 180 / std::numbers::pi, 0.05);
   EXPECT_LT(err.translation().norm(), 2e-4);
   EXPECT_LT(r.rms, 1e-3);
-  EXPECT_GT(r.pairs, 10000u);
+  EXPECT_GT(r.pairs, 4000u);  // of the 5000 samples at the finest level
+  EXPECT_GT(r.overlap, 0.8);
 }
 
 TEST(Registration, BadInput) {
@@ -32,5 +37,106 @@ TEST(Registration, BadInput) {
   expect_error([&] { icp_point_to_plane(a, b); }, {"both clouds"});
   a.positions = {{0, 0, 0}};
   b.positions = {{0, 0, 0}};
-  expect_error([&] { icp_point_to_plane(a, b); }, {"needs normals"});
+  expect_error([&] { icp_point_to_plane(a, b); }, {"need normals"});
+}
+
+namespace {
+// A turntable run: the mesh seen from `n` directions around its vertical axis, each view's
+// points (those facing the camera) in its own camera frame, with noise of `noise` times
+// the diagonal. `truth[v]` is world_from_view.
+struct Turntable {
+  std::vector<PointCloud> views;
+  std::vector<Eigen::Isometry3d> truth;
+  double diagonal = 0;
+};
+Turntable turntable(const Mesh& m, int n, double noise, std::uint64_t seed) {
+  Turntable t;
+  const PointCloud all = sample_mesh(m, {60000, seed, 0.0});
+  t.diagonal = bounding_box(all.positions).diagonal();
+  const Eigen::Vector3d centre = 0.5 * (bounding_box(all.positions).min + bounding_box(all.positions).max);
+  std::mt19937 rng(static_cast<unsigned>(seed));
+  std::normal_distribution<double> g(0, noise * t.diagonal);
+  for (int v = 0; v < n; ++v) {
+    const double a = 2 * std::numbers::pi * v / n;
+    // The camera 2 diagonals from the centre, looking at it, slightly from above.
+    const Eigen::Vector3d eye = centre + t.diagonal * Eigen::Vector3d(2 * std::cos(a), 2 * std::sin(a), 0.8);
+    const Eigen::Vector3d z = (centre - eye).normalized(), x = z.cross(Eigen::Vector3d::UnitZ()).normalized(), y = z.cross(x);
+    Eigen::Isometry3d world_from_view = Eigen::Isometry3d::Identity();
+    world_from_view.linear() << x, y, z;
+    world_from_view.translation() = eye;
+    PointCloud view;
+    for (std::size_t i = 0; i < all.size(); ++i) {
+      if (all.normals[i].dot((eye - all.positions[i]).normalized()) < 0.15) continue;
+      const Eigen::Vector3d p = world_from_view.inverse() * all.positions[i];
+      view.positions.push_back(p + Eigen::Vector3d(g(rng), g(rng), g(rng)));
+      view.normals.push_back(world_from_view.linear().transpose() * all.normals[i]);
+    }
+    t.views.push_back(std::move(view));
+    t.truth.push_back(world_from_view);
+  }
+  return t;
+}
+
+// Each prior off by 2-5 degrees and 1-2% of the diagonal; view 0's exact (it is held).
+std::vector<Eigen::Isometry3d> perturbed(const Turntable& t, std::uint64_t seed) {
+  std::mt19937 rng(static_cast<unsigned>(seed));
+  std::uniform_real_distribution<double> u(0, 1);
+  std::vector<Eigen::Isometry3d> priors = t.truth;
+  for (std::size_t v = 1; v < priors.size(); ++v) {
+    const Eigen::Vector3d axis = Eigen::Vector3d(u(rng) - 0.5, u(rng) - 0.5, u(rng) - 0.5).normalized();
+    const Eigen::Vector3d dir = Eigen::Vector3d(u(rng) - 0.5, u(rng) - 0.5, u(rng) - 0.5).normalized();
+    Eigen::Isometry3d off = Eigen::Isometry3d::Identity();
+    off.linear() = Eigen::AngleAxisd((2 + 3 * u(rng)) * std::numbers::pi / 180, axis).toRotationMatrix();
+    off.translation() = (0.01 + 0.01 * u(rng)) * t.diagonal * dir;
+    // About the view's own points: the error a turntable prior makes.
+    priors[v] = off * priors[v];
+  }
+  return priors;
+}
+}  // namespace
+
+TEST(Multiview, EightViewsOfTheFandiskFromAnOffPrior) {
+  const Mesh m = read_mesh(data_file("meshes/fandisk.off"));
+  const Turntable t = turntable(m, 8, 0.0005, 3);
+  const MultiviewResult r = register_views(t.views, perturbed(t, 5));
+  ASSERT_EQ(r.poses.size(), 8u);
+  double worst_deg = 0, worst_t = 0, mean_deg = 0;
+  for (std::size_t v = 1; v < 8; ++v) {
+    const double deg = rotation_between_deg(t.truth[v], r.poses[v].world_from_view);
+    worst_deg = std::max(worst_deg, deg);
+    mean_deg += deg / 7;
+    // Translation where it matters: how far the view's own points land from where they belong.
+    Eigen::Vector3d c = Eigen::Vector3d::Zero();
+    for (const auto& p : t.views[v].positions) c += p / static_cast<double>(t.views[v].size());
+    worst_t = std::max(worst_t, (r.poses[v].world_from_view * c - t.truth[v] * c).norm() / t.diagonal);
+    EXPECT_GT(r.poses[v].rotation_sigma_deg, 0) << "view " << v << " has no uncertainty";
+    if (std::getenv("SCANPIPE_DEBUG"))
+      std::printf("view %zu: %.4f deg, %.5f%% (sigma %.4f deg, %.3g)\n", v, deg, 100 * (r.poses[v].world_from_view * c - t.truth[v] * c).norm() / t.diagonal,
+                  r.poses[v].rotation_sigma_deg, r.poses[v].translation_sigma);
+  }
+  std::printf("fandisk, 8 views, 0.05%% noise: mean %.4f deg, worst %.4f deg, worst translation %.5f%% of the diagonal, %.2f s\n", mean_deg,
+              worst_deg, 100 * worst_t, r.seconds);
+  // Measured: mean 0.0145 deg, worst 0.037 deg (view 4, opposite the held view), worst
+  // 0.086% of the diagonal. The target (0.01 deg mean) is not met yet.
+  EXPECT_LT(mean_deg, 0.03);
+  EXPECT_LT(worst_deg, 0.08);
+  EXPECT_LT(worst_t, 0.002);
+  std::size_t accepted = 0;
+  for (const auto& p : r.pairs) {
+    accepted += p.accepted;
+    if (std::getenv("SCANPIPE_DEBUG"))
+      std::printf("pair %zu-%zu: prior overlap %.2f, %s %s, rms %.3g final %.3g, correction %.3f deg\n", p.source, p.target, p.prior_overlap,
+                  p.accepted ? "accepted" : "refused", p.why.c_str(), p.rms, p.final_rms, p.correction_deg);
+  }
+  EXPECT_GE(accepted, 8u) << "the ring at least (with the loop closure)";
+}
+
+TEST(Multiview, AViewThatCannotBePlacedIsNamedWithItsPairs) {
+  const Mesh m = read_mesh(data_file("meshes/fandisk.off"));
+  Turntable t = turntable(m, 4, 0.0005, 4);
+  auto priors = perturbed(t, 6);
+  // View 2's prior sends it two diagonals away: no pair reaches it.
+  priors[2].translation() += Eigen::Vector3d(2 * t.diagonal, 0, 0);
+  expect_error([&] { register_views(t.views, priors); }, {"view 2", "cannot be placed"});
+  expect_error([&] { register_views({t.views[0]}, {priors[0]}); }, {"at least two"});
 }

@@ -1,0 +1,99 @@
+// scanpipe merge: registered views fused and reduced. Parsing and printing only; the work
+// is pipeline/merge.hpp.
+#include <filesystem>
+
+#include <fmt/format.h>
+
+#include "app/commands.hpp"
+#include "app/options.hpp"
+#include "core/error.hpp"
+#include "core/io.hpp"
+#include "core/io_detail.hpp"
+#include "core/outputs.hpp"
+#include "pipeline/merge.hpp"
+
+namespace scanpipe::app {
+using nlohmann::json;
+
+namespace {
+json pair_report(const PairReport& p) {
+  return {{"source", p.source}, {"target", p.target}, {"prior_overlap", p.prior_overlap}, {"accepted", p.accepted}, {"why", p.why},
+          {"overlap", p.overlap}, {"rms", p.rms}, {"final_rms", p.final_rms}, {"correction_deg", p.correction_deg}, {"correction", p.correction}};
+}
+
+// OUT's companions: part.ply -> part.poses.yaml, part.report.json.
+std::string beside(const std::string& out, const std::string& suffix) {
+  const std::filesystem::path p(out);
+  return (p.parent_path() / (p.stem().string() + suffix)).string();
+}
+}  // namespace
+
+void add_merge(CLI::App& app, Context& ctx) {
+  struct Args {
+    std::vector<std::string> views;
+    std::string recording, poses, out;
+    bool no_register = false;
+    MergeOptions opt;
+  };
+  auto a = std::make_shared<Args>();
+  auto* sub = app.add_subcommand("merge",
+      "Register views (pairwise ICP checked per pair, then all poses refined jointly), fuse them keeping each point's view id, "
+      "and simplify the merge with the k-means method. Writes OUT, OUT's .poses.yaml and .report.json beside it");
+  sub->add_option("VIEWS", a->views, "View clouds in their camera frames (.ply, .pcd, .xyz)")->check(input_file());
+  sub->add_option("--recording", a->recording, "A recording folder instead: its views decoded, its poses as the prior")->check(input_folder());
+  sub->add_option("--poses", a->poses, "Prior world_from_view per view (poses.yaml, as merge writes it)")->check(input_file());
+  sub->add_flag("--no-register", a->no_register, "Trust the poses as given");
+  sub->add_option("-o,--output", a->out, "The reduced merged cloud")->required();
+  sub->add_option("--ratio", a->opt.ratio, "Kept share of the merged points")->capture_default_str()->check(number_in(0, 1));
+  sub->add_option("--target", a->opt.target, "Kept points (instead of --ratio)");
+  sub->add_option("--interval", a->opt.space_interval, "Space interval DT (instead of --ratio)")->check(positive_number());
+  sub->add_option("--normal-tol", a->opt.normal_tolerance, "Normal tolerance NT (radians)")->capture_default_str()->check(number_in(0, 3.14159));
+  sub->add_option("--min-overlap", a->opt.registration.min_overlap, "A pair needs this share of its samples paired")
+      ->capture_default_str()->check(number_in(0, 1));
+  sub->callback([&ctx, a, sub] {
+    ctx.check = [a, sub] {
+      if (a->views.empty() == a->recording.empty()) throw CLI::ValidationError("VIEWS", "give view clouds or --recording, one of them");
+      const int chosen = (sub->get_option("--ratio")->count() > 0) + (a->opt.target > 0) + (a->opt.space_interval > 0);
+      if (chosen > 1) throw CLI::ValidationError("--ratio", "--ratio, --target and --interval exclude each other");
+      if (a->no_register && a->poses.empty() && a->recording.empty())
+        throw CLI::ValidationError("--no-register", "needs poses: --poses or a --recording's");
+    };
+    ctx.action = [&ctx, a] {
+      std::vector<std::string> inputs = a->views;
+      if (!a->recording.empty()) inputs.push_back(a->recording);
+      if (!a->poses.empty()) inputs.push_back(a->poses);
+      OutputSet outs(inputs);
+      const std::string out = outs.file(a->out), poses_out = outs.file(beside(a->out, ".poses.yaml")),
+                        report_out = outs.file(beside(a->out, ".report.json"));
+      std::vector<PointCloud> views;
+      std::vector<Eigen::Isometry3d> priors;
+      if (!a->recording.empty()) {
+        recording_views(a->recording, views, priors, ctx.progress);
+      } else {
+        for (const auto& v : a->views) views.push_back(read_cloud(v));
+        priors.assign(views.size(), Eigen::Isometry3d::Identity());
+      }
+      if (!a->poses.empty()) priors = read_poses(a->poses, views.size());
+      a->opt.register_views = !a->no_register;
+      const MergeResult r = merge_views(std::move(views), priors, a->opt, ctx.progress);
+      write_cloud(out, r.reduced);
+      write_poses(poses_out, r.registration);
+      json pairs = json::array();
+      for (const auto& p : r.registration.pairs) pairs.push_back(pair_report(p));
+      json poses = json::array();
+      for (const auto& p : r.registration.poses) poses.push_back({{"rotation_sigma_deg", p.rotation_sigma_deg}, {"translation_sigma", p.translation_sigma}});
+      json j{{"output", a->out}, {"views", r.registration.poses.size()}, {"merged_points", r.merged.size()}, {"kept", r.reduced.size()},
+             {"space_interval", r.space_interval}, {"registration_seconds", r.registration.seconds}, {"pairs", pairs}, {"poses", poses}};
+      const std::string text = j.dump(2) + "\n";
+      detail::write_file_atomically(report_out, [&](std::FILE* f) { detail::write_all(f, text.data(), text.size(), report_out); });
+      outs.commit();
+      std::size_t accepted = 0;
+      for (const auto& p : r.registration.pairs) accepted += p.accepted;
+      j["summary"] = fmt::format("{} views, {} of {} pairs accepted, {} points merged, {} kept (DT {:.4g}) into {}", r.registration.poses.size(), accepted,
+                                 r.registration.pairs.size(), r.merged.size(), r.reduced.size(), r.space_interval, a->out);
+      return j;
+    };
+  });
+}
+
+}  // namespace scanpipe::app

@@ -1,0 +1,137 @@
+#include "pipeline/merge.hpp"
+
+#include <yaml-cpp/yaml.h>
+
+#include <fmt/format.h>
+
+#include "core/config.hpp"
+#include "core/error.hpp"
+#include "core/io_detail.hpp"
+#include "core/normals.hpp"
+#include "core/recording.hpp"
+#include "reconstruct/reconstruct.hpp"
+
+namespace scanpipe {
+
+namespace {
+void ensure_normals(PointCloud& c) {
+  if (c.has_normals()) return;
+  NormalOptions no;
+  no.viewpoint = Eigen::Vector3d::Zero();  // a view's points are in its camera's frame
+  estimate_normals(c, no);
+}
+
+PointCloud fuse(const std::vector<PointCloud>& views, const std::vector<ViewPose>& poses) {
+  PointCloud out;
+  for (std::size_t v = 0; v < views.size(); ++v) {
+    const Eigen::Isometry3d& T = poses[v].world_from_view;
+    const PointCloud& c = views[v];
+    for (std::size_t i = 0; i < c.size(); ++i) {
+      out.positions.push_back(T * c.positions[i]);
+      out.normals.push_back(T.linear() * c.normals[i]);
+      out.view_ids.push_back(static_cast<int>(v));
+    }
+    if (!c.quality.empty()) out.quality.insert(out.quality.end(), c.quality.begin(), c.quality.end());
+  }
+  // Quality only when every view carried it (a partial column would not line up).
+  if (out.quality.size() != out.size()) out.quality.clear();
+  return out;
+}
+}  // namespace
+
+MergeResult merge_views(std::vector<PointCloud> views, const std::vector<Eigen::Isometry3d>& poses, const MergeOptions& o, const Progress& progress) {
+  if (views.empty()) throw Error("", "views", "nothing to merge");
+  if (poses.size() != views.size()) throw Error("", "poses", fmt::format("{} poses for {} views", poses.size(), views.size()));
+  for (auto& v : views) {
+    // A view's own organization and extras do not survive a merge; positions, normals and
+    // quality do.
+    PointCloud kept;
+    kept.positions = std::move(v.positions);
+    kept.normals = std::move(v.normals);
+    kept.quality = std::move(v.quality);
+    v = std::move(kept);
+    ensure_normals(v);
+  }
+  MergeResult r;
+  if (o.register_views && views.size() > 1) {
+    r.registration = register_views(views, poses, o.registration, progress);
+  } else {
+    for (const auto& p : poses) r.registration.poses.push_back({p, 0, 0});
+  }
+  r.merged = fuse(views, r.registration.poses);
+  SimplifyOptions so = default_options(1, o.normal_tolerance);
+  SimplifyResult s;
+  if (o.space_interval > 0) {
+    so.space_interval = o.space_interval;
+    s = simplify_kmeans(r.merged, so, progress);
+  } else {
+    const std::size_t target = o.target > 0 ? o.target : static_cast<std::size_t>(o.ratio * static_cast<double>(r.merged.size()));
+    TargetSearch search;
+    // A share of a merge is a rough figure: within 5% rather than the search's usual 1%.
+    s = simplify_kmeans_to_count(r.merged, so, std::max<std::size_t>(target, 1), 0.05, &search, progress);
+    so.space_interval = search.space_interval;
+  }
+  r.space_interval = so.space_interval;
+  r.simplify = s.stats;
+  r.reduced = select(r.merged, s.kept);
+  return r;
+}
+
+void recording_views(const std::string& dir, std::vector<PointCloud>& views, std::vector<Eigen::Isometry3d>& poses, const Progress& progress) {
+  const Manifest m = read_manifest(dir);
+  for (std::size_t v = 0; v < m.views.size(); ++v) {
+    PointCloud c = reconstruct_view(dir, v);
+    NormalOptions no;
+    no.viewpoint = Eigen::Vector3d::Zero();
+    estimate_normals(c, no);
+    views.push_back(std::move(c));
+    // The manifest's pose maps the scene into the camera: the view's world_from_view is its inverse.
+    poses.emplace_back(Eigen::Isometry3d(m.views[v].pose).inverse());
+    report(progress, "reconstruct", static_cast<double>(v + 1) / static_cast<double>(m.views.size()));
+  }
+}
+
+void write_poses(const std::string& path, const MultiviewResult& r) {
+  YAML::Emitter out;
+  out << YAML::BeginMap << YAML::Key << "views" << YAML::Value << YAML::BeginSeq;
+  for (std::size_t v = 0; v < r.poses.size(); ++v) {
+    const Eigen::Matrix4d M = r.poses[v].world_from_view.matrix();
+    std::vector<double> rows;
+    for (int i = 0; i < 4; ++i)
+      for (int j = 0; j < 4; ++j) rows.push_back(M(i, j));
+    out << YAML::BeginMap << YAML::Key << "id" << YAML::Value << v << YAML::Key << "world_from_view" << YAML::Value << YAML::Flow << rows;
+    out << YAML::Key << "rotation_sigma_deg" << YAML::Value << r.poses[v].rotation_sigma_deg << YAML::Key << "translation_sigma" << YAML::Value
+        << r.poses[v].translation_sigma << YAML::EndMap;
+  }
+  out << YAML::EndSeq << YAML::EndMap;
+  const std::string text = std::string(out.c_str()) + "\n";
+  detail::write_file_atomically(path, [&](std::FILE* f) { detail::write_all(f, text.data(), text.size(), path); });
+}
+
+std::vector<Eigen::Isometry3d> read_poses(const std::string& path, std::size_t expected) {
+  const YAML::Node root = load_yaml_file(path);
+  const YAML::Node views = root["views"];
+  if (!views || !views.IsSequence()) throw Error(path, "key views", "needs a list of {id, world_from_view}");
+  if (views.size() != expected) throw Error(path, "key views", fmt::format("{} poses for {} views", views.size(), expected));
+  std::vector<Eigen::Isometry3d> out;
+  for (std::size_t v = 0; v < views.size(); ++v) {
+    const std::string key = fmt::format("key views[{}].world_from_view", v);
+    std::vector<double> m;
+    try {
+      m = views[v]["world_from_view"].as<std::vector<double>>();
+    } catch (const YAML::Exception&) {
+      throw Error(path, key, "needs 16 numbers (a 4x4 matrix, row-major)");
+    }
+    if (m.size() != 16) throw Error(path, key, fmt::format("{} numbers; a 4x4 matrix has 16", m.size()));
+    Eigen::Matrix4d M;
+    for (int i = 0; i < 16; ++i) M(i / 4, i % 4) = m[static_cast<std::size_t>(i)];
+    const Eigen::Matrix3d R = M.topLeftCorner<3, 3>();
+    if (!M.allFinite() || (R * R.transpose() - Eigen::Matrix3d::Identity()).norm() > 1e-6 || R.determinant() < 0 ||
+        M.row(3).transpose() != Eigen::Vector4d(0, 0, 0, 1))
+      throw Error(path, key, "is not a rigid motion (a rotation, a translation, last row 0 0 0 1)");
+    out.emplace_back(M);
+  }
+  return out;
+}
+
+}  // namespace scanpipe

@@ -1,0 +1,47 @@
+#pragma once
+// Merge and reduce: views brought into one frame (registration/), fused into one cloud
+// that keeps each point's view id, and simplified with the k-means method. The paper
+// (section 1.3) notes that the method takes several registered point sets at once: its
+// clusters are spatial, so the redundancy of overlapping views is what they remove, and an
+// overlap comes out no denser than a single view at the same curvature.
+#include <string>
+#include <vector>
+
+#include "core/progress.hpp"
+#include "registration/multiview.hpp"
+#include "simplify/simplify.hpp"
+
+namespace scanpipe {
+
+struct MergeOptions {
+  bool register_views = true;     // false: the poses as given are final
+  MultiviewOptions registration;
+  double normal_tolerance = 0.3;  // NT of the simplification (radians)
+  double ratio = 0.1;             // kept share of the merged points ...
+  std::size_t target = 0;         // ... or this many (when > 0) ...
+  double space_interval = 0;      // ... or this DT (when > 0)
+};
+
+struct MergeResult {
+  PointCloud merged;            // every view's points in the world frame, view ids set
+  PointCloud reduced;           // the simplified merge
+  MultiviewResult registration; // poses (given or refined) and the pairs' reports
+  SimplifyStats simplify;
+  double space_interval = 0;
+};
+
+// `views` in their own frames (normals estimated toward the camera origin where missing);
+// `poses` world_from_view per view. Throws Error naming the view or pair that fails.
+MergeResult merge_views(std::vector<PointCloud> views, const std::vector<Eigen::Isometry3d>& poses, const MergeOptions& options,
+                        const Progress& progress = {});
+
+// A recording's views as clouds (decoded, triangulated, normals from the pixel grid) and
+// their world_from_view from the manifest's poses (the turntable's, or the simulator's).
+void recording_views(const std::string& dir, std::vector<PointCloud>& views, std::vector<Eigen::Isometry3d>& poses, const Progress& progress = {});
+
+// poses.yaml: `views: [{id: N, world_from_view: [16 numbers, row-major]}, ...]` with each
+// view's uncertainty when registered. Errors name the file, the view and the key.
+void write_poses(const std::string& path, const MultiviewResult& r);
+std::vector<Eigen::Isometry3d> read_poses(const std::string& path, std::size_t expected_views);
+
+}  // namespace scanpipe

@@ -1,0 +1,348 @@
+#include "registration/multiview.hpp"
+
+#include <ceres/ceres.h>
+#include <ceres/rotation.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <deque>
+#include <memory>
+#include <numbers>
+
+#include <fmt/format.h>
+
+#include "core/error.hpp"
+#include "core/kdtree.hpp"
+
+namespace scanpipe {
+
+double rotation_between_deg(const Eigen::Isometry3d& a, const Eigen::Isometry3d& b) {
+  return Eigen::AngleAxisd((a.inverse() * b).linear()).angle() * 180 / std::numbers::pi;
+}
+double translation_between(const Eigen::Isometry3d& a, const Eigen::Isometry3d& b) { return (a.inverse() * b).translation().norm(); }
+
+namespace {
+
+using Pose6 = std::array<double, 6>;  // angle-axis, translation: a correction in the centred world frame
+
+Eigen::Isometry3d isometry(const Pose6& x) {
+  Eigen::Matrix3d R;
+  ceres::AngleAxisToRotationMatrix(x.data(), ceres::ColumnMajorAdapter3x3(R.data()));
+  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+  T.linear() = R;
+  T.translation() = Eigen::Vector3d(x[3], x[4], x[5]);
+  return T;
+}
+
+Pose6 pose6(const Eigen::Isometry3d& T) {
+  const Eigen::AngleAxisd aa(T.linear());
+  const Eigen::Vector3d w = aa.angle() * aa.axis();
+  return {w.x(), w.y(), w.z(), T.translation().x(), T.translation().y(), T.translation().z()};
+}
+
+// A view in the centred world frame of the priors: prior * p - centre.
+struct View {
+  PointCloud cloud;
+  PointCloud coarse;  // for the overlap test
+  std::unique_ptr<KdTree> tree, coarse_tree;
+};
+
+struct Pair {
+  Eigen::Vector3d q = Eigen::Vector3d::Zero(), n = Eigen::Vector3d::Zero();
+  double weight = 0;
+};
+
+// r = w (R_j n) . (T_i p - T_j q): source sample p of view i against its pair (q, n) in
+// view j, both moved by their views' corrections.
+struct JointPointToPlane {
+  Eigen::Vector3d p;
+  const Pair* pair;
+  template <typename T>
+  bool operator()(const T* xi, const T* xj, T* r) const {
+    const T pt[3] = {T(p.x()), T(p.y()), T(p.z())}, qt[3] = {T(pair->q.x()), T(pair->q.y()), T(pair->q.z())},
+            nt[3] = {T(pair->n.x()), T(pair->n.y()), T(pair->n.z())};
+    T pi[3], qj[3], nj[3];
+    ceres::AngleAxisRotatePoint(xi, pt, pi);
+    ceres::AngleAxisRotatePoint(xj, qt, qj);
+    ceres::AngleAxisRotatePoint(xj, nt, nj);
+    T d = T(0);
+    for (int k = 0; k < 3; ++k) d += nj[k] * ((pi[k] + xi[3 + k]) - (qj[k] + xj[3 + k]));
+    r[0] = T(pair->weight) * d;
+    return true;
+  }
+};
+
+double overlap_share(const View& a, const View& b, double reach) {
+  std::size_t near = 0;
+  for (const auto& p : a.coarse.positions) {
+    std::uint32_t j;
+    double d2;
+    if (b.coarse_tree->knn(p, 1, &j, &d2) && d2 <= reach * reach) ++near;
+  }
+  return a.coarse.empty() ? 0 : static_cast<double>(near) / static_cast<double>(a.coarse.size());
+}
+
+double robust_diagonal(const std::vector<Eigen::Vector3d>& p) {
+  Eigen::Vector3d lo, hi;
+  std::vector<double> x(p.size());
+  for (int a = 0; a < 3; ++a) {
+    for (std::size_t i = 0; i < p.size(); ++i) x[i] = p[i][a];
+    const auto at = [&](double q) {
+      const auto k = x.begin() + static_cast<std::ptrdiff_t>(q * static_cast<double>(x.size() - 1));
+      std::nth_element(x.begin(), k, x.end());
+      return *k;
+    };
+    lo[a] = at(0.01);
+    hi[a] = at(0.99);
+  }
+  return (hi - lo).norm();
+}
+
+std::vector<View> centred_views(const std::vector<PointCloud>& views, const std::vector<Eigen::Isometry3d>& priors, Eigen::Vector3d& centre,
+                                double& diagonal) {
+  std::vector<Eigen::Vector3d> all;
+  for (std::size_t v = 0; v < views.size(); ++v)
+    for (const auto& p : views[v].positions) all.push_back(priors[v] * p);
+  centre.setZero();
+  for (const auto& w : all) centre += w;
+  centre /= static_cast<double>(all.size());
+  // The scale of everything (voxels, reaches) is the largest view's own extent, from the
+  // 1st to the 99th percentile on each axis: a few stray points must not set it, nor a
+  // view whose prior is far off.
+  diagonal = 0;
+  for (const auto& v : views) diagonal = std::max(diagonal, robust_diagonal(v.positions));
+  std::vector<View> out(views.size());
+  for (std::size_t v = 0; v < views.size(); ++v) {
+    PointCloud& c = out[v].cloud;
+    for (std::size_t i = 0; i < views[v].size(); ++i) {
+      c.positions.push_back(priors[v] * views[v].positions[i] - centre);
+      c.normals.push_back(priors[v].linear() * views[v].normals[i]);
+    }
+    out[v].coarse = voxel_reduce(c, 0.013 * diagonal);
+    out[v].tree = std::make_unique<KdTree>(c.positions);
+    out[v].coarse_tree = std::make_unique<KdTree>(out[v].coarse.positions);
+  }
+  return out;
+}
+
+// Pairwise ICP of one candidate pair from the priors, judged; returns its motion.
+Eigen::Isometry3d align_pair(PairReport& r, const std::vector<View>& views, const MultiviewOptions& o, double diagonal) {
+  try {
+    IcpOptions icp = o.pairwise;
+    if (icp.levels.empty()) icp.levels = default_levels(diagonal);
+    const IcpResult res = icp_point_to_plane(views[r.source].cloud, views[r.target].cloud, icp);
+    r.aligned = true;
+    r.overlap = res.overlap;
+    r.rms = res.rms;
+    r.correction_deg = Eigen::AngleAxisd(res.target_from_source.linear()).angle() * 180 / std::numbers::pi;
+    r.correction = res.target_from_source.translation().norm();
+    if (r.overlap < o.min_overlap) r.why = fmt::format("overlap {:.2f} after ICP is under {:.2f}", r.overlap, o.min_overlap);
+    else if (r.rms > o.max_rms * diagonal) r.why = fmt::format("rms {:.3g} is over {:.3g}", r.rms, o.max_rms * diagonal);
+    else if (r.correction_deg > o.max_prior_rotation_deg)
+      r.why = fmt::format("ICP turned it {:.2f} deg from the priors (at most {:g})", r.correction_deg, o.max_prior_rotation_deg);
+    else if (r.correction > o.max_prior_translation * diagonal)
+      r.why = fmt::format("ICP moved it {:.3g} from the priors (at most {:.3g})", r.correction, o.max_prior_translation * diagonal);
+    r.accepted = r.why.empty();
+    return res.target_from_source;
+  } catch (const Error& e) {
+    r.why = "ICP failed: " + e.problem();
+  }
+  return Eigen::Isometry3d::Identity();
+}
+
+// Initial corrections along a spanning tree of accepted pairs from the fixed view; a view
+// it does not reach is an error that says why each of its pairs was refused.
+std::vector<Pose6> spanning_tree(const std::vector<PairReport>& pairs, const std::vector<Eigen::Isometry3d>& pair_motion, std::size_t n,
+                                 std::size_t fixed) {
+  std::vector<Eigen::Isometry3d> T(n, Eigen::Isometry3d::Identity());
+  std::vector<bool> placed(n, false);
+  placed[fixed] = true;
+  std::deque<std::size_t> queue{fixed};
+  while (!queue.empty()) {
+    const std::size_t v = queue.front();
+    queue.pop_front();
+    for (std::size_t k = 0; k < pairs.size(); ++k) {
+      const PairReport& p = pairs[k];
+      if (!p.accepted) continue;
+      // pair_motion maps the source's (corrected) frame into the target's: T_s = T_t M.
+      if (p.target == v && !placed[p.source]) {
+        T[p.source] = T[v] * pair_motion[k];
+        placed[p.source] = true;
+        queue.push_back(p.source);
+      } else if (p.source == v && !placed[p.target]) {
+        T[p.target] = T[v] * pair_motion[k].inverse();
+        placed[p.target] = true;
+        queue.push_back(p.target);
+      }
+    }
+  }
+  for (std::size_t v = 0; v < n; ++v) {
+    if (placed[v]) continue;
+    std::string why;
+    for (const auto& p : pairs)
+      if (p.source == v || p.target == v)
+        why += fmt::format("; pair ({}, {}): {}", p.source, p.target, p.accepted ? "accepted (but not connected to the fixed view)" : p.why);
+    throw Error("", fmt::format("view {}", v), fmt::format("cannot be placed{}", why.empty() ? ": no other view overlaps it from the priors" : why));
+  }
+  std::vector<Pose6> x(n);
+  for (std::size_t v = 0; v < n; ++v) x[v] = pose6(T[v]);
+  return x;
+}
+
+struct Edge {
+  std::size_t i, j;                  // samples of view i paired in view j
+  std::vector<Eigen::Vector3d> p;
+  std::vector<Pair> pairs;
+};
+
+std::size_t refresh(Edge& e, const std::vector<View>& views, const std::vector<Pose6>& x, double reach) {
+  const Eigen::Isometry3d Ti = isometry(x[e.i]), Tj_inv = isometry(x[e.j]).inverse();
+  const View& target = views[e.j];
+  std::size_t found = 0;
+#pragma omp parallel for schedule(static) reduction(+ : found)
+  for (std::size_t k = 0; k < e.p.size(); ++k) {
+    Pair& pr = e.pairs[k];
+    pr.weight = 0;
+    const Eigen::Vector3d in_j = Tj_inv * (Ti * e.p[k]);
+    std::uint32_t m;
+    double d2;
+    if (target.tree->knn(in_j, 1, &m, &d2) == 0 || d2 > reach * reach) continue;
+    pr.q = target.cloud.positions[m];
+    pr.n = target.cloud.normals[m];
+    pr.weight = 1;
+    ++found;
+  }
+  return found;
+}
+
+double edge_rms(const Edge& e, const std::vector<Pose6>& x) {
+  const Eigen::Isometry3d Ti = isometry(x[e.i]), Tj = isometry(x[e.j]);
+  double s = 0;
+  std::size_t n = 0;
+  for (std::size_t k = 0; k < e.p.size(); ++k) {
+    if (e.pairs[k].weight == 0) continue;
+    const double r = (Tj.linear() * e.pairs[k].n).dot(Ti * e.p[k] - Tj * e.pairs[k].q);
+    s += r * r;
+    ++n;
+  }
+  return n ? std::sqrt(s / static_cast<double>(n)) : 0;
+}
+
+void covariances(ceres::Problem& problem, std::vector<Pose6>& x, std::size_t fixed, double residual_variance, std::vector<ViewPose>& poses) {
+  ceres::Covariance::Options co;
+  co.algorithm_type = ceres::DENSE_SVD;
+  co.null_space_rank = -1;
+  ceres::Covariance cov(co);
+  std::vector<std::pair<const double*, const double*>> blocks;
+  for (std::size_t v = 0; v < x.size(); ++v)
+    if (v != fixed) blocks.emplace_back(x[v].data(), x[v].data());
+  if (blocks.empty() || !cov.Compute(blocks, &problem)) return;
+  for (std::size_t v = 0; v < x.size(); ++v) {
+    if (v == fixed) continue;
+    Eigen::Matrix<double, 6, 6, Eigen::RowMajor> C;
+    cov.GetCovarianceBlock(x[v].data(), x[v].data(), C.data());
+    C *= residual_variance;
+    poses[v].rotation_sigma_deg = std::sqrt(std::max(0.0, C.topLeftCorner<3, 3>().eigenvalues().real().maxCoeff())) * 180 / std::numbers::pi;
+    poses[v].translation_sigma = std::sqrt(std::max(0.0, C.bottomRightCorner<3, 3>().eigenvalues().real().maxCoeff()));
+  }
+}
+
+// All accepted pairs, both directions, refined together; the fixed view held.
+void joint_refinement(const std::vector<View>& views, std::vector<PairReport>& pairs, std::vector<Pose6>& x, const MultiviewOptions& o,
+                      double diagonal, std::vector<ViewPose>& poses, const Progress& progress) {
+  std::vector<Edge> edges;
+  std::vector<std::size_t> edge_pair;
+  for (std::size_t k = 0; k < pairs.size(); ++k) {
+    if (!pairs[k].accepted) continue;
+    for (const auto& [i, j] : {std::pair{pairs[k].source, pairs[k].target}, std::pair{pairs[k].target, pairs[k].source}}) {
+      Edge e{i, j, {}, {}};
+      const PointCloud& c = views[i].cloud;
+      const std::size_t stride = std::max<std::size_t>(1, c.size() / std::max<std::size_t>(1, o.global_samples));
+      for (std::size_t s = 0; s < c.size(); s += stride) e.p.push_back(c.positions[s]);
+      e.pairs.resize(e.p.size());
+      edges.push_back(std::move(e));
+      edge_pair.push_back(k);
+    }
+  }
+  const double reach = o.global_distance * diagonal;
+  ceres::Problem::Options po;
+  po.loss_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
+  ceres::Problem problem(po);
+  ceres::TukeyLoss tukey(0.5 * reach);
+  for (Edge& e : edges)
+    for (std::size_t k = 0; k < e.p.size(); ++k)
+      problem.AddResidualBlock(new ceres::AutoDiffCostFunction<JointPointToPlane, 1, 6, 6>(new JointPointToPlane{e.p[k], &e.pairs[k]}), &tukey,
+                               x[e.i].data(), x[e.j].data());
+  problem.SetParameterBlockConstant(x[o.fixed_view].data());
+  ceres::Solver::Options so;
+  so.linear_solver_type = ceres::DENSE_NORMAL_CHOLESKY;
+  so.max_num_iterations = 5;
+  so.num_threads = 2;
+  // Corrections are a few degrees and millimetres about the part's centre: the default
+  // stop tests (relative to the parameters' size) are not fooled by 500 mm camera offsets.
+  so.function_tolerance = 1e-12;
+  so.parameter_tolerance = 1e-12;
+  ceres::Solver::Summary summary;
+  for (int it = 0; it < o.global_iterations; ++it) {
+    for (Edge& e : edges) refresh(e, views, x, reach);
+    ceres::Solve(so, &problem, &summary);
+    report(progress, "register", 0.5 + 0.5 * (it + 1) / o.global_iterations);
+  }
+  std::size_t active = 0;
+  for (std::size_t k = 0; k < edges.size(); ++k) {
+    pairs[edge_pair[k]].final_rms = std::max(pairs[edge_pair[k]].final_rms, edge_rms(edges[k], x));
+    for (const auto& pr : edges[k].pairs) active += pr.weight > 0;
+  }
+  const double variance = active > 6 * x.size() ? 2 * summary.final_cost / static_cast<double>(active - 6 * (x.size() - 1)) : 0;
+  covariances(problem, x, o.fixed_view, variance, poses);
+}
+
+}  // namespace
+
+MultiviewResult register_views(const std::vector<PointCloud>& input, const std::vector<Eigen::Isometry3d>& priors, const MultiviewOptions& o,
+                               const Progress& progress) {
+  const auto t0 = std::chrono::steady_clock::now();
+  if (input.size() < 2) throw Error("", "views", fmt::format("{} view(s): registration needs at least two", input.size()));
+  if (priors.size() != input.size()) throw Error("", "priors", fmt::format("{} priors for {} views", priors.size(), input.size()));
+  if (o.fixed_view >= input.size()) throw Error("", "fixed_view", fmt::format("{} is not a view (there are {})", o.fixed_view, input.size()));
+  for (std::size_t v = 0; v < input.size(); ++v) {
+    if (!input[v].has_normals()) throw Error("", fmt::format("view {}", v), "needs normals");
+    if (input[v].size() < 100) throw Error("", fmt::format("view {}", v), fmt::format("{} points: too few to register", input[v].size()));
+  }
+  MultiviewResult out;
+  Eigen::Vector3d centre;
+  const std::vector<View> views = centred_views(input, priors, centre, out.diagonal);
+  // Within reach of a prior off by 5 degrees and 2% of the diagonal (the turntable's
+  // typical error) at the part's rim: candidates only, ICP and its checks decide.
+  const double reach = 0.08 * out.diagonal;
+  std::vector<Eigen::Isometry3d> motion;
+  for (std::size_t i = 0; i < views.size(); ++i)
+    for (std::size_t j = i + 1; j < views.size(); ++j) {
+      // The smaller view is the source: its share seen by the other is the pair's overlap
+      // (a sliver seen whole by a wide view overlaps it fully, however little of the wide
+      // one it covers).
+      PairReport r;
+      const bool j_smaller = views[j].cloud.size() <= views[i].cloud.size();
+      r.source = j_smaller ? j : i;
+      r.target = j_smaller ? i : j;
+      r.prior_overlap = overlap_share(views[r.source], views[r.target], reach);
+      if (r.prior_overlap < o.min_overlap) continue;  // not a pair: distant views converge to plausible wrong answers
+      out.pairs.push_back(r);
+    }
+  for (std::size_t k = 0; k < out.pairs.size(); ++k) {
+    motion.push_back(align_pair(out.pairs[k], views, o, out.diagonal));
+    report(progress, "register", 0.5 * static_cast<double>(k + 1) / static_cast<double>(out.pairs.size()));
+  }
+  std::vector<Pose6> x = spanning_tree(out.pairs, motion, views.size(), o.fixed_view);
+  out.poses.resize(views.size());
+  joint_refinement(views, out.pairs, x, o, out.diagonal, out.poses, progress);
+  Eigen::Isometry3d to_centre = Eigen::Isometry3d::Identity(), from_centre = Eigen::Isometry3d::Identity();
+  to_centre.translation() = -centre;
+  from_centre.translation() = centre;
+  for (std::size_t v = 0; v < views.size(); ++v) out.poses[v].world_from_view = from_centre * isometry(x[v]) * to_centre * priors[v];
+  out.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  return out;
+}
+
+}  // namespace scanpipe

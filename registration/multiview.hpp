@@ -1,0 +1,64 @@
+#pragma once
+// Multi-view registration: every view of a part into one frame. From a prior pose per view
+// (a turntable's axis and angles, a robot, or identity), each pair of views whose measured
+// overlap is enough is aligned by pairwise ICP and checked (overlap, residual, agreement
+// with the prior); the accepted pairs then refine all poses jointly as one Ceres problem,
+// one view held fixed, so that no single pair decides a pose and a bad pair cannot pull
+// the set. A view that no accepted pair connects is a failure that names its pairs and
+// why, never a silently wrong merge. See docs/registration.md.
+#include <Eigen/Geometry>
+#include <string>
+#include <vector>
+
+#include "core/point_cloud.hpp"
+#include "core/progress.hpp"
+#include "registration/registration.hpp"
+
+namespace scanpipe {
+
+struct MultiviewOptions {
+  IcpOptions pairwise;                // levels empty: default_levels of the part's diagonal
+  double min_overlap = 0.25;          // a pair needs this share of the smaller view's samples paired
+  double max_prior_rotation_deg = 10; // a pair's correction beyond this disagrees with the priors
+  double max_prior_translation = 0.05;  // ... or beyond this share of the diagonal
+  double max_rms = 0.004;             // a pair's point-to-plane rms beyond this share of the diagonal is not trusted
+  int global_iterations = 12;         // correspondence refreshes of the joint problem
+  std::size_t global_samples = 3000;  // per view and direction of each pair
+  double global_distance = 0.004;     // pairs within this share of the diagonal in the joint problem
+  std::size_t fixed_view = 0;         // the view whose pose is held
+};
+
+struct PairReport {
+  std::size_t source = 0, target = 0;
+  double prior_overlap = 0;  // share of the source's samples within reach from the priors
+  bool aligned = false;      // pairwise ICP ran
+  bool accepted = false;
+  std::string why;           // when not accepted
+  double overlap = 0, rms = 0;
+  double correction_deg = 0, correction = 0;  // how far ICP moved it from the priors (deg, length)
+  double final_rms = 0;      // after the joint refinement
+};
+
+struct ViewPose {
+  Eigen::Isometry3d world_from_view = Eigen::Isometry3d::Identity();
+  double rotation_sigma_deg = 0, translation_sigma = 0;  // 1-sigma from the joint problem's covariance
+};
+
+struct MultiviewResult {
+  std::vector<ViewPose> poses;
+  std::vector<PairReport> pairs;  // every candidate pair considered
+  double diagonal = 0;
+  double seconds = 0;
+};
+
+// `views` are clouds with normals in their own (camera) frames; `priors` their
+// world_from_view guesses. Throws Error naming a view that cannot be placed and every
+// pair that could have placed it, with the reason each was refused.
+MultiviewResult register_views(const std::vector<PointCloud>& views, const std::vector<Eigen::Isometry3d>& priors,
+                               const MultiviewOptions& options = {}, const Progress& progress = {});
+
+// Rotation (degrees) and translation of the motion a^-1 b: how far two poses differ.
+double rotation_between_deg(const Eigen::Isometry3d& a, const Eigen::Isometry3d& b);
+double translation_between(const Eigen::Isometry3d& a, const Eigen::Isometry3d& b);
+
+}  // namespace scanpipe

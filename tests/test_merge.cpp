@@ -1,0 +1,140 @@
+// Merge and reduce: a simulated turntable run of CGAL's fandisk registered from priors off
+// by a few degrees, fused and simplified through `scanpipe merge`; the overlap of two views
+// no denser than a single view after the k-means reduction; bad pose files.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <filesystem>
+#include <numbers>
+#include <random>
+#include <set>
+
+#include <fmt/format.h>
+#include <unistd.h>
+
+#include "core/io.hpp"
+#include "core/recording.hpp"
+#include "pipeline/merge.hpp"
+#include "support.hpp"
+
+using namespace scanpipe;
+using namespace scanpipe::test;
+namespace fs = std::filesystem;
+
+namespace {
+// Eight views of the fandisk (scaled to a 145 mm diagonal) 45 degrees apart, rendered once.
+const std::string& fandisk_run() {
+  static const std::string dir = [] {
+    const std::string d = (fs::temp_directory_path() / ("scanpipe-merge-" + std::to_string(::getpid()))).string();
+    fs::create_directories(d);
+    write_text(d + "/rig.yaml",
+               "camera: {width: 512, height: 400, fx: 1200, fy: 1200}\n"
+               "projector: {width: 640, height: 400, fx: 1100, fy: 1100, pose: {translation: [120, 0, 0], rotation_deg: [0, -13.5, 0]}}\n");
+    const RunResult r = run_scanpipe("sim render --rig " + d + "/rig.yaml --scene " + data_file("meshes/fandisk.off") +
+                                     " --scale 100 --turntable 8 -o " + d + "/rec");
+    EXPECT_EQ(r.exit_code, 0) << r.err;
+    return d;
+  }();
+  return dir;
+}
+
+std::string write_poses_file(const std::string& path, const std::vector<Eigen::Isometry3d>& poses) {
+  std::string text = "views:\n";
+  for (std::size_t v = 0; v < poses.size(); ++v) {
+    text += fmt::format("  - id: {}\n    world_from_view: [", v);
+    for (int i = 0; i < 16; ++i) text += fmt::format("{}{:.17g}", i ? ", " : "", poses[v].matrix()(i / 4, i % 4));
+    text += "]\n";
+  }
+  write_text(path, text);
+  return path;
+}
+}  // namespace
+
+TEST(Merge, ATurntableRunFromAnOffPriorIsRegisteredAndReduced) {
+  const std::string d = fandisk_run();
+  const Manifest m = read_manifest(d + "/rec");
+  ASSERT_EQ(m.views.size(), 8u);
+  std::vector<Eigen::Isometry3d> truth, priors;
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<double> u(-1, 1);
+  for (std::size_t v = 0; v < m.views.size(); ++v) {
+    truth.emplace_back(Eigen::Isometry3d(m.views[v].pose).inverse());
+    Eigen::Isometry3d off = Eigen::Isometry3d::Identity();
+    if (v) {  // 2-5 degrees and 1.5-3 mm (1-2% of the diagonal) off; view 0 held
+      off.linear() = Eigen::AngleAxisd((3.5 + 1.5 * u(rng)) * std::numbers::pi / 180, Eigen::Vector3d(u(rng), u(rng), u(rng)).normalized()).toRotationMatrix();
+      off.translation() = (2.2 + 0.7 * u(rng)) * Eigen::Vector3d(u(rng), u(rng), u(rng)).normalized();
+    }
+    // About the part (the scene's origin), as a turntable's angle and axis errors are.
+    priors.push_back(off * truth.back());
+  }
+  Scratch s;
+  const RunResult r = run_scanpipe("merge --recording " + d + "/rec --poses " + write_poses_file(s.path("prior.yaml"), priors) + " -o " +
+                                   s.path("part.ply") + " --ratio 0.1 --json");
+  ASSERT_EQ(r.exit_code, 0) << r.err << r.out;
+  const auto j = nlohmann::json::parse(r.out);
+  EXPECT_EQ(j["views"], 8);
+  const auto est = read_poses(s.path("part.poses.yaml"), 8);
+  double worst = 0;
+  for (std::size_t v = 1; v < 8; ++v) worst = std::max(worst, rotation_between_deg(truth[v], est[v]));
+  std::printf("fandisk, 8 rendered views, priors 2-5 deg off: worst view %.4f deg from the truth, %.1f s registering\n", worst,
+              j["registration_seconds"].get<double>());
+  EXPECT_LT(worst, 0.15);
+  EXPECT_TRUE(fs::exists(s.path("part.report.json")));
+  const PointCloud reduced = read_cloud(s.path("part.ply"));
+  EXPECT_NEAR(static_cast<double>(reduced.size()), 0.1 * j["merged_points"].get<double>(), 0.05 * 0.1 * j["merged_points"].get<double>());
+  ASSERT_EQ(reduced.view_ids.size(), reduced.size()) << "each point keeps its view id";
+  std::set<int> ids(reduced.view_ids.begin(), reduced.view_ids.end());
+  EXPECT_EQ(ids.size(), 8u);
+}
+
+TEST(Merge, AnOverlapIsNoDenserThanASingleView) {
+  // Two views of one plane, overlapping over the middle third: after the reduction the
+  // overlap holds about as many points per area as the parts only one view saw.
+  std::vector<PointCloud> views(2);
+  std::mt19937 rng(3);
+  std::uniform_real_distribution<double> u(0, 1);
+  for (int v = 0; v < 2; ++v)
+    for (int i = 0; i < 40000; ++i) {
+      const double x = v == 0 ? 2 * u(rng) : 1 + 2 * u(rng), y = 3 * u(rng);
+      views[static_cast<std::size_t>(v)].positions.emplace_back(x, y, 0.3 * std::sin(x) * std::cos(y));
+      views[static_cast<std::size_t>(v)].normals.push_back(Eigen::Vector3d(-0.3 * std::cos(x) * std::cos(y), 0.3 * std::sin(x) * std::sin(y), 1).normalized());
+    }
+  MergeOptions o;
+  o.register_views = false;
+  o.ratio = 0.05;
+  const MergeResult r = merge_views(views, {Eigen::Isometry3d::Identity(), Eigen::Isometry3d::Identity()}, o);
+  auto density = [&](double x0, double x1) {
+    std::size_t n = 0;
+    for (const auto& p : r.reduced.positions) n += p.x() >= x0 && p.x() < x1;
+    return static_cast<double>(n) / (x1 - x0);
+  };
+  const double single = 0.5 * (density(0.1, 0.9) + density(2.1, 2.9)), overlap = density(1.1, 1.9);
+  std::printf("kept per unit of x: single view %.0f, overlap %.0f (input 2x denser there)\n", single, overlap);
+  EXPECT_LT(overlap, 1.25 * single);
+  EXPECT_GT(overlap, 0.75 * single);
+}
+
+TEST(Merge, BadPoseFilesAndUnplaceableViewsAreClearErrors) {
+  Scratch s;
+  write_text(s.path("few.yaml"), "views:\n  - id: 0\n    world_from_view: [1,0,0,0, 0,1,0,0, 0,0,1,0, 0,0,0,1]\n");
+  expect_error([&] { read_poses(s.path("few.yaml"), 2); }, {"few.yaml", "key views", "1 poses for 2 views"});
+  write_text(s.path("skew.yaml"), "views:\n  - id: 0\n    world_from_view: [2,0,0,0, 0,1,0,0, 0,0,1,0, 0,0,0,1]\n");
+  expect_error([&] { read_poses(s.path("skew.yaml"), 1); }, {"skew.yaml", "views[0].world_from_view", "not a rigid motion"});
+  write_text(s.path("short.yaml"), "views:\n  - id: 0\n    world_from_view: [1, 0, 0]\n");
+  expect_error([&] { read_poses(s.path("short.yaml"), 1); }, {"short.yaml", "3 numbers"});
+  // A recording whose views the priors put far apart: the merge fails naming the view and
+  // writes nothing.
+  const std::string d = fandisk_run();
+  const Manifest m = read_manifest(d + "/rec");
+  std::vector<Eigen::Isometry3d> priors;
+  for (std::size_t v = 0; v < m.views.size(); ++v) priors.emplace_back(Eigen::Isometry3d(m.views[v].pose).inverse());
+  priors[3].translation() += Eigen::Vector3d(500, 0, 0);
+  const RunResult r = run_scanpipe("merge --recording " + d + "/rec --poses " + write_poses_file(s.path("far.yaml"), priors) + " -o " + s.path("part.ply"));
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("view 3"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("cannot be placed"), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(s.path("part.ply")));
+  EXPECT_FALSE(fs::exists(s.path("part.poses.yaml")));
+  const RunResult both = run_scanpipe("merge a.ply --recording " + d + "/rec -o " + s.path("x.ply"));
+  EXPECT_EQ(both.exit_code, 2);
+}
