@@ -1,0 +1,142 @@
+// Multi-view registration against Open3D's tuned multiway registration, on the same views
+// in the same run: turntable sets rendered by the simulator (CGAL meshes scaled to a
+// 145-160 mm diagonal), decoded, with point noise of a share of the diagonal added, and a
+// prior off by 2-5 degrees and 1-2% of the diagonal per view (about the part). Prints each
+// method's mean and worst rotation error per view, worst translation (as a share of the
+// diagonal, at the view's points), seconds, and the time ratio.
+//
+//   bench_registration [views = 8] [noise = 0.0005] [meshes ...]
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <numbers>
+#include <random>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "bench_common.hpp"
+#include "core/io.hpp"
+#include "core/normals.hpp"
+#include "core/recording.hpp"
+#include "reconstruct/reconstruct.hpp"
+#include "registration/multiview.hpp"
+#include "sim/record.hpp"
+#include "sim/render.hpp"
+
+using namespace scanpipe;
+namespace fs = std::filesystem;
+
+namespace {
+
+struct Errors {
+  double mean_deg = 0, worst_deg = 0, worst_translation = 0;
+};
+
+Errors errors(const std::vector<Eigen::Isometry3d>& truth, const std::vector<Eigen::Isometry3d>& est, const std::vector<PointCloud>& views,
+              double diag) {
+  Errors e;
+  for (std::size_t v = 1; v < truth.size(); ++v) {
+    const double deg = rotation_between_deg(truth[v], est[v]);
+    e.mean_deg += deg / static_cast<double>(truth.size() - 1);
+    e.worst_deg = std::max(e.worst_deg, deg);
+    Eigen::Vector3d c = Eigen::Vector3d::Zero();
+    for (const auto& p : views[v].positions) c += p / static_cast<double>(views[v].size());
+    e.worst_translation = std::max(e.worst_translation, (est[v] * c - truth[v] * c).norm() / diag);
+  }
+  return e;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  const int n = argc > 1 ? std::atoi(argv[1]) : 8;
+  const double noise = argc > 2 ? std::atof(argv[2]) : 0.0005;
+  std::vector<std::string> meshes;
+  for (int i = 3; i < argc; ++i) meshes.emplace_back(argv[i]);
+  if (meshes.empty()) meshes = {"meshes/fandisk.off", "meshes/bunny00.off", "meshes/couplingdown.off"};
+  std::printf("%d views, point noise %.3g%% of the diagonal, priors 2-5 deg and 1-2%% off; Open3D 0.16 multiway (tuned) in the same run\n", n,
+              100 * noise);
+  std::printf("%-22s %-9s %10s %10s %12s %8s %8s\n", "mesh", "method", "mean deg", "worst deg", "worst t %", "seconds", "time/o3d");
+  for (const std::string& mesh : meshes) {
+    sim::Rig rig = sim::load_rig(sim::default_rig_path());
+    rig.camera.width = 640;
+    rig.camera.height = 512;
+    rig.camera.fx = rig.camera.fy = 1500;
+    rig.camera.cx = 319.5;
+    rig.camera.cy = 255.5;
+    rig.scene.mesh = bench::data_file(mesh);
+    // CGAL's meshes are about 1.5 units across: about 150 mm.
+    rig.scene.scale = 100;
+    sim::set_turntable_run(rig, n);
+    const std::string dir = "/tmp/scanpipe-bench-registration";
+    fs::remove_all(dir);
+    const sim::Renderer ren(rig, sim::load_scene(rig));
+    const Manifest m = sim::render_recording(ren, dir + "/rec");
+    std::vector<PointCloud> views;
+    std::vector<Eigen::Isometry3d> truth, priors;
+    std::mt19937 rng(17);
+    std::uniform_real_distribution<double> u(-1, 1);
+    double diag = 0;
+    for (std::size_t v = 0; v < m.views.size(); ++v) {
+      PointCloud c = reconstruct_view(dir + "/rec", v);
+      NormalOptions no;
+      no.viewpoint = Eigen::Vector3d::Zero();
+      estimate_normals(c, no);
+      PointCloud kept;
+      kept.positions = c.positions;
+      kept.normals = c.normals;
+      views.push_back(std::move(kept));
+      truth.emplace_back(Eigen::Isometry3d(m.views[v].pose).inverse());
+      diag = std::max(diag, bounding_box(views.back().positions).diagonal());
+    }
+    std::normal_distribution<double> g(0, noise * diag);
+    for (auto& view : views)
+      for (auto& p : view.positions) p += Eigen::Vector3d(g(rng), g(rng), g(rng));
+    for (std::size_t v = 0; v < views.size(); ++v) {
+      Eigen::Isometry3d off = Eigen::Isometry3d::Identity();
+      if (v) {
+        off.linear() = Eigen::AngleAxisd((3.5 + 1.5 * u(rng)) * std::numbers::pi / 180, Eigen::Vector3d(u(rng), u(rng), u(rng)).normalized()).toRotationMatrix();
+        off.translation() = (0.015 + 0.005 * u(rng)) * diag * Eigen::Vector3d(u(rng), u(rng), u(rng)).normalized();
+      }
+      priors.push_back(off * truth[v]);  // about the part, the scene's origin
+    }
+    // scanpipe
+    const MultiviewResult ours = register_views(views, priors);
+    std::vector<Eigen::Isometry3d> est;
+    for (const auto& p : ours.poses) est.push_back(p.world_from_view);
+    // Open3D on the same views and priors
+    nlohmann::json jp = nlohmann::json::array();
+    for (std::size_t v = 0; v < views.size(); ++v) {
+      write_cloud(dir + "/view_" + std::to_string(v) + ".ply", views[v]);
+      std::vector<double> rows;
+      for (int i = 0; i < 16; ++i) rows.push_back(priors[v].matrix()(i / 4, i % 4));
+      jp.push_back(rows);
+    }
+    std::ofstream(dir + "/priors.json") << jp.dump();
+    const std::string cmd = "/usr/bin/python3 " + std::string(SCANPIPE_BENCH_DIR) + "/open3d_registration.py " + dir + " " + std::to_string(diag);
+    if (std::system(cmd.c_str()) != 0) {
+      std::fprintf(stderr, "the Open3D script failed\n");
+      return 1;
+    }
+    const auto o3d = nlohmann::json::parse(std::ifstream(dir + "/open3d.json"));
+    std::vector<Eigen::Isometry3d> theirs;
+    for (const auto& p : o3d["poses"]) {
+      Eigen::Matrix4d M;
+      for (int i = 0; i < 16; ++i) M(i / 4, i % 4) = p[static_cast<std::size_t>(i)].get<double>();
+      theirs.emplace_back(M);
+    }
+    const Errors a = errors(truth, est, views, diag), b = errors(truth, theirs, views, diag);
+    const double o3d_s = o3d["seconds"].get<double>();
+    std::printf("%-22s %-9s %10.4f %10.4f %12.4f %8.2f %7.2fx\n", mesh.c_str(), "scanpipe", a.mean_deg, a.worst_deg, 100 * a.worst_translation, ours.seconds,
+                ours.seconds / o3d_s);
+    std::printf("%-22s %-9s %10.4f %10.4f %12.4f %8.2f %7.2fx\n", "", "open3d", b.mean_deg, b.worst_deg, 100 * b.worst_translation, o3d_s, 1.0);
+    std::size_t accepted = 0;
+    for (const auto& p : ours.pairs) accepted += p.accepted;
+    std::printf("%-22s scanpipe accepted %zu of %zu candidate pairs\n", "", accepted, ours.pairs.size());
+    std::fflush(stdout);
+  }
+  return 0;
+}
