@@ -135,7 +135,8 @@ int main(int argc, char** argv) {
     std::printf("%-22s %-9s %10.4f %10.4f %12.4f %8.2f %7.2fx\n", "", "open3d", b.mean_deg, b.worst_deg, 100 * b.worst_translation, o3d_s, 1.0);
     std::size_t accepted = 0;
     for (const auto& p : ours.pairs) accepted += p.accepted;
-    std::printf("%-22s scanpipe accepted %zu of %zu candidate pairs\n", "", accepted, ours.pairs.size());
+    std::printf("%-22s scanpipe accepted %zu of %zu candidate pairs; %.2f s pairwise, %.2f s joint\n", "", accepted, ours.pairs.size(),
+                ours.pairwise_seconds, ours.joint_seconds);
     std::fflush(stdout);
   }
   return 0;

@@ -73,6 +73,45 @@ struct JointPointToPlane {
   }
 };
 
+struct Edge {
+  std::size_t i, j;                  // samples of view i paired in view j
+  std::vector<Eigen::Vector3d> p;
+  std::vector<Pair> pairs;
+};
+
+// All of one edge's residuals in one block: a problem of a few dozen blocks instead of
+// tens of thousands, which Ceres prepares at each Solve in no time. The robust loss is
+// therefore applied as weights (Tukey's, iteratively reweighted): refresh() sets each
+// pair's weight from its residual when it finds the pair.
+class EdgeCost final : public ceres::CostFunction {
+ public:
+  explicit EdgeCost(const Edge& e) : e_(e) {
+    set_num_residuals(static_cast<int>(e.p.size()));
+    mutable_parameter_block_sizes()->assign({6, 6});
+  }
+  bool Evaluate(double const* const* x, double* r, double** J) const override {
+    using Jet = ceres::Jet<double, 12>;
+    Jet xi[6], xj[6];
+    for (int k = 0; k < 6; ++k) {
+      xi[k] = Jet(x[0][k], k);
+      xj[k] = Jet(x[1][k], 6 + k);
+    }
+    for (std::size_t k = 0; k < e_.p.size(); ++k) {
+      const JointPointToPlane f{e_.p[k], &e_.pairs[k]};
+      Jet out;
+      f(xi, xj, &out);
+      r[k] = out.a;
+      for (int b = 0; b < 2; ++b)
+        if (J && J[b])
+          for (int c = 0; c < 6; ++c) J[b][6 * k + static_cast<std::size_t>(c)] = out.v[6 * b + c];
+    }
+    return true;
+  }
+
+ private:
+  const Edge& e_;
+};
+
 double overlap_share(const View& a, const View& b, double reach) {
   std::size_t near = 0;
   for (const auto& p : a.coarse.positions) {
@@ -190,14 +229,8 @@ std::vector<Pose6> spanning_tree(const std::vector<PairReport>& pairs, const std
   return x;
 }
 
-struct Edge {
-  std::size_t i, j;                  // samples of view i paired in view j
-  std::vector<Eigen::Vector3d> p;
-  std::vector<Pair> pairs;
-};
-
-std::size_t refresh(Edge& e, const std::vector<View>& views, const std::vector<Pose6>& x, double reach) {
-  const Eigen::Isometry3d Ti = isometry(x[e.i]), Tj_inv = isometry(x[e.j]).inverse();
+std::size_t refresh(Edge& e, const std::vector<View>& views, const std::vector<Pose6>& x, double reach, double tukey_c) {
+  const Eigen::Isometry3d Ti = isometry(x[e.i]), Tj = isometry(x[e.j]), Tj_inv = Tj.inverse();
   const View& target = views[e.j];
   std::size_t found = 0;
 #pragma omp parallel for schedule(static) reduction(+ : found)
@@ -210,7 +243,10 @@ std::size_t refresh(Edge& e, const std::vector<View>& views, const std::vector<P
     if (target.tree->knn(in_j, 1, &m, &d2) == 0 || d2 > reach * reach) continue;
     pr.q = target.cloud.positions[m];
     pr.n = target.cloud.normals[m];
-    pr.weight = 1;
+    // Tukey's biweight, w = (1 - (r/c)^2)^2 for |r| < c, as the square root on the residual.
+    const double res = (Tj.linear() * pr.n).dot(Ti * e.p[k] - Tj * pr.q), u2 = (res / tukey_c) * (res / tukey_c);
+    if (u2 >= 1) continue;
+    pr.weight = 1 - u2;
     ++found;
   }
   return found;
@@ -266,14 +302,8 @@ void joint_refinement(const std::vector<View>& views, std::vector<PairReport>& p
     }
   }
   const double reach = o.global_distance * diagonal;
-  ceres::Problem::Options po;
-  po.loss_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
-  ceres::Problem problem(po);
-  ceres::TukeyLoss tukey(0.5 * reach);
-  for (Edge& e : edges)
-    for (std::size_t k = 0; k < e.p.size(); ++k)
-      problem.AddResidualBlock(new ceres::AutoDiffCostFunction<JointPointToPlane, 1, 6, 6>(new JointPointToPlane{e.p[k], &e.pairs[k]}), &tukey,
-                               x[e.i].data(), x[e.j].data());
+  ceres::Problem problem;
+  for (Edge& e : edges) problem.AddResidualBlock(new EdgeCost(e), nullptr, x[e.i].data(), x[e.j].data());
   problem.SetParameterBlockConstant(x[o.fixed_view].data());
   ceres::Solver::Options so;
   so.linear_solver_type = ceres::DENSE_NORMAL_CHOLESKY;
@@ -285,7 +315,7 @@ void joint_refinement(const std::vector<View>& views, std::vector<PairReport>& p
   so.parameter_tolerance = 1e-12;
   ceres::Solver::Summary summary;
   for (int it = 0; it < o.global_iterations; ++it) {
-    for (Edge& e : edges) refresh(e, views, x, reach);
+    for (Edge& e : edges) refresh(e, views, x, reach, 0.5 * reach);
     ceres::Solve(so, &problem, &summary);
     report(progress, "register", 0.5 + 0.5 * (it + 1) / o.global_iterations);
   }
@@ -334,9 +364,12 @@ MultiviewResult register_views(const std::vector<PointCloud>& input, const std::
     motion.push_back(align_pair(out.pairs[k], views, o, out.diagonal));
     report(progress, "register", 0.5 * static_cast<double>(k + 1) / static_cast<double>(out.pairs.size()));
   }
+  const auto t1 = std::chrono::steady_clock::now();
+  out.pairwise_seconds = std::chrono::duration<double>(t1 - t0).count();
   std::vector<Pose6> x = spanning_tree(out.pairs, motion, views.size(), o.fixed_view);
   out.poses.resize(views.size());
   joint_refinement(views, out.pairs, x, o, out.diagonal, out.poses, progress);
+  out.joint_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t1).count();
   Eigen::Isometry3d to_centre = Eigen::Isometry3d::Identity(), from_centre = Eigen::Isometry3d::Identity();
   to_centre.translation() = -centre;
   from_centre.translation() = centre;

@@ -49,6 +49,7 @@ struct MultiviewResult {
   std::vector<PairReport> pairs;  // every candidate pair considered
   double diagonal = 0;
   double seconds = 0;
+  double pairwise_seconds = 0, joint_seconds = 0;  // of which: the pairs' ICP, the joint refinement
 };
 
 // `views` are clouds with normals in their own (camera) frames; `priors` their

@@ -71,6 +71,35 @@ struct PointToPlane {
   }
 };
 
+// Every sample's residual in one block (Ceres prepares a problem of one block at each
+// Solve in no time, where thousands of blocks cost more than the solve); the robust loss
+// is applied as Tukey weights that refresh_pairs() sets (iteratively reweighted).
+class SamplesCost final : public ceres::CostFunction {
+ public:
+  SamplesCost(const std::vector<Eigen::Vector3d>& p, const std::vector<Pair>& pairs) : p_(p), pairs_(pairs) {
+    set_num_residuals(static_cast<int>(p.size()));
+    mutable_parameter_block_sizes()->assign({6});
+  }
+  bool Evaluate(double const* const* x, double* r, double** J) const override {
+    using Jet = ceres::Jet<double, 6>;
+    Jet xj[6];
+    for (int k = 0; k < 6; ++k) xj[k] = Jet(x[0][k], k);
+#pragma omp parallel for schedule(static)
+    for (std::size_t k = 0; k < p_.size(); ++k) {
+      Jet out;
+      PointToPlane{p_[k], &pairs_[k]}(xj, &out);
+      r[k] = out.a;
+      if (J && J[0])
+        for (int c = 0; c < 6; ++c) J[0][6 * k + static_cast<std::size_t>(c)] = out.v[c];
+    }
+    return true;
+  }
+
+ private:
+  const std::vector<Eigen::Vector3d>& p_;
+  const std::vector<Pair>& pairs_;
+};
+
 Eigen::Matrix3d rotation_of(const double* x) {
   Eigen::Matrix3d R;
   ceres::AngleAxisToRotationMatrix(x, ceres::ColumnMajorAdapter3x3(R.data()));
@@ -95,7 +124,7 @@ Level source_samples(const PointCloud& reduced, const Eigen::Vector3d& centroid,
 
 // Nearest target point of every moved sample, in parallel; returns how many are pairs.
 std::size_t refresh_pairs(Level& L, const KdTree& tree, const PointCloud& target, const double* x, const Eigen::Vector3d& centroid,
-                          double max_d, double cos_agree) {
+                          double max_d, double cos_agree, double tukey_c) {
   const Eigen::Matrix3d R = rotation_of(x);
   const Eigen::Vector3d t(x[3], x[4], x[5]);
   std::size_t found = 0;
@@ -110,7 +139,10 @@ std::size_t refresh_pairs(Level& L, const KdTree& tree, const PointCloud& target
     if ((R * L.n[i]).dot(target.normals[j]) < cos_agree) continue;
     pr.q = target.positions[j] - centroid;
     pr.n = target.normals[j];
-    pr.weight = 1;
+    // Tukey's biweight (1 - (r/c)^2)^2, as its square root on the residual.
+    const double r = pr.n.dot(moved - centroid - pr.q), u2 = (r / tukey_c) * (r / tukey_c);
+    if (u2 >= 1) continue;
+    pr.weight = 1 - u2;
     ++found;
   }
   return found;
@@ -145,19 +177,15 @@ IcpResult icp_point_to_plane(const PointCloud& source, const PointCloud& target,
     const PointCloud s = voxel_reduce(source, lv.voxel), tg = voxel_reduce(target, lv.voxel);
     const KdTree tree(tg.positions);
     L = source_samples(s, c, o.max_points);
-    // The problem is built once per level: blocks point at L.pairs, refreshed below.
-    ceres::Problem::Options po;
-    po.loss_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
-    ceres::Problem problem(po);
-    ceres::TukeyLoss tukey(o.tukey_factor * lv.max_distance);
-    for (std::size_t i = 0; i < L.p.size(); ++i)
-      problem.AddResidualBlock(new ceres::AutoDiffCostFunction<PointToPlane, 1, 6>(new PointToPlane{L.p[i], &L.pairs[i]}), &tukey, x);
+    // The problem is built once per level: its block reads L.pairs, refreshed below.
+    ceres::Problem problem;
+    problem.AddResidualBlock(new SamplesCost(L.p, L.pairs), nullptr, x);
     ceres::Solver::Options so;
     so.linear_solver_type = ceres::DENSE_NORMAL_CHOLESKY;
     so.max_num_iterations = 2;  // the pairs move with the motion: refresh them rather than polish
     so.num_threads = 2;
     for (int it = 0; it < lv.iterations; ++it) {
-      res.pairs = refresh_pairs(L, tree, tg, x, c, lv.max_distance, cos_agree);
+      res.pairs = refresh_pairs(L, tree, tg, x, c, lv.max_distance, cos_agree, o.tukey_factor * lv.max_distance);
       if (res.pairs < o.min_pairs)
         throw Error("", "icp", fmt::format("{} pairs within {:.4g} (at least {} needed): the clouds do not overlap from this start", res.pairs,
                                            lv.max_distance, o.min_pairs));

@@ -116,11 +116,11 @@ TEST(Multiview, EightViewsOfTheFandiskFromAnOffPrior) {
   }
   std::printf("fandisk, 8 views, 0.05%% noise: mean %.4f deg, worst %.4f deg, worst translation %.5f%% of the diagonal, %.2f s\n", mean_deg,
               worst_deg, 100 * worst_t, r.seconds);
-  // Measured: mean 0.0145 deg, worst 0.037 deg (view 4, opposite the held view), worst
-  // 0.086% of the diagonal. The target (0.01 deg mean) is not met yet.
-  EXPECT_LT(mean_deg, 0.03);
-  EXPECT_LT(worst_deg, 0.08);
-  EXPECT_LT(worst_t, 0.002);
+  // Measured: mean 0.0133 deg, worst 0.017 deg, worst 0.032% of the diagonal. The issue's
+  // target (0.01 deg mean, 0.005% of the diagonal) is not met yet.
+  EXPECT_LT(mean_deg, 0.025);
+  EXPECT_LT(worst_deg, 0.05);
+  EXPECT_LT(worst_t, 0.001);
   std::size_t accepted = 0;
   for (const auto& p : r.pairs) {
     accepted += p.accepted;
