@@ -10,7 +10,7 @@ packages=(
   libeigen3-dev libnanoflann-dev libcli11-dev nlohmann-json3-dev libyaml-cpp-dev
   libfmt-dev libgtest-dev
   libopencv-dev libaravis-dev aravis-tools libusb-1.0-0-dev libceres-dev
-  xvfb xauth libx11-dev
+  xvfb xauth libx11-dev iproute2
   libcgal-demo
   python3-open3d python3-numpy
 )
