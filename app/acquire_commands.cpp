@@ -41,7 +41,7 @@ void add_record(CLI::App& app, Context& ctx) {
   };
   auto a = std::make_shared<Args>();
   auto* sub = app.add_subcommand("record",
-      "Capture every view of the rig into a recording folder (frames and manifest) that reconstruct and replay read. "
+      "Capture every view of the rig into a recording folder (frames and manifest) that reconstruct and merge read. "
       "The rig file's capture: section names the camera and projector (the simulator by default). A view is on disk "
       "before the next begins; an interrupted recording keeps its complete views");
   sub->add_option("--rig", a->rig, "Rig file (YAML)")->capture_default_str()->check(input_file());
