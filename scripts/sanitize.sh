@@ -18,7 +18,11 @@ cmake --build build-asan -j"$(nproc)"
 export ASAN_OPTIONS=detect_leaks=1:abort_on_error=1:strict_string_checks=1
 export LSAN_OPTIONS=suppressions=$here/tests/sanitizers/lsan.supp:print_suppressions=0
 export UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
-ctest --test-dir build-asan --output-on-failure -j"$(nproc)" -E '^WindowProjector'
+# The two multi-view registration runs (8 views each, about 12 s and 8 s in the release
+# build) take over five minutes each here; their code runs under ASan in the other
+# registration and merge tests (pairwise ICP, a failing 8-view registration, the merge).
+ctest --test-dir build-asan --output-on-failure -j"$(nproc)" \
+  -E '^(WindowProjector|Multiview\.EightViewsOfTheFandiskFromAnOffPrior|Merge\.ATurntableRunFromAnOffPriorIsRegisteredAndReduced)'
 # Qt's X11 layer hands libxkbcommon a keymap name that is not NUL-terminated within its
 # buffer and strndup's length bounds the copy: correct, but strict_string_checks reads
 # to the NUL. Only here, where our code under test is a window, is that check off.
