@@ -25,6 +25,7 @@ Recorder::Recorder(const std::string& dir, Manifest base, FrameFormat format, in
     throw Error(dir, "", "exists and is not an empty folder: a recording goes into a new or empty folder (nothing was overwritten)");
   fs::create_directories(dir, ec);
   if (ec) throw Error(dir, "", "cannot create the folder: " + ec.message());
+  for (const PatternFrame& f : pattern_frames(manifest_.patterns)) pattern_names_.push_back(frame_name(f));
   manifest_.views.clear();
   manifest_.complete = false;
   manifest_.bit_depth = bit_depth;
@@ -38,11 +39,10 @@ Recorder::~Recorder() {
 }
 
 void Recorder::add(Frame&& f) {
-  const auto frames = pattern_frames(manifest_.patterns);
-  if (f.pattern >= frames.size()) throw Error(dir_, fmt::format("view {}", f.view), fmt::format("pattern {} is not in the pattern set", f.pattern));
+  if (f.pattern >= pattern_names_.size()) throw Error(dir_, fmt::format("view {}", f.view), fmt::format("pattern {} is not in the pattern set", f.pattern));
   RecordedFrame r;
   r.file = fmt::format("view_{:03d}/frame_{:03d}{}", manifest_.views.size(), f.pattern, extension(format_));
-  r.pattern = frame_name(frames[f.pattern]);
+  r.pattern = pattern_names_[f.pattern];
   r.timestamp = f.host_time;
   r.frame_id = f.frame_id;
   r.camera_timestamp_ns = f.camera_timestamp_ns;
@@ -87,7 +87,7 @@ void Recorder::drain() {
 
 void Recorder::view_done(std::size_t view, int id, double turntable_deg, const Eigen::Matrix4d& pose) {
   drain();
-  const std::size_t expected = pattern_frames(manifest_.patterns).size();
+  const std::size_t expected = pattern_names_.size();
   if (pending_.size() != expected)
     throw Error(dir_, fmt::format("view {}", view), fmt::format("{} frames of {} captured", pending_.size(), expected));
   RecordedView v;

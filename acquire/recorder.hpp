@@ -52,6 +52,7 @@ class Recorder {
   std::condition_variable done_;
   std::size_t queued_ = 0, written_ = 0;
   std::string error_;
+  std::vector<std::string> pattern_names_;  // frame_name() of each pattern, computed once
   std::vector<RecordedFrame> pending_;  // the current view's frames, in pattern order
   double write_seconds_ = 0;
   std::size_t bytes_ = 0;

@@ -23,8 +23,8 @@ class ReplaySource final : public FrameSource {
   Manifest manifest_;
 };
 
-// Replays a recording through the sequencer's checks into `sink`, view by view, as fast
-// as reading allows (the projector is a no-op: the frames are already there).
+// The projector of a replay, for the sequencer: nothing to show, the frames are already
+// there (replay runs as fast as reading allows).
 class NoProjector final : public PatternProjector {
  public:
   void load(const std::vector<std::vector<std::uint8_t>>&, int, int) override {}
