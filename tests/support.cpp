@@ -5,6 +5,7 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <cstdlib>
 #include <fstream>
 #include <random>
 #include <sstream>
@@ -98,6 +99,12 @@ bool wait_for(const std::function<bool()>& ready, double seconds) {
     std::this_thread::sleep_for(std::chrono::milliseconds(10));
   }
   return false;
+}
+
+std::string loopback_alias(int n) {
+  const std::string a = "127.0.0." + std::to_string(n);
+  const int rc = std::system(("ip addr add " + a + "/8 dev lo 2>/dev/null; ip -o addr show dev lo | grep -q ' " + a + "/'").c_str());
+  return rc == 0 ? a : "127.0.0.1";
 }
 
 PointCloud full_cloud(std::size_t n) {

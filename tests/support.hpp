@@ -51,6 +51,10 @@ pid_t spawn(const std::vector<std::string>& args, const std::string& err, const 
 int wait_exit(pid_t pid);
 bool wait_for(const std::function<bool()>& ready, double seconds);
 
+// The loopback alias 127.0.0.N, added to `lo` when missing (root, as CI runs), so that a
+// fake camera serves on an address of its own; 127.0.0.1 when that fails.
+std::string loopback_alias(int n);
+
 // Expects `f` to throw scanpipe::Error whose message contains every one of `parts`.
 template <typename F>
 void expect_error(F&& f, std::initializer_list<std::string> parts);

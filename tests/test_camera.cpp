@@ -38,12 +38,10 @@ Rig small_rig() {
 }
 
 // A fresh address per fake (a client that died keeps a camera for seconds): loopback
-// aliases 127.0.0.10 and up, added here (root, as CI runs); 127.0.0.1 when that fails.
+// aliases 127.0.0.10 and up.
 std::string next_address() {
   static int n = 10;
-  const std::string a = "127.0.0." + std::to_string(n++);
-  const int rc = std::system(("ip addr add " + a + "/8 dev lo 2>/dev/null; ip -o addr show dev lo | grep -q ' " + a + "/'").c_str());
-  return rc == 0 ? a : "127.0.0.1";
+  return loopback_alias(n++);
 }
 
 CameraSettings settings_for(const std::string& address) {

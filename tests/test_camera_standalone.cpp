@@ -23,13 +23,6 @@ using namespace scanpipe::test;
 
 namespace {
 
-// A loopback alias of its own (root, as CI runs), else 127.0.0.1.
-std::string alias(int n) {
-  const std::string a = "127.0.0." + std::to_string(n);
-  const int rc = std::system(("ip addr add " + a + "/8 dev lo 2>/dev/null; ip -o addr show dev lo | grep -q ' " + a + "/'").c_str());
-  return rc == 0 ? a : "127.0.0.1";
-}
-
 // The standalone camera, running until destroyed (it stops on SIGINT only).
 class StandaloneCamera {
  public:
@@ -48,6 +41,15 @@ class StandaloneCamera {
     ::kill(pid_, sig);
     wait_exit(pid_);
     pid_ = -1;
+  }
+  // For a lossy camera: re-triggers allowed, short waits (a damaged frame is dropped after
+  // frame_retention_ms, a missing one after timeout_ms).
+  CameraSettings lossy_settings(int retries, double timeout_ms) const {
+    CameraSettings s = settings();
+    s.retries = retries;
+    s.timeout_ms = timeout_ms;
+    s.frame_retention_ms = 100;
+    return s;
   }
   CameraSettings settings() const {
     CameraSettings s;
@@ -87,7 +89,7 @@ void expect_ramp(const Frame& f) {
 }  // namespace
 
 TEST(StandaloneCamera, IsDiscoveredAndOpenedBySerial) {
-  const std::string address = alias(40);
+  const std::string address = loopback_alias(40);
   StandaloneCamera cam(address, "SP-ALONE-1");
   const RunResult r = run_scanpipe("cameras --json");
   ASSERT_EQ(r.exit_code, 0) << r.err;
@@ -113,7 +115,7 @@ TEST(StandaloneCamera, IsDiscoveredAndOpenedBySerial) {
 }
 
 TEST(StandaloneCamera, ConfigurationIsReadBackWithWhatItRounded) {
-  StandaloneCamera cam(alias(41), "SP-ALONE-2");
+  StandaloneCamera cam(loopback_alias(41), "SP-ALONE-2");
   CameraSettings s = cam.settings();
   s.binning = 2;
   s.region = Region{16, 8, 200, 100};
@@ -144,7 +146,7 @@ TEST(StandaloneCamera, ConfigurationIsReadBackWithWhatItRounded) {
 }
 
 TEST(StandaloneCamera, ItsRampArrivesPixelByPixel) {
-  StandaloneCamera cam(alias(42), "SP-ALONE-3");
+  StandaloneCamera cam(loopback_alias(42), "SP-ALONE-3");
   CameraSettings s = cam.settings();
   s.region = Region{0, 0, 320, 200};
   AravisCamera opened(s, "SP-ALONE-3");
@@ -160,12 +162,8 @@ TEST(StandaloneCamera, ItsRampArrivesPixelByPixel) {
 }
 
 TEST(StandaloneCamera, PacketLossIsRecoveredByReTriggering) {
-  StandaloneCamera cam(alias(43), "SP-ALONE-4", 5);  // 0.5% of packets dropped
-  CameraSettings s = cam.settings();
-  s.retries = 30;
-  s.timeout_ms = 400;
-  s.frame_retention_ms = 100;
-  AravisCamera opened(s, "SP-ALONE-4");
+  StandaloneCamera cam(loopback_alias(43), "SP-ALONE-4", 5);  // 0.5% of packets dropped
+  AravisCamera opened(cam.lossy_settings(30, 400), "SP-ALONE-4");
   NoProjector none;
   std::size_t n = 0;
   for (std::size_t view = 0; view < 3; ++view)
@@ -182,12 +180,8 @@ TEST(StandaloneCamera, PacketLossIsRecoveredByReTriggering) {
 }
 
 TEST(StandaloneCamera, PacketLossWithoutRetriesFailsTheViewByName) {
-  StandaloneCamera cam(alias(44), "SP-ALONE-5", 100);  // 10%: no frame arrives whole
-  CameraSettings s = cam.settings();
-  s.retries = 1;
-  s.timeout_ms = 300;
-  s.frame_retention_ms = 100;
-  AravisCamera opened(s, "SP-ALONE-5");
+  StandaloneCamera cam(loopback_alias(44), "SP-ALONE-5", 100);  // 10%: no frame arrives whole
+  AravisCamera opened(cam.lossy_settings(1, 300), "SP-ALONE-5");
   NoProjector none;
   std::size_t handed = 0;
   expect_error([&] { capture_view(opened, none, few_patterns(), 2, [&](Frame&&) { ++handed; }); },
@@ -196,7 +190,7 @@ TEST(StandaloneCamera, PacketLossWithoutRetriesFailsTheViewByName) {
 }
 
 TEST(StandaloneCamera, KilledMidViewIsReportedWithinTwoSeconds) {
-  StandaloneCamera cam(alias(45), "SP-ALONE-6");
+  StandaloneCamera cam(loopback_alias(45), "SP-ALONE-6");
   AravisCamera opened(cam.settings(), "SP-ALONE-6");
   NoProjector none;
   std::size_t handed = 0;
