@@ -736,6 +736,47 @@ void add_calibrate(CLI::App& app, Context& ctx) {
   });
 }
 
+void add_calibrate_turntable(CLI::App& app, Context& ctx) {
+  auto* sub = app.add_subcommand("calibrate-turntable",
+      "Calibrate the turntable's axis from a recording of a board standing on it at several angles, and write it into the calibration file");
+  struct Args {
+    std::string dir, calibration, out;
+    CalibrationOptions opt;
+  };
+  auto a = std::make_shared<Args>();
+  sub->add_option("DIR", a->dir, "A recording of the board at several turntable angles (config/turntable-board.yaml renders one)")
+      ->required()->check(input_folder());
+  sub->add_option("--calibration", a->calibration, "The camera's calibration (calib.yaml); the recording's own when not given")->check(input_file());
+  sub->add_option("-o,--output", a->out, "The calibration with the axis added (may be --calibration itself)")->required();
+  sub->add_option("--corners-x", a->opt.corners_x, "Inner corners across the board")->check(number_in(2, 100))->capture_default_str();
+  sub->add_option("--corners-y", a->opt.corners_y, "Inner corners down the board")->check(number_in(2, 100))->capture_default_str();
+  sub->add_option("--square", a->opt.square, "Square size, mm")->check(positive_number())->capture_default_str();
+  sub->callback([&ctx, a] {
+    ctx.action = [&ctx, a] {
+      CalibrationResult c;
+      if (a->calibration.empty()) c.calibration = read_manifest(a->dir);
+      else c = read_calibration_result(a->calibration);
+      OutputSet outs({a->dir});  // the output may replace --calibration: it is read above
+      const std::string staged = outs.file(a->out);
+      report(ctx.progress, "calibrate-turntable", 0);
+      const TurntableCalibration r = calibrate_turntable(a->dir, c.calibration, a->opt);
+      c.calibration.turntable = r.axis;
+      write_calibration(staged, c);
+      outs.commit();
+      const auto& p = r.axis.point;
+      const auto& d = r.axis.direction;
+      json j{{"recording", a->dir}, {"output", a->out}, {"views", r.views}, {"axis_point", {p.x(), p.y(), p.z()}},
+             {"axis_direction", {d.x(), d.y(), d.z()}}, {"recorded_deg", r.recorded_deg}, {"measured_deg", r.measured_deg},
+             {"angle_rms_deg", r.angle_rms_deg}, {"axis_residual_mm", r.axis_residual}, {"direction_spread_deg", r.direction_spread_deg}};
+      j["summary"] = fmt::format(
+          "{} views: axis through ({:.2f}, {:.2f}, {:.2f}) mm along ({:.4f}, {:.4f}, {:.4f}); turns {:.4f} deg rms from the recorded angles, "
+          "residual {:.3f} mm -> {}",
+          r.views, p.x(), p.y(), p.z(), d.x(), d.y(), d.z(), r.angle_rms_deg, r.axis_residual, a->out);
+      return j;
+    };
+  });
+}
+
 void print_human(const json& r) {
   if (r.contains("summary")) {
     std::cout << r["summary"].get<std::string>() << "\n";

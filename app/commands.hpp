@@ -33,6 +33,7 @@ void add_eval(CLI::App& app, Context& ctx);
 void add_sim(CLI::App& app, Context& ctx);
 void add_reconstruct(CLI::App& app, Context& ctx);
 void add_calibrate(CLI::App& app, Context& ctx);
+void add_calibrate_turntable(CLI::App& app, Context& ctx);
 void add_sim_camera(CLI::App* sim, Context& ctx);
 void add_cameras(CLI::App& app, Context& ctx);
 void add_record(CLI::App& app, Context& ctx);

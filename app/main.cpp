@@ -119,6 +119,7 @@ int main(int argc, char** argv) {
   scanpipe::app::add_sim(app, ctx);
   scanpipe::app::add_reconstruct(app, ctx);
   scanpipe::app::add_calibrate(app, ctx);
+  scanpipe::app::add_calibrate_turntable(app, ctx);
   scanpipe::app::add_cameras(app, ctx);
   scanpipe::app::add_record(app, ctx);
   scanpipe::app::add_merge(app, ctx);

@@ -16,6 +16,12 @@ namespace scanpipe::app {
 using nlohmann::json;
 
 namespace {
+json coarse_report(const CoarsePairReport& p) {
+  return {{"source", p.source}, {"target", p.target}, {"accepted", p.accepted}, {"why", p.why}, {"matches", p.coarse.matches},
+          {"inliers", p.coarse.inliers}, {"inlier_ratio", p.coarse.inlier_ratio}, {"feature_overlap", p.coarse.overlap},
+          {"icp_overlap", p.icp_overlap}, {"icp_rms", p.icp_rms}};
+}
+
 json pair_report(const PairReport& p) {
   return {{"source", p.source}, {"target", p.target}, {"prior_overlap", p.prior_overlap}, {"accepted", p.accepted}, {"why", p.why},
           {"overlap", p.overlap}, {"rms", p.rms}, {"final_rms", p.final_rms}, {"correction_deg", p.correction_deg}, {"correction", p.correction}};
@@ -31,7 +37,7 @@ std::string beside(const std::string& out, const std::string& suffix) {
 void add_merge(CLI::App& app, Context& ctx) {
   struct Args {
     std::vector<std::string> views;
-    std::string recording, poses, out;
+    std::string recording, poses, turntable, out;
     bool no_register = false;
     MergeOptions opt;
   };
@@ -42,7 +48,12 @@ void add_merge(CLI::App& app, Context& ctx) {
   sub->add_option("VIEWS", a->views, "View clouds in their camera frames (.ply, .pcd, .xyz)")->check(input_file());
   sub->add_option("--recording", a->recording, "A recording folder instead: its views decoded, its poses as the prior")->check(input_folder());
   sub->add_option("--poses", a->poses, "Prior world_from_view per view (poses.yaml, as merge writes it)")->check(input_file());
+  sub->add_option("--turntable", a->turntable,
+                  "A calibration file with the turntable's axis (scanpipe calibrate-turntable): the recording's priors from it and each view's angle")
+      ->check(input_file());
   sub->add_flag("--no-register", a->no_register, "Trust the poses as given");
+  sub->add_flag("--no-prior", a->opt.without_prior,
+                "Ignore any poses: place the views by FPFH features and RANSAC, each with its next two in capture order, then register");
   sub->add_option("-o,--output", a->out, "The reduced merged cloud")->required();
   sub->add_option("--ratio", a->opt.ratio, "Kept share of the merged points")->capture_default_str()->check(number_in(0, 1));
   sub->add_option("--target", a->opt.target, "Kept points (instead of --ratio)");
@@ -55,6 +66,9 @@ void add_merge(CLI::App& app, Context& ctx) {
       if (a->views.empty() == a->recording.empty()) throw CLI::ValidationError("VIEWS", "give view clouds or --recording, one of them");
       const int chosen = (sub->get_option("--ratio")->count() > 0) + (a->opt.target > 0) + (a->opt.space_interval > 0);
       if (chosen > 1) throw CLI::ValidationError("--ratio", "--ratio, --target and --interval exclude each other");
+      if (!a->turntable.empty() && a->recording.empty()) throw CLI::ValidationError("--turntable", "needs --recording (its views' angles)");
+      if (!a->turntable.empty() && !a->poses.empty()) throw CLI::ValidationError("--turntable", "--turntable and --poses exclude each other");
+      if (a->no_register && a->opt.without_prior) throw CLI::ValidationError("--no-prior", "--no-prior and --no-register exclude each other");
       if (a->no_register && a->poses.empty() && a->recording.empty())
         throw CLI::ValidationError("--no-register", "needs poses: --poses or a --recording's");
     };
@@ -62,6 +76,7 @@ void add_merge(CLI::App& app, Context& ctx) {
       std::vector<std::string> inputs = a->views;
       if (!a->recording.empty()) inputs.push_back(a->recording);
       if (!a->poses.empty()) inputs.push_back(a->poses);
+      if (!a->turntable.empty()) inputs.push_back(a->turntable);
       OutputSet outs(inputs);
       const std::string out = outs.file(a->out), poses_out = outs.file(beside(a->out, ".poses.yaml")),
                         report_out = outs.file(beside(a->out, ".report.json"));
@@ -74,6 +89,12 @@ void add_merge(CLI::App& app, Context& ctx) {
         priors.assign(views.size(), Eigen::Isometry3d::Identity());
       }
       if (!a->poses.empty()) priors = read_poses(a->poses, views.size());
+      if (!a->turntable.empty()) {
+        Manifest calib;
+        read_calibration(a->turntable, calib);
+        if (!calib.turntable.known()) throw Error(a->turntable, "turntable_axis_point", "missing: scanpipe calibrate-turntable writes the axis");
+        priors = turntable_priors(a->recording, calib.turntable);
+      }
       a->opt.register_views = !a->no_register;
       const MergeResult r = merge_views(std::move(views), priors, a->opt, ctx.progress);
       write_cloud(out, r.reduced);
@@ -84,6 +105,11 @@ void add_merge(CLI::App& app, Context& ctx) {
       for (const auto& p : r.registration.poses) poses.push_back({{"rotation_sigma_deg", p.rotation_sigma_deg}, {"translation_sigma", p.translation_sigma}});
       json j{{"output", a->out}, {"views", r.registration.poses.size()}, {"merged_points", r.merged.size()}, {"kept", r.reduced.size()},
              {"space_interval", r.space_interval}, {"registration_seconds", r.registration.seconds}, {"pairs", pairs}, {"poses", poses}};
+      if (a->opt.without_prior) {
+        json coarse = json::array();
+        for (const auto& p : r.coarse.pairs) coarse.push_back(coarse_report(p));
+        j["no_prior"] = {{"seconds", r.coarse.seconds}, {"pairs", coarse}};
+      }
       const std::string text = j.dump(2) + "\n";
       detail::write_file_atomically(report_out, [&](std::FILE* f) { detail::write_all(f, text.data(), text.size(), report_out); });
       outs.commit();

@@ -3,9 +3,15 @@
 // 145-160 mm diagonal), decoded, with point noise of a share of the diagonal added, and a
 // prior off by 2-5 degrees and 1-2% of the diagonal per view (about the part). Prints each
 // method's mean and worst rotation error per view, worst translation (as a share of the
-// diagonal, at the view's points), seconds, and the time ratio.
+// diagonal, at the view's points), seconds, and the time ratio. Then the same views with
+// no prior: neighbouring pairs placed by features (ours: FPFH, mutual matches, RANSAC,
+// ICP; Open3D's FPFH and RANSAC with its mutual filter, then ICP), each pair counted as
+// placed (within 1 degree of the truth), refused (a failure reported as one), or
+// misplaced (accepted but wrong: the failure that must not happen).
+// SCANPIPE_NO_PRIOR_ONLY=1 runs that part alone; SCANPIPE_DEBUG=1 prints every pair.
 //
 //   bench_registration [views = 8] [noise = 0.0005] [meshes ...]
+#include <chrono>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
@@ -18,10 +24,12 @@
 #include <nlohmann/json.hpp>
 
 #include "bench_common.hpp"
+#include "core/error.hpp"
 #include "core/io.hpp"
 #include "core/normals.hpp"
 #include "core/recording.hpp"
 #include "reconstruct/reconstruct.hpp"
+#include "registration/coarse.hpp"
 #include "registration/multiview.hpp"
 #include "sim/record.hpp"
 #include "sim/render.hpp"
@@ -49,9 +57,69 @@ Errors errors(const std::vector<Eigen::Isometry3d>& truth, const std::vector<Eig
   return e;
 }
 
+struct PairCounts {
+  std::size_t placed = 0, refused = 0, misplaced = 0;
+};
+
+void count(PairCounts& c, bool accepted, const Eigen::Isometry3d& truth, const Eigen::Isometry3d& found) {
+  if (!accepted) ++c.refused;
+  else if (rotation_between_deg(truth, found) < 1) ++c.placed;
+  else ++c.misplaced;
+}
+
+// Neighbouring pairs (v, v+1), the loop closed, with no prior; then our whole set from
+// the chained priors.
+void no_prior(const std::vector<PointCloud>& views, const std::vector<Eigen::Isometry3d>& truth, double diag, const std::string& dir) {
+  const std::size_t n = views.size();
+  const auto t0 = std::chrono::steady_clock::now();
+  CoarsePriors c;
+  CoarseOptions co;
+  c.pairs = match_neighbours(views, co, 2);
+  if (std::getenv("SCANPIPE_DEBUG"))
+    for (const auto& p : c.pairs)
+      std::printf("  %zu-%zu %zu matches %zu inliers ov %.2f: %s; off %.2f deg\n", p.source, p.target, p.coarse.matches, p.coarse.inliers, p.coarse.overlap,
+                  p.why.c_str(), rotation_between_deg(truth[p.target].inverse() * truth[p.source], p.coarse.target_from_source));
+  c.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  PairCounts ours, theirs;
+  for (const auto& p : c.pairs)
+    if ((p.source + 1) % n == p.target) count(ours, p.accepted, truth[p.target].inverse() * truth[p.source], p.target_from_source);
+  const std::string cmd = "/usr/bin/python3 " + std::string(SCANPIPE_BENCH_DIR) + "/open3d_registration.py " + dir + " " + std::to_string(diag) + " --no-prior";
+  if (std::system(cmd.c_str()) != 0) {
+    std::fprintf(stderr, "the Open3D script failed (no prior)\n");
+    return;
+  }
+  const auto o3d = nlohmann::json::parse(std::ifstream(dir + "/open3d_pairs.json"));
+  for (std::size_t v = 0; v < n; ++v) {
+    const auto& p = o3d["pairs"][v];
+    Eigen::Matrix4d M;
+    for (int i = 0; i < 16; ++i) M(i / 4, i % 4) = p["target_from_source"][static_cast<std::size_t>(i)].get<double>();
+    count(theirs, p["accepted"].get<bool>(), truth[(v + 1) % n].inverse() * truth[v], Eigen::Isometry3d(M));
+  }
+  const double o3d_s = o3d["seconds"].get<double>();
+  std::printf("%-22s no prior, %zu neighbouring pairs: scanpipe placed %zu, refused %zu, misplaced %zu (%.2f s, %.2fx); "
+              "open3d placed %zu, refused %zu, misplaced %zu (%.2f s)\n",
+              "", n, ours.placed, ours.refused, ours.misplaced, c.seconds, c.seconds / o3d_s, theirs.placed, theirs.refused, theirs.misplaced, o3d_s);
+  try {
+    c.world_from_view = chain_pairs(c.pairs, n);
+    const MultiviewResult r = register_views(views, c.world_from_view);
+    std::vector<Eigen::Isometry3d> est, rel;
+    for (std::size_t v = 0; v < n; ++v) {
+      est.push_back(r.poses[v].world_from_view);
+      rel.push_back(truth[0].inverse() * truth[v]);
+    }
+    const Errors e = errors(rel, est, views, diag);
+    std::printf("%-22s no prior, then registered: mean %.4f deg, worst %.4f deg, worst t %.4f%%, %.2f s in all\n", "", e.mean_deg, e.worst_deg,
+                100 * e.worst_translation, c.seconds + r.seconds);
+  } catch (const Error& e) {
+    std::printf("%-22s no prior, then registered: failed: %s\n", "", e.what());
+  }
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
+  // SCANPIPE_NO_PRIOR_ONLY: only the no-prior part (no Open3D multiway run).
+  const bool only_no_prior = std::getenv("SCANPIPE_NO_PRIOR_ONLY") != nullptr;
   const int n = argc > 1 ? std::atoi(argv[1]) : 8;
   const double noise = argc > 2 ? std::atof(argv[2]) : 0.0005;
   std::vector<std::string> meshes;
@@ -103,6 +171,15 @@ int main(int argc, char** argv) {
       }
       priors.push_back(off * truth[v]);  // about the part, the scene's origin
     }
+    if (only_no_prior) {
+      for (std::size_t v = 0; v < views.size(); ++v) write_cloud(dir + "/view_" + std::to_string(v) + ".ply", views[v]);
+      nlohmann::json jt = nlohmann::json::array();
+      for (const auto& T : truth) jt.push_back(std::vector<double>(T.matrix().data(), T.matrix().data() + 16));
+      std::ofstream(dir + "/priors.json") << jt.dump();  // only their count is read
+      std::printf("%s\n", mesh.c_str());
+      no_prior(views, truth, diag, dir);
+      continue;
+    }
     // scanpipe
     const MultiviewResult ours = register_views(views, priors);
     std::vector<Eigen::Isometry3d> est;
@@ -137,6 +214,7 @@ int main(int argc, char** argv) {
     for (const auto& p : ours.pairs) accepted += p.accepted;
     std::printf("%-22s scanpipe accepted %zu of %zu candidate pairs; %.2f s pairwise, %.2f s joint\n", "", accepted, ours.pairs.size(),
                 ours.pairwise_seconds, ours.joint_seconds);
+    no_prior(views, truth, diag, dir);
     std::fflush(stdout);
   }
   return 0;

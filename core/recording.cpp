@@ -5,6 +5,7 @@
 #include <cstring>
 #include <filesystem>
 #include <limits>
+#include <numbers>
 #include <type_traits>
 #include <optional>
 
@@ -582,6 +583,13 @@ std::vector<std::uint16_t> read_recorded_frame(const std::string& dir, const Man
 }
 
 
+Eigen::Isometry3d turntable_world_from_view(const TurntableAxis& axis, double angle_deg) {
+  Eigen::Isometry3d camera_from_world = Eigen::Isometry3d::Identity();
+  camera_from_world.translation() = axis.point;
+  camera_from_world.linear() = Eigen::AngleAxisd(angle_deg * std::numbers::pi / 180, axis.direction.normalized()).toRotationMatrix();
+  return camera_from_world.inverse();
+}
+
 void read_calibration(const std::string& path, Manifest& m) {
   cv::FileStorage fs;
   try {
@@ -615,6 +623,17 @@ void read_calibration(const std::string& path, Manifest& m) {
   Eigen::MatrixXd T;
   cv::cv2eigen(mat("T", 3, 1), T);
   m.T = T.col(0);
+  // The turntable's axis, when calibrated (scanpipe calibrate-turntable): both keys or none.
+  if (!fs["turntable_axis_point"].empty() || !fs["turntable_axis_direction"].empty()) {
+    Eigen::MatrixXd point, direction;
+    cv::cv2eigen(mat("turntable_axis_point", 3, 1), point);
+    cv::cv2eigen(mat("turntable_axis_direction", 3, 1), direction);
+    if (!point.allFinite()) throw Error(path, "key turntable_axis_point", "is not finite");
+    if (!direction.allFinite() || std::abs(direction.norm() - 1) > 1e-6)
+      throw Error(path, "key turntable_axis_direction", "needs a unit vector");
+    m.turntable.point = point.col(0);
+    m.turntable.direction = direction.col(0);
+  }
   try {
     check_calibration(m, path);
   } catch (const Error& e) {  // said in this file's key names

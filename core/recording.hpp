@@ -12,6 +12,7 @@
 // Calibration follows OpenCV: camera matrix K, distortion (k1, k2, p1, p2, k3), and the
 // projector's pose as stereoCalibrate gives it: x_projector = R x_camera + T (mm).
 #include <Eigen/Core>
+#include <Eigen/Geometry>
 #include <array>
 #include <cstdint>
 #include <string>
@@ -29,6 +30,18 @@ struct DeviceCalibration {
   Eigen::Matrix3d K = Eigen::Matrix3d::Identity();
   std::array<double, 5> distortion{0, 0, 0, 0, 0};
 };
+
+// A turntable's axis in the camera frame: a point on it and its direction (a positive
+// angle turns the table right-handed about it). Unknown while direction is zero.
+struct TurntableAxis {
+  Eigen::Vector3d point = Eigen::Vector3d::Zero(), direction = Eigen::Vector3d::Zero();
+  bool known() const { return direction.squaredNorm() > 0; }
+};
+
+// A view's world_from_view on a turntable: the world is the table's frame at angle 0 with
+// its origin at the axis point, so the scene's camera_from_world is a turn by `angle_deg`
+// about the axis.
+Eigen::Isometry3d turntable_world_from_view(const TurntableAxis& axis, double angle_deg);
 
 struct RecordedFrame {
   std::string file;       // relative to the recording folder
@@ -63,6 +76,7 @@ struct Manifest {
   // later ones may be missing (an interrupted recording stays readable up to there).
   bool complete = true;
   nlohmann::json capture = nlohmann::json::object();  // camera settings as accepted, stream statistics
+  TurntableAxis turntable;  // calibration files only (turntable_axis_point, _direction); unknown otherwise
 };
 
 void write_manifest(const std::string& dir, const Manifest& m);

@@ -53,7 +53,10 @@ MergeResult merge_views(std::vector<PointCloud> views, const std::vector<Eigen::
     ensure_normals(v);
   }
   MergeResult r;
-  if (o.register_views && views.size() > 1) {
+  if (o.without_prior && views.size() > 1) {
+    r.coarse = coarse_priors(views, o.coarse, o.coarse_reach, progress);
+    r.registration = register_views(views, r.coarse.world_from_view, o.registration, progress);
+  } else if (o.register_views && views.size() > 1) {
     r.registration = register_views(views, poses, o.registration, progress);
   } else {
     for (const auto& p : poses) r.registration.poses.push_back({p, 0, 0});
@@ -89,6 +92,13 @@ void recording_views(const std::string& dir, std::vector<PointCloud>& views, std
     poses.emplace_back(Eigen::Isometry3d(m.views[v].pose).inverse());
     report(progress, "reconstruct", static_cast<double>(v + 1) / static_cast<double>(m.views.size()));
   }
+}
+
+std::vector<Eigen::Isometry3d> turntable_priors(const std::string& dir, const TurntableAxis& axis) {
+  if (!axis.known()) throw Error("", "turntable axis", "unknown: scanpipe calibrate-turntable writes one into the calibration file");
+  std::vector<Eigen::Isometry3d> out;
+  for (const auto& v : read_manifest(dir).views) out.push_back(turntable_world_from_view(axis, v.turntable_deg));
+  return out;
 }
 
 void write_poses(const std::string& path, const MultiviewResult& r) {

@@ -8,6 +8,8 @@
 #include <vector>
 
 #include "core/progress.hpp"
+#include "core/recording.hpp"
+#include "registration/coarse.hpp"
 #include "registration/multiview.hpp"
 #include "simplify/simplify.hpp"
 
@@ -15,6 +17,9 @@ namespace scanpipe {
 
 struct MergeOptions {
   bool register_views = true;     // false: the poses as given are final
+  bool without_prior = false;     // true: the poses given are ignored; features place the views (coarse_priors)
+  CoarseOptions coarse;
+  std::size_t coarse_reach = 2;   // each view matched with this many next ones (capture order)
   MultiviewOptions registration;
   double normal_tolerance = 0.3;  // NT of the simplification (radians)
   double ratio = 0.1;             // kept share of the merged points ...
@@ -26,6 +31,7 @@ struct MergeResult {
   PointCloud merged;            // every view's points in the world frame, view ids set
   PointCloud reduced;           // the simplified merge
   MultiviewResult registration; // poses (given or refined) and the pairs' reports
+  CoarsePriors coarse;          // without_prior: the feature-placed priors and their pairs
   SimplifyStats simplify;
   double space_interval = 0;
 };
@@ -38,6 +44,10 @@ MergeResult merge_views(std::vector<PointCloud> views, const std::vector<Eigen::
 // A recording's views as clouds (decoded, triangulated, normals from the pixel grid) and
 // their world_from_view from the manifest's poses (the turntable's, or the simulator's).
 void recording_views(const std::string& dir, std::vector<PointCloud>& views, std::vector<Eigen::Isometry3d>& poses, const Progress& progress = {});
+
+// A recording's priors from a calibrated turntable axis and each view's recorded angle
+// (turntable_world_from_view): for a rig whose recording carries no poses of its own.
+std::vector<Eigen::Isometry3d> turntable_priors(const std::string& recording, const TurntableAxis& axis);
 
 // poses.yaml: `views: [{id: N, world_from_view: [16 numbers, row-major]}, ...]` with each
 // view's uncertainty when registered. Errors name the file, the view and the key.

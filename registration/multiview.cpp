@@ -122,22 +122,6 @@ double overlap_share(const View& a, const View& b, double reach) {
   return a.coarse.empty() ? 0 : static_cast<double>(near) / static_cast<double>(a.coarse.size());
 }
 
-double robust_diagonal(const std::vector<Eigen::Vector3d>& p) {
-  Eigen::Vector3d lo, hi;
-  std::vector<double> x(p.size());
-  for (int a = 0; a < 3; ++a) {
-    for (std::size_t i = 0; i < p.size(); ++i) x[i] = p[i][a];
-    const auto at = [&](double q) {
-      const auto k = x.begin() + static_cast<std::ptrdiff_t>(q * static_cast<double>(x.size() - 1));
-      std::nth_element(x.begin(), k, x.end());
-      return *k;
-    };
-    lo[a] = at(0.01);
-    hi[a] = at(0.99);
-  }
-  return (hi - lo).norm();
-}
-
 std::vector<View> centred_views(const std::vector<PointCloud>& views, const std::vector<Eigen::Isometry3d>& priors, Eigen::Vector3d& centre,
                                 double& diagonal) {
   std::vector<Eigen::Vector3d> all;

@@ -20,6 +20,22 @@ std::vector<IcpLevel> default_levels(double d) {
   return {{0.027 * d, 0.053 * d, 30}, {0.013 * d, 0.027 * d, 20}, {0.007 * d, 0.010 * d, 15}, {0, 0.005 * d, 10}};
 }
 
+double robust_diagonal(const std::vector<Eigen::Vector3d>& p) {
+  Eigen::Vector3d lo, hi;
+  std::vector<double> x(p.size());
+  for (int a = 0; a < 3; ++a) {
+    for (std::size_t i = 0; i < p.size(); ++i) x[i] = p[i][a];
+    const auto at = [&](double q) {
+      const auto k = x.begin() + static_cast<std::ptrdiff_t>(q * static_cast<double>(x.size() - 1));
+      std::nth_element(x.begin(), k, x.end());
+      return *k;
+    };
+    lo[a] = at(0.01);
+    hi[a] = at(0.99);
+  }
+  return (hi - lo).norm();
+}
+
 PointCloud voxel_reduce(const PointCloud& c, double voxel) {
   if (voxel <= 0) return c;
   using Cell = std::array<std::int64_t, 3>;

@@ -50,4 +50,8 @@ IcpResult icp_point_to_plane(const PointCloud& source, const PointCloud& target,
 // the points in it.
 PointCloud voxel_reduce(const PointCloud& cloud, double voxel);
 
+// The extent of a view from the 1st to the 99th percentile on each axis: the scale of
+// voxels and reaches, which a few stray (flying) points must not set.
+double robust_diagonal(const std::vector<Eigen::Vector3d>& points);
+
 }  // namespace scanpipe

@@ -15,6 +15,7 @@
 #include "core/io.hpp"
 #include "core/recording.hpp"
 #include "pipeline/merge.hpp"
+#include "reconstruct/calibrate.hpp"
 #include "support.hpp"
 
 using namespace scanpipe;
@@ -85,6 +86,73 @@ TEST(Merge, ATurntableRunFromAnOffPriorIsRegisteredAndReduced) {
   ASSERT_EQ(reduced.view_ids.size(), reduced.size()) << "each point keeps its view id";
   std::set<int> ids(reduced.view_ids.begin(), reduced.view_ids.end());
   EXPECT_EQ(ids.size(), 8u);
+}
+
+TEST(Merge, ARecordingWithNoPriorIsPlacedOrRefusedByName) {
+  // This run is sparse (512 x 400) and the fandisk nearly symmetric: pairs whose best motion
+  // has a far rival nearly as good are refused. Either every view is placed right, or the
+  // command fails naming the view and why each of its pairs was refused; never a quiet
+  // wrong merge. (Dense views place every pair: test_registration's Coarse tests.)
+  const std::string d = fandisk_run();
+  const Manifest m = read_manifest(d + "/rec");
+  Scratch s;
+  const RunResult r = run_scanpipe("merge --recording " + d + "/rec --no-prior -o " + s.path("part.ply"));
+  if (r.exit_code != 0) {
+    std::printf("fandisk, 8 rendered views, no prior: refused: %s\n", r.err.c_str());
+    EXPECT_NE(r.err.find("cannot be placed without a prior"), std::string::npos) << r.err;
+    EXPECT_NE(r.err.find("pair ("), std::string::npos) << r.err;
+    EXPECT_FALSE(fs::exists(s.path("part.ply"))) << "nothing written on failure";
+  } else {
+    // No prior: view 0's frame is the world's; compare the views' motions relative to it.
+    const auto est = read_poses(s.path("part.poses.yaml"), 8);
+    const Eigen::Isometry3d truth0 = Eigen::Isometry3d(m.views[0].pose).inverse();
+    double worst = 0;
+    for (std::size_t v = 1; v < 8; ++v)
+      worst = std::max(worst, rotation_between_deg(truth0.inverse() * Eigen::Isometry3d(m.views[v].pose).inverse(), est[0].inverse() * est[v]));
+    std::printf("fandisk, 8 rendered views, no prior: worst view %.4f deg from the truth\n", worst);
+    EXPECT_LT(worst, 0.15);
+  }
+  const RunResult both = run_scanpipe("merge --recording " + d + "/rec --no-prior --no-register -o " + s.path("x.ply"));
+  EXPECT_NE(both.exit_code, 0);
+  EXPECT_NE(both.err.find("exclude each other"), std::string::npos) << both.err;
+}
+
+TEST(Merge, PriorsFromACalibratedTurntableAxis) {
+  // The shipped board-on-turntable rig recorded, its axis calibrated into a calibration
+  // file, and that axis giving the fandisk run's priors (both rigs share the turntable).
+  Scratch s;
+  const RunResult render = run_scanpipe("sim render --rig " SCANPIPE_CONFIG_DIR "/turntable-board.yaml -o " + s.path("board"));
+  ASSERT_EQ(render.exit_code, 0) << render.err;
+  const RunResult cal = run_scanpipe("calibrate-turntable " + s.path("board") + " -o " + s.path("calib.yaml") + " --json");
+  ASSERT_EQ(cal.exit_code, 0) << cal.err;
+  const auto c = nlohmann::json::parse(cal.out);
+  std::printf("turntable axis: %s\n", c["summary"].get<std::string>().c_str());
+  EXPECT_LT(c["angle_rms_deg"].get<double>(), 0.05);
+  Manifest calib;
+  read_calibration(s.path("calib.yaml"), calib);
+  ASSERT_TRUE(calib.turntable.known());
+  EXPECT_LT(std::acos(std::min(1.0, -calib.turntable.direction.y())) * 180 / std::numbers::pi, 0.05) << "the rig's axis is (0, -1, 0)";
+  const std::string d = fandisk_run();
+  const Manifest m = read_manifest(d + "/rec");
+  const RunResult r = run_scanpipe("merge --recording " + d + "/rec --turntable " + s.path("calib.yaml") + " -o " + s.path("part.ply"));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto est = read_poses(s.path("part.poses.yaml"), 8);
+  double worst = 0;
+  for (std::size_t v = 1; v < 8; ++v) {
+    const Eigen::Isometry3d truth = Eigen::Isometry3d(m.views[0].pose) * Eigen::Isometry3d(m.views[v].pose).inverse();
+    worst = std::max(worst, rotation_between_deg(truth, est[0].inverse() * est[v]));
+  }
+  std::printf("fandisk from the calibrated axis: worst view %.4f deg from the truth\n", worst);
+  EXPECT_LT(worst, 0.15);
+  // A calibration file without an axis is refused by name.
+  CalibrationResult bare = read_calibration_result(s.path("calib.yaml"));
+  bare.calibration.turntable = {};
+  write_calibration(s.path("bare.yaml"), bare);
+  const RunResult none = run_scanpipe("merge --recording " + d + "/rec --turntable " + s.path("bare.yaml") + " -o " + s.path("x.ply"));
+  EXPECT_NE(none.exit_code, 0);
+  EXPECT_NE(none.err.find("bare.yaml"), std::string::npos) << none.err;
+  EXPECT_NE(none.err.find("calibrate-turntable"), std::string::npos) << none.err;
+  EXPECT_FALSE(fs::exists(s.path("x.ply")));
 }
 
 TEST(Merge, AnOverlapIsNoDenserThanASingleView) {

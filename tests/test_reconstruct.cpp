@@ -345,3 +345,52 @@ TEST(Calibrate, RecoversTheRigFromBoardViews) {
                                std::filesystem::copy_options::overwrite_existing);
   expect_error([&] { calibrate_recording(s.path("board")); }, {"board", "view 1", "where view 0 did", "duplicated view"});
 }
+
+TEST(Calibrate, TheTurntableAxisFromABoardOnTheTable) {
+  // The shipped board-on-turntable rig, its camera shrunk to 640 x 512 for speed, and its
+  // axis moved and tilted off the nominal one: the calibration must find the rig's.
+  sim::Rig rig = sim::load_rig(SCANPIPE_CONFIG_DIR "/turntable-board.yaml");
+  rig.camera.width = 640;
+  rig.camera.height = 512;
+  rig.camera.fx = rig.camera.fy = 1500;
+  rig.camera.cx = 319.5;
+  rig.camera.cy = 255.5;
+  rig.turntable.axis_point = Eigen::Vector3d(8, -5, 510);
+  rig.turntable.axis_direction = Eigen::Vector3d(0.03, -1, 0.05).normalized();
+  Scratch s;
+  const sim::Renderer ren(rig, sim::load_scene(rig));
+  const Manifest m = sim::render_recording(ren, s.path("tt"));
+  const TurntableCalibration r = calibrate_turntable(s.path("tt"), m);
+  const Eigen::Vector3d d = rig.turntable.axis_direction, c = rig.turntable.axis_point;
+  const double direction_deg = std::acos(std::min(1.0, r.axis.direction.dot(d))) * 180 / std::numbers::pi;
+  const Eigen::Vector3d off = r.axis.point - c;
+  const double from_axis = (off - off.dot(d) * d).norm();
+  std::printf("turntable: %d views, direction %.4f deg off, point %.3f mm off the axis, angles rms %.4f deg, residual %.3f mm\n", r.views,
+              direction_deg, from_axis, r.angle_rms_deg, r.axis_residual);
+  EXPECT_EQ(r.views, 7);
+  EXPECT_LT(direction_deg, 0.1);
+  EXPECT_LT(from_axis, 0.5);
+  EXPECT_LT(r.angle_rms_deg, 0.05);
+  // The priors it gives: each view's motion from the first as the rig made it.
+  for (std::size_t v = 1; v < m.views.size(); ++v) {
+    const Eigen::Isometry3d truth = Eigen::Isometry3d(m.views[0].pose) * Eigen::Isometry3d(m.views[v].pose).inverse();
+    const Eigen::Isometry3d ours = turntable_world_from_view(r.axis, m.views[0].turntable_deg).inverse() *
+                                   turntable_world_from_view(r.axis, m.views[v].turntable_deg);
+    const Eigen::Isometry3d e = truth.inverse() * ours;
+    EXPECT_LT(Eigen::AngleAxisd(e.linear()).angle() * 180 / std::numbers::pi, 0.1) << "view " << v;
+    EXPECT_LT((e * Eigen::Vector3d(0, 0, 500) - Eigen::Vector3d(0, 0, 500)).norm(), 0.5) << "view " << v << " at the part";
+  }
+  // Written into a calibration file and read back.
+  CalibrationResult cr;
+  cr.calibration = m;
+  cr.calibration.turntable = r.axis;
+  write_calibration(s.path("calib.yaml"), cr);
+  const CalibrationResult back = read_calibration_result(s.path("calib.yaml"));
+  EXPECT_NEAR((back.calibration.turntable.point - r.axis.point).norm(), 0, 1e-9);
+  EXPECT_NEAR((back.calibration.turntable.direction - r.axis.direction).norm(), 0, 1e-9);
+  // Too few boards is an error naming the recording.
+  Manifest one = m;
+  one.views.resize(2);
+  write_manifest(s.path("tt"), one);
+  expect_error([&] { calibrate_turntable(s.path("tt"), m); }, {"tt", "found in 2 views", "at least 3"});
+}

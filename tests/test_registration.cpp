@@ -5,9 +5,11 @@
 #include <cstdlib>
 #include <numbers>
 #include <random>
+#include <string>
 
 #include "core/io.hpp"
 #include "core/sampling.hpp"
+#include "registration/coarse.hpp"
 #include "registration/multiview.hpp"
 #include "registration/registration.hpp"
 #include "support.hpp"
@@ -139,4 +141,101 @@ TEST(Multiview, AViewThatCannotBePlacedIsNamedWithItsPairs) {
   priors[2].translation() += Eigen::Vector3d(2 * t.diagonal, 0, 0);
   expect_error([&] { register_views(t.views, priors); }, {"view 2", "cannot be placed"});
   expect_error([&] { register_views({t.views[0]}, {priors[0]}); }, {"at least two"});
+}
+
+namespace {
+// Every view's pose relative to view 0: what priors from view 0's frame should be.
+Eigen::Isometry3d relative_truth(const Turntable& t, std::size_t v) { return t.truth[0].inverse() * t.truth[v]; }
+}  // namespace
+
+TEST(Coarse, FpfhOfAPlaneIsTheSameEverywhere) {
+  // On a plane every pair has parallel normals in the plane: one bin per histogram.
+  PointCloud plane;
+  for (int i = 0; i < 30; ++i)
+    for (int j = 0; j < 30; ++j) {
+      plane.positions.emplace_back(i, j, 0);
+      plane.normals.emplace_back(0, 0, 1);
+    }
+  const std::vector<Fpfh> f = fpfh_features(plane, 3.5);
+  ASSERT_EQ(f.size(), 900u);
+  for (std::size_t part = 0; part < 3; ++part) {
+    float sum = 0, peak = 0;
+    for (std::size_t b = 0; b < 11; ++b) {
+      sum += f[465][11 * part + b];
+      peak = std::max(peak, f[465][11 * part + b]);
+    }
+    EXPECT_NEAR(sum, 100, 1e-3);
+    EXPECT_NEAR(peak, 100, 1e-3) << "histogram " << part;
+  }
+  for (std::size_t b = 0; b < 33; ++b) EXPECT_NEAR(f[465][b], f[100][b], 1e-3);
+  PointCloud bare;
+  bare.positions = {{0, 0, 0}};
+  expect_error([&] { fpfh_features(bare, 1); }, {"normals"});
+}
+
+TEST(Coarse, PlacesEveryViewOfTheFandiskAndTheBunnyWithNoPrior) {
+  for (const char* mesh : {"meshes/fandisk.off", "meshes/bunny00.off"}) {
+    const Turntable t = turntable(read_mesh(data_file(mesh)), 8, 0.0005, 3);
+    const CoarsePriors c = coarse_priors(t.views);
+    std::size_t neighbours = 0, placed = 0;
+    for (const auto& p : c.pairs) {
+      if ((p.source + 1) % 8 != p.target) continue;
+      ++neighbours;
+      // A neighbouring pair either lands near the truth or says why not: never a quiet miss.
+      const Eigen::Isometry3d truth = t.truth[p.target].inverse() * t.truth[p.source];
+      if (p.accepted) {
+        ++placed;
+        EXPECT_LT(rotation_between_deg(truth, p.target_from_source), 0.5) << mesh << " pair " << p.source;
+        std::printf("pair %zu-%zu: %zu matches, %zu inliers, features %.2f deg off, after ICP %.3f\n", p.source, p.target, p.coarse.matches,
+                    p.coarse.inliers, rotation_between_deg(truth, p.coarse.target_from_source), rotation_between_deg(truth, p.target_from_source));
+      } else {
+        EXPECT_FALSE(p.why.empty());
+      }
+    }
+    EXPECT_EQ(neighbours, 8u);
+    EXPECT_GE(placed, 8u) << mesh << ": every neighbouring pair";
+    // Chained and refined by ICP, the priors are within reach of the joint refinement.
+    double worst = 0;
+    for (std::size_t v = 1; v < 8; ++v) worst = std::max(worst, rotation_between_deg(relative_truth(t, v), c.world_from_view[v]));
+    std::printf("%s: no-prior chain worst %.3f deg, %.2f s\n", mesh, worst, c.seconds);
+    EXPECT_LT(worst, 0.5) << mesh;
+    if (std::string(mesh) != "meshes/fandisk.off") continue;  // once is enough for the joint step (it has tests of its own)
+    const MultiviewResult r = register_views(t.views, c.world_from_view);
+    double mean = 0;
+    for (std::size_t v = 1; v < 8; ++v) mean += rotation_between_deg(relative_truth(t, v), r.poses[v].world_from_view) / 7;
+    std::printf("%s: then registered, mean %.4f deg\n", mesh, mean);
+    EXPECT_LT(mean, 0.05) << mesh;
+  }
+}
+
+TEST(Coarse, UnrelatedViewsAreRefusedWithTheReason) {
+  // A fandisk view against a view of the bunny: no motion maps one onto the other.
+  const Turntable a = turntable(read_mesh(data_file("meshes/fandisk.off")), 8, 0.0005, 3);
+  const Turntable b = turntable(read_mesh(data_file("meshes/bunny00.off")), 8, 0.0005, 3);
+  const CoarseResult r = align_without_prior(a.views[0], b.views[0]);
+  EXPECT_FALSE(r.accepted());
+  EXPECT_FALSE(r.why.empty());
+  std::printf("fandisk against bunny: %zu matches, %zu inliers, overlap %.2f: %s\n", r.matches, r.inliers, r.overlap, r.why.c_str());
+  expect_error([&] { coarse_priors({a.views[0], b.views[0], a.views[1]}, {}, 1); }, {"view 1", "cannot be placed", "pair (0, 1)"});
+}
+
+TEST(Coarse, ASymmetricPartIsRefusedOrPlacedUpToItsSymmetry) {
+  // The pinion (a gear of ten teeth) matches itself under turns of 36 degrees about its
+  // axis. Some pairs are refused as ambiguous; one a turn of a tooth away can overlap more
+  // than the truth and explain more matches, so data alone cannot refuse it: what is
+  // accepted is right up to the part's own symmetry, and such parts need the rig's prior.
+  const Turntable t = turntable(read_mesh(data_file("meshes/pinion.off")), 8, 0.0005, 3);
+  const std::vector<CoarsePairReport> pairs = match_neighbours(t.views, {}, 1);
+  std::size_t ambiguous = 0, right = 0, symmetric = 0;
+  for (const auto& p : pairs) {
+    ambiguous += p.why.find("ambiguous") != std::string::npos;
+    if (!p.accepted) continue;
+    const double off = rotation_between_deg(t.truth[p.target].inverse() * t.truth[p.source], p.target_from_source);
+    const double teeth = off / 36;
+    EXPECT_LT(std::abs(teeth - std::round(teeth)) * 36, 1.5) << "pair " << p.source << "-" << p.target << " is " << off << " deg off";
+    (off < 1.5 ? right : symmetric) += 1;
+  }
+  std::printf("pinion: %zu of %zu neighbouring pairs refused as ambiguous, %zu placed right, %zu placed a whole number of teeth off\n", ambiguous,
+              pairs.size(), right, symmetric);
+  EXPECT_GE(ambiguous, 1u);
 }

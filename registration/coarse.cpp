@@ -1,0 +1,381 @@
+#include "registration/coarse.hpp"
+
+#include <Eigen/Geometry>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <limits>
+#include <numbers>
+
+#include <fmt/format.h>
+
+#include "core/error.hpp"
+#include "core/random.hpp"
+#include "registration/registration.hpp"
+
+namespace scanpipe {
+
+namespace {
+
+// The point-pair features of p_i and one neighbour in the Darboux frame of whichever of
+// the two normals makes the smaller angle with the line between them (Rusu et al. 2009,
+// Eq. 1-3), as bins of the three 11-bin histograms.
+bool pair_bins(const Eigen::Vector3d& pi, const Eigen::Vector3d& ni, const Eigen::Vector3d& pj, const Eigen::Vector3d& nj,
+               std::array<int, 3>& bins) {
+  Eigen::Vector3d d = pj - pi;
+  const double dist = d.norm();
+  if (dist == 0) return false;
+  d /= dist;
+  Eigen::Vector3d n1 = ni, n2 = nj;
+  double f3 = n1.dot(d);
+  if (std::acos(std::min(1.0, std::abs(f3))) > std::acos(std::min(1.0, std::abs(n2.dot(d))))) {
+    std::swap(n1, n2);
+    d = -d;
+    f3 = n1.dot(d);
+  }
+  Eigen::Vector3d v = d.cross(n1);
+  if (v.norm() == 0) return false;
+  v.normalize();
+  const Eigen::Vector3d w = n1.cross(v);
+  const double f2 = v.dot(n2), f1 = std::atan2(w.dot(n2), n1.dot(n2));
+  const auto bin = [](double x, double lo, double hi) { return std::clamp(static_cast<int>(11 * (x - lo) / (hi - lo)), 0, 10); };
+  bins = {bin(f1, -std::numbers::pi, std::numbers::pi), 11 + bin(f2, -1, 1), 22 + bin(f3, -1, 1)};
+  return true;
+}
+
+void normalize_parts(Fpfh& h) {
+  for (int part = 0; part < 3; ++part) {
+    float s = 0;
+    for (int b = 0; b < 11; ++b) s += h[static_cast<std::size_t>(11 * part + b)];
+    if (s > 0)
+      for (int b = 0; b < 11; ++b) h[static_cast<std::size_t>(11 * part + b)] *= 100 / s;
+  }
+}
+
+}  // namespace
+
+std::vector<Fpfh> fpfh_features(const PointCloud& c, double radius) {
+  if (!c.has_normals()) throw Error("", "cloud", "FPFH needs normals");
+  const KdTree tree(c.positions);
+  const auto nb = radius_batch(tree, c.positions, radius);
+  const std::size_t n = c.size();
+  // Simplified point feature histograms: each point against its own neighbours.
+  std::vector<Fpfh> spfh(n, Fpfh{});
+#pragma omp parallel for schedule(static)
+  for (std::size_t i = 0; i < n; ++i) {
+    std::array<int, 3> bins{};
+    for (const std::uint32_t j : nb[i])
+      if (j != i && pair_bins(c.positions[i], c.normals[i], c.positions[j], c.normals[j], bins))
+        for (const int b : bins) spfh[i][static_cast<std::size_t>(b)] += 1;
+    normalize_parts(spfh[i]);
+  }
+  // FPFH: a point's own histogram plus its neighbours', weighted by inverse distance.
+  std::vector<Fpfh> out(n, Fpfh{});
+#pragma omp parallel for schedule(static)
+  for (std::size_t i = 0; i < n; ++i) {
+    Fpfh& h = out[i];
+    h = spfh[i];
+    std::size_t k = 0;
+    Fpfh sum{};
+    for (const std::uint32_t j : nb[i]) {
+      if (j == i) continue;
+      const double d = (c.positions[j] - c.positions[i]).norm();
+      if (d == 0) continue;
+      for (std::size_t b = 0; b < 33; ++b) sum[b] += static_cast<float>(spfh[j][b] / d);
+      ++k;
+    }
+    if (k)
+      for (std::size_t b = 0; b < 33; ++b) h[b] += sum[b] / static_cast<float>(k);
+    normalize_parts(h);
+  }
+  return out;
+}
+
+FeatureCloud describe(const PointCloud& cloud, double voxel, const CoarseOptions& o) {
+  if (!cloud.has_normals()) throw Error("", "cloud", "coarse alignment needs normals");
+  if (voxel <= 0) throw Error("", "voxel", fmt::format("{} is not a positive size", voxel));
+  FeatureCloud f;
+  f.voxel = voxel;
+  f.points = voxel_reduce(cloud, voxel);
+  f.features = fpfh_features(f.points, o.feature_radius * voxel);
+  f.tree = std::make_unique<KdTree>(f.points.positions);
+  return f;
+}
+
+namespace {
+
+float distance2(const Fpfh& a, const Fpfh& b) {
+  float s = 0;
+  for (std::size_t k = 0; k < 33; ++k) s += (a[k] - b[k]) * (a[k] - b[k]);
+  return s;
+}
+
+std::vector<std::uint32_t> nearest_descriptors(const std::vector<Fpfh>& from, const std::vector<Fpfh>& to) {
+  std::vector<std::uint32_t> best(from.size(), 0);
+#pragma omp parallel for schedule(dynamic, 64)
+  for (std::size_t i = 0; i < from.size(); ++i) {
+    float bd = std::numeric_limits<float>::max();
+    for (std::size_t j = 0; j < to.size(); ++j) {
+      const float d = distance2(from[i], to[j]);
+      if (d < bd) {
+        bd = d;
+        best[i] = static_cast<std::uint32_t>(j);
+      }
+    }
+  }
+  return best;
+}
+
+// Least-squares rigid motion mapping src[k] onto dst[k] (Umeyama, no scaling).
+Eigen::Isometry3d fit_rigid(const std::vector<Eigen::Vector3d>& src, const std::vector<Eigen::Vector3d>& dst) {
+  Eigen::Matrix3Xd a(3, src.size()), b(3, dst.size());
+  for (std::size_t k = 0; k < src.size(); ++k) {
+    a.col(static_cast<Eigen::Index>(k)) = src[k];
+    b.col(static_cast<Eigen::Index>(k)) = dst[k];
+  }
+  return Eigen::Isometry3d(Eigen::umeyama(a, b, false));
+}
+
+struct Matches {
+  std::vector<Eigen::Vector3d> s, t;
+};
+
+std::vector<std::size_t> inliers_of(const Matches& m, const Eigen::Isometry3d& T, double threshold) {
+  std::vector<std::size_t> in;
+  for (std::size_t k = 0; k < m.s.size(); ++k)
+    if ((T * m.s[k] - m.t[k]).squaredNorm() < threshold * threshold) in.push_back(k);
+  return in;
+}
+
+struct Hypothesis {
+  Eigen::Isometry3d motion = Eigen::Isometry3d::Identity();
+  std::size_t count = 0;
+};
+
+double degrees_apart(const Eigen::Isometry3d& a, const Eigen::Isometry3d& b) {
+  return Eigen::AngleAxisd((a.inverse() * b).linear()).angle() * 180 / std::numbers::pi;
+}
+
+// The best few distinct motions seen (a new one within 5 degrees of a kept one competes
+// with it, not with the others): a symmetric part shows as two far-apart motions that
+// explain the matches about equally well.
+void keep(std::vector<Hypothesis>& kept, const Hypothesis& h, std::size_t capacity) {
+  for (auto& k : kept)
+    if (degrees_apart(k.motion, h.motion) < 5) {
+      if (h.count > k.count) k = h;
+      return;
+    }
+  if (kept.size() < capacity) kept.push_back(h);
+  else {
+    auto worst = std::min_element(kept.begin(), kept.end(), [](const Hypothesis& x, const Hypothesis& y) { return x.count < y.count; });
+    if (h.count > worst->count) *worst = h;
+  }
+}
+
+// Triples whose three edges have the same lengths in both clouds (a rigid motion keeps
+// them) are fitted; the motions most matches agree with are kept.
+std::vector<Hypothesis> ransac(const Matches& m, const CoarseOptions& o, double threshold, double min_edge) {
+  Random rng(o.seed);
+  std::vector<Hypothesis> kept;
+  const std::size_t n = m.s.size();
+  std::vector<Eigen::Vector3d> a(3), b(3);
+  for (int it = 0; it < o.iterations; ++it) {
+    std::size_t k[3];
+    for (auto& x : k) x = static_cast<std::size_t>(rng.uniform() * static_cast<double>(n));
+    if (k[0] == k[1] || k[1] == k[2] || k[0] == k[2]) continue;
+    bool consistent = true;
+    for (int e = 0; e < 3 && consistent; ++e) {
+      const double ls = (m.s[k[e]] - m.s[k[(e + 1) % 3]]).norm(), lt = (m.t[k[e]] - m.t[k[(e + 1) % 3]]).norm();
+      consistent = std::min(ls, lt) >= o.edge_similarity * std::max(ls, lt) && std::min(ls, lt) > min_edge;
+    }
+    if (!consistent) continue;
+    for (int e = 0; e < 3; ++e) {
+      a[static_cast<std::size_t>(e)] = m.s[k[e]];
+      b[static_cast<std::size_t>(e)] = m.t[k[e]];
+    }
+    Hypothesis h{fit_rigid(a, b), 0};
+    for (std::size_t q = 0; q < n; ++q) h.count += (h.motion * m.s[q] - m.t[q]).squaredNorm() < threshold * threshold;
+    if (h.count >= 3) keep(kept, h, 8);
+  }
+  return kept;
+}
+
+// Refit a motion to all its inliers (twice: the set grows as the fit improves).
+Hypothesis refine(const Matches& m, Hypothesis h, double threshold) {
+  std::vector<std::size_t> in = inliers_of(m, h.motion, threshold);
+  for (int pass = 0; pass < 2 && in.size() >= 3; ++pass) {
+    std::vector<Eigen::Vector3d> a, b;
+    for (const std::size_t k : in) {
+      a.push_back(m.s[k]);
+      b.push_back(m.t[k]);
+    }
+    h.motion = fit_rigid(a, b);
+    in = inliers_of(m, h.motion, threshold);
+  }
+  h.count = in.size();
+  return h;
+}
+
+double moved_overlap(const FeatureCloud& source, const FeatureCloud& target, const Eigen::Isometry3d& T, double threshold) {
+  std::size_t near = 0;
+  for (const auto& p : source.points.positions) {
+    std::uint32_t j;
+    double d2;
+    if (target.tree->knn(T * p, 1, &j, &d2) && d2 < threshold * threshold) ++near;
+  }
+  return source.points.empty() ? 0 : static_cast<double>(near) / static_cast<double>(source.points.size());
+}
+
+}  // namespace
+
+CoarseResult match_views(const FeatureCloud& source, const FeatureCloud& target, const CoarseOptions& o) {
+  CoarseResult r;
+  const auto st = nearest_descriptors(source.features, target.features), ts = nearest_descriptors(target.features, source.features);
+  Matches m;
+  for (std::size_t i = 0; i < st.size(); ++i)
+    if (!o.mutual || ts[st[i]] == i) {
+      m.s.push_back(source.points.positions[i]);
+      m.t.push_back(target.points.positions[st[i]]);
+    }
+  if (!o.mutual)
+    for (std::size_t j = 0; j < ts.size(); ++j)
+      if (st[ts[j]] != j) {  // the mutual ones are in already
+        m.s.push_back(source.points.positions[ts[j]]);
+        m.t.push_back(target.points.positions[j]);
+      }
+  r.matches = m.s.size();
+  if (r.matches < std::max<std::size_t>(3, o.min_inliers)) {
+    r.why = fmt::format("{} feature matches (at least {} needed)", r.matches, std::max<std::size_t>(3, o.min_inliers));
+    return r;
+  }
+  const double threshold = o.inlier_distance * source.voxel;
+  std::vector<Hypothesis> kept = ransac(m, o, threshold, 2 * source.voxel);
+  for (auto& h : kept) h = refine(m, h, threshold);
+  std::sort(kept.begin(), kept.end(), [](const Hypothesis& x, const Hypothesis& y) { return x.count > y.count; });
+  const Hypothesis best = kept.empty() ? Hypothesis{} : kept[0];
+  const Eigen::Isometry3d T = best.motion;
+  // The strongest rival far from the winner: a part symmetric under some rotation. (Within
+  // 25 degrees a rival is the winner's own basin, poorly fitted on a small overlap.)
+  Hypothesis rival;
+  for (std::size_t k = 1; k < kept.size(); ++k)
+    if (degrees_apart(kept[k].motion, T) > 25 && kept[k].count > rival.count) rival = kept[k];
+  const std::vector<std::size_t> in = inliers_of(m, T, threshold);
+  r.target_from_source = T;
+  r.inliers = in.size();
+  r.inlier_ratio = static_cast<double>(r.inliers) / static_cast<double>(r.matches);
+  r.overlap = moved_overlap(source, target, T, threshold);
+  if (r.inliers < o.min_inliers) r.why = fmt::format("{} inliers of {} matches (at least {} needed)", r.inliers, r.matches, o.min_inliers);
+  else if (r.inlier_ratio < o.min_inlier_ratio)
+    r.why = fmt::format("inlier ratio {:.3f} is under {:.3f}", r.inlier_ratio, o.min_inlier_ratio);
+  else if (r.overlap < o.min_overlap) r.why = fmt::format("overlap {:.2f} is under {:.2f}", r.overlap, o.min_overlap);
+  else if (static_cast<double>(rival.count) >= o.max_rival * static_cast<double>(r.inliers))
+    r.why = fmt::format("ambiguous: a motion {:.0f} deg from the best explains {} matches to its {} (a symmetric part needs a prior)",
+                        degrees_apart(rival.motion, T), rival.count, r.inliers);
+  return r;
+}
+
+CoarseResult align_without_prior(const PointCloud& source, const PointCloud& target, const CoarseOptions& o) {
+  if (source.empty() || target.empty()) throw Error("", "clouds", "coarse alignment needs both clouds non-empty");
+  const double voxel = o.voxel * std::max(robust_diagonal(source.positions), robust_diagonal(target.positions));
+  return match_views(describe(source, voxel, o), describe(target, voxel, o), o);
+}
+
+namespace {
+
+// Pairwise ICP from the coarse motion on the full clouds, judged like register_views'
+// pairs: the feature match only has to land within ICP's reach.
+void refine_pair(CoarsePairReport& r, const std::vector<PointCloud>& views, double diagonal) {
+  try {
+    IcpOptions icp;
+    icp.levels = default_levels(diagonal);
+    const IcpResult res = icp_point_to_plane(views[r.source], views[r.target], icp, r.coarse.target_from_source);
+    r.icp_overlap = res.overlap;
+    r.icp_rms = res.rms;
+    r.target_from_source = res.target_from_source;
+    if (res.overlap < 0.25) r.why = fmt::format("overlap {:.2f} after ICP is under 0.25", res.overlap);
+    else if (res.rms > 0.004 * diagonal) r.why = fmt::format("rms {:.3g} after ICP is over {:.3g}", res.rms, 0.004 * diagonal);
+  } catch (const Error& e) {
+    r.why = "ICP failed: " + e.problem();
+  }
+  r.accepted = r.why.empty();
+}
+
+// Prim's maximum spanning tree by ICP overlap from view 0: each view placed through the
+// best-overlapping accepted pair that reaches it.
+}  // namespace
+
+std::vector<Eigen::Isometry3d> chain_pairs(const std::vector<CoarsePairReport>& pairs, std::size_t n) {
+  std::vector<Eigen::Isometry3d> world(n, Eigen::Isometry3d::Identity());
+  std::vector<bool> placed(n, false);
+  placed[0] = true;
+  for (std::size_t added = 1; added < n; ++added) {
+    std::size_t best = pairs.size();
+    for (std::size_t k = 0; k < pairs.size(); ++k)
+      if (pairs[k].accepted && placed[pairs[k].source] != placed[pairs[k].target] &&
+          (best == pairs.size() || pairs[k].icp_overlap > pairs[best].icp_overlap))
+        best = k;
+    if (best == pairs.size()) break;
+    const CoarsePairReport& p = pairs[best];
+    if (placed[p.target]) world[p.source] = world[p.target] * p.target_from_source;
+    else world[p.target] = world[p.source] * p.target_from_source.inverse();
+    placed[p.source] = placed[p.target] = true;
+  }
+  for (std::size_t v = 0; v < n; ++v) {
+    if (placed[v]) continue;
+    std::string why;
+    for (const auto& p : pairs)
+      if (p.source == v || p.target == v)
+        why += fmt::format("; pair ({}, {}): {}", p.source, p.target, p.accepted ? "accepted, but not connected to view 0" : p.why);
+    throw Error("", fmt::format("view {}", v), fmt::format("cannot be placed without a prior{}", why));
+  }
+  return world;
+}
+
+
+std::vector<CoarsePairReport> match_neighbours(const std::vector<PointCloud>& views, const CoarseOptions& o, std::size_t reach,
+                                               const Progress& progress) {
+  if (views.size() < 2) throw Error("", "views", fmt::format("{} view(s): registration needs at least two", views.size()));
+  if (reach < 1) throw Error("", "reach", "each view needs at least its next neighbour");
+  double diagonal = 0;
+  for (std::size_t v = 0; v < views.size(); ++v) {
+    if (!views[v].has_normals()) throw Error("", fmt::format("view {}", v), "needs normals");
+    if (views[v].size() < 100) throw Error("", fmt::format("view {}", v), fmt::format("{} points: too few to register", views[v].size()));
+    diagonal = std::max(diagonal, robust_diagonal(views[v].positions));
+  }
+  std::vector<FeatureCloud> described;
+  for (std::size_t v = 0; v < views.size(); ++v) {
+    described.push_back(describe(views[v], o.voxel * diagonal, o));
+    report(progress, "features", static_cast<double>(v + 1) / static_cast<double>(views.size()));
+  }
+  std::vector<CoarsePairReport> pairs;
+  const std::size_t n = views.size();
+  for (std::size_t i = 0; i < n; ++i)
+    for (std::size_t r = 1; r <= reach; ++r) {
+      const std::size_t j = (i + r) % n;
+      const bool seen = std::any_of(pairs.begin(), pairs.end(), [&](const CoarsePairReport& p) {
+        return (p.source == i && p.target == j) || (p.source == j && p.target == i);
+      });
+      if (j == i || seen) continue;
+      CoarsePairReport p;
+      p.source = i;
+      p.target = j;
+      p.coarse = match_views(described[i], described[j], o);
+      if (p.coarse.accepted()) refine_pair(p, views, diagonal);
+      else p.why = "features: " + p.coarse.why;
+      pairs.push_back(std::move(p));
+      report(progress, "coarse", static_cast<double>(pairs.size()) / static_cast<double>(n * std::min(reach, n - 1)));
+    }
+  return pairs;
+}
+
+CoarsePriors coarse_priors(const std::vector<PointCloud>& views, const CoarseOptions& o, std::size_t reach, const Progress& progress) {
+  const auto t0 = std::chrono::steady_clock::now();
+  CoarsePriors out;
+  out.pairs = match_neighbours(views, o, reach, progress);
+  out.world_from_view = chain_pairs(out.pairs, views.size());
+  out.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  return out;
+}
+
+}  // namespace scanpipe
