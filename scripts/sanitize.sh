@@ -18,11 +18,14 @@ cmake --build build-asan -j"$(nproc)"
 export ASAN_OPTIONS=detect_leaks=1:abort_on_error=1:strict_string_checks=1
 export LSAN_OPTIONS=suppressions=$here/tests/sanitizers/lsan.supp:print_suppressions=0
 export UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
-# The two multi-view registration runs (8 views each, about 12 s and 8 s in the release
-# build) take over five minutes each here; their code runs under ASan in the other
-# registration and merge tests (pairwise ICP, a failing 8-view registration, the merge).
+# The whole-set registration runs (8 views each, 8-34 s in the release build: the
+# multi-view and no-prior ones, the merges from an off prior, from none and from a
+# calibrated axis) take over five minutes each here, and the README's examples (a
+# test that runs the command as a user would) several times that; their code runs under
+# ASan in the other registration, calibration and merge tests (pairwise ICP, FPFH and
+# RANSAC on refused and symmetric pairs, a failing 8-view registration, the axis fit).
 ctest --test-dir build-asan --output-on-failure -j"$(nproc)" \
-  -E '^(WindowProjector|Multiview\.EightViewsOfTheFandiskFromAnOffPrior|Merge\.ATurntableRunFromAnOffPriorIsRegisteredAndReduced)'
+  -E '^(WindowProjector|ReadmeExamples|Multiview\.EightViewsOfTheFandiskFromAnOffPrior|Coarse\.PlacesEvery|Merge\.ATurntableRunFromAnOffPriorIsRegisteredAndReduced|Merge\.PriorsFromACalibratedTurntableAxis|Merge\.ARecordingWithNoPrior)'
 # Qt's X11 layer hands libxkbcommon a keymap name that is not NUL-terminated within its
 # buffer and strndup's length bounds the copy: correct, but strict_string_checks reads
 # to the NUL. Only here, where our code under test is a window, is that check off.

@@ -58,3 +58,9 @@ add_executable(test_merge test_merge.cpp)
 target_link_libraries(test_merge PRIVATE scanpipe_test_support scanpipe_pipeline GTest::gtest_main scanpipe_warnings)
 add_dependencies(test_merge scanpipe)
 gtest_discover_tests(test_merge DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
+
+# The README's examples, run as written in a fresh folder (scripts/readme_examples.sh):
+# the README and what it claims cannot drift apart. RUN_SERIAL: its fake camera serves
+# on 127.0.0.1, and its renders want both cores.
+add_test(NAME ReadmeExamples.RunAsWritten COMMAND ${CMAKE_SOURCE_DIR}/scripts/readme_examples.sh ${CMAKE_SOURCE_DIR}/README.md ${CMAKE_BINARY_DIR})
+set_tests_properties(ReadmeExamples.RunAsWritten PROPERTIES TIMEOUT 900 RUN_SERIAL TRUE)
