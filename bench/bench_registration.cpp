@@ -77,7 +77,8 @@ void no_prior(const std::vector<PointCloud>& views, const std::vector<Eigen::Iso
   c.pairs = match_neighbours(views, co, 2);
   if (std::getenv("SCANPIPE_DEBUG"))
     for (const auto& p : c.pairs)
-      std::printf("  %zu-%zu %zu matches %zu inliers ov %.2f: %s; off %.2f deg\n", p.source, p.target, p.coarse.matches, p.coarse.inliers, p.coarse.overlap,
+      std::printf("  %zu-%zu %zu matches %zu inliers ov %.2f free %.3f: %s; off %.2f deg\n", p.source, p.target, p.coarse.matches, p.coarse.inliers,
+                  p.coarse.overlap, p.free_space,
                   p.why.c_str(), rotation_between_deg(truth[p.target].inverse() * truth[p.source], p.coarse.target_from_source));
   c.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   PairCounts ours, theirs;

@@ -7,6 +7,7 @@
 #include <cmath>
 #include <limits>
 #include <numbers>
+#include <unordered_map>
 
 #include <fmt/format.h>
 
@@ -227,7 +228,58 @@ double moved_overlap(const FeatureCloud& source, const FeatureCloud& target, con
   return source.points.empty() ? 0 : static_cast<double>(near) / static_cast<double>(source.points.size());
 }
 
+// A range image of a view from its own camera (cells of the tangent plane x/z, y/z): the
+// nearest depth seen in each.
+struct RangeImage {
+  double cell = 0;
+  std::unordered_map<std::int64_t, double> nearest;
+  static std::int64_t key(const Eigen::Vector3d& p, double cell) {
+    const auto u = static_cast<std::int64_t>(std::floor(p.x() / p.z() / cell)), v = static_cast<std::int64_t>(std::floor(p.y() / p.z() / cell));
+    return (u << 32) ^ (v & 0xffffffff);
+  }
+};
+
+RangeImage range_image(const PointCloud& c, double voxel) {
+  std::vector<double> z;
+  for (const auto& p : c.positions)
+    if (p.z() > 0) z.push_back(p.z());
+  RangeImage r;
+  if (z.empty()) return r;
+  std::nth_element(z.begin(), z.begin() + static_cast<std::ptrdiff_t>(z.size() / 2), z.end());
+  r.cell = voxel / z[z.size() / 2];
+  for (const auto& p : c.positions) {
+    if (p.z() <= 0) continue;
+    auto [it, added] = r.nearest.try_emplace(RangeImage::key(p, r.cell), p.z());
+    if (!added) it->second = std::min(it->second, p.z());
+  }
+  return r;
+}
+
+// The share of `source`'s points, moved into `target`'s camera frame by T and landing
+// where the target saw something, that lie clearly in front of what it saw: the target's
+// camera would have seen them there. A right motion puts almost none in that free space;
+// a part matched onto itself the wrong way round puts many.
+double free_space_share(const PointCloud& source, const RangeImage& target, const Eigen::Isometry3d& T, double tolerance) {
+  if (target.cell == 0) return 0;
+  std::size_t landed = 0, in_front = 0;
+  for (const auto& p0 : source.positions) {
+    const Eigen::Vector3d p = T * p0;
+    if (p.z() <= 0) continue;
+    const auto it = target.nearest.find(RangeImage::key(p, target.cell));
+    if (it == target.nearest.end()) continue;
+    ++landed;
+    in_front += p.z() < it->second - tolerance;
+  }
+  return landed ? static_cast<double>(in_front) / static_cast<double>(landed) : 0;
+}
+
 }  // namespace
+
+double free_space(const PointCloud& source, const PointCloud& target, const Eigen::Isometry3d& T, double voxel, double tolerance) {
+  // Both ways: each view's points against what the other's camera saw.
+  return std::max(free_space_share(source, range_image(target, voxel), T, tolerance * voxel),
+                  free_space_share(target, range_image(source, voxel), T.inverse(), tolerance * voxel));
+}
 
 CoarseResult match_views(const FeatureCloud& source, const FeatureCloud& target, const CoarseOptions& o) {
   CoarseResult r;
@@ -285,7 +337,8 @@ namespace {
 
 // Pairwise ICP from the coarse motion on the full clouds, judged like register_views'
 // pairs: the feature match only has to land within ICP's reach.
-void refine_pair(CoarsePairReport& r, const std::vector<PointCloud>& views, double diagonal) {
+void refine_pair(CoarsePairReport& r, const std::vector<PointCloud>& views, const std::vector<FeatureCloud>& described, double diagonal,
+                 const CoarseOptions& o) {
   try {
     IcpOptions icp;
     icp.levels = default_levels(diagonal);
@@ -295,31 +348,63 @@ void refine_pair(CoarsePairReport& r, const std::vector<PointCloud>& views, doub
     r.target_from_source = res.target_from_source;
     if (res.overlap < 0.25) r.why = fmt::format("overlap {:.2f} after ICP is under 0.25", res.overlap);
     else if (res.rms > 0.004 * diagonal) r.why = fmt::format("rms {:.3g} after ICP is over {:.3g}", res.rms, 0.004 * diagonal);
+    else if (o.camera_frames) {
+      // Free space on the refined motion (the coarse one may be a few degrees off).
+      const FeatureCloud &s = described[r.source], &t = described[r.target];
+      r.free_space = free_space(s.points, t.points, r.target_from_source, s.voxel, o.free_space_tolerance);
+      if (r.free_space > o.max_free_space)
+        r.why = fmt::format("{:.0f}% of the points land in front of what the other camera saw (at most {:.0f}%): a part matched onto itself the wrong way",
+                            100 * r.free_space, 100 * o.max_free_space);
+    }
   } catch (const Error& e) {
     r.why = "ICP failed: " + e.problem();
   }
   r.accepted = r.why.empty();
 }
 
-// Prim's maximum spanning tree by ICP overlap from view 0: each view placed through the
-// best-overlapping accepted pair that reaches it.
 }  // namespace
 
+namespace {
+bool neighbours(const CoarsePairReport& p, std::size_t n) { return (p.source + 1) % n == p.target || (p.target + 1) % n == p.source; }
+
+// Every accepted pair the tree did not use must agree with it: a cycle of accepted pairs
+// that does not close holds a wrong one, and no single pair says which.
+void check_cycles(const std::vector<CoarsePairReport>& pairs, const std::vector<bool>& in_tree, const std::vector<Eigen::Isometry3d>& world) {
+  for (std::size_t k = 0; k < pairs.size(); ++k) {
+    const CoarsePairReport& p = pairs[k];
+    if (!p.accepted || in_tree[k]) continue;
+    const Eigen::Isometry3d chained = world[p.target].inverse() * world[p.source];
+    const double deg = Eigen::AngleAxisd((chained.inverse() * p.target_from_source).linear()).angle() * 180 / std::numbers::pi;
+    if (deg > 3)
+      throw Error("", fmt::format("pair ({}, {})", p.source, p.target),
+                  fmt::format("disagrees by {:.1f} deg with the chain of the other accepted pairs: one of them matched the part the wrong way "
+                              "(a symmetric part needs a prior)",
+                              deg));
+  }
+}
+}  // namespace
+
+// A spanning tree from view 0 that takes neighbouring pairs (capture order) first, then
+// the largest ICP overlap: each view placed through the best accepted pair that reaches it.
 std::vector<Eigen::Isometry3d> chain_pairs(const std::vector<CoarsePairReport>& pairs, std::size_t n) {
   std::vector<Eigen::Isometry3d> world(n, Eigen::Isometry3d::Identity());
-  std::vector<bool> placed(n, false);
+  std::vector<bool> placed(n, false), in_tree(pairs.size(), false);
   placed[0] = true;
+  const auto better = [&](std::size_t k, std::size_t best) {
+    if (best == pairs.size()) return true;
+    if (neighbours(pairs[k], n) != neighbours(pairs[best], n)) return neighbours(pairs[k], n);
+    return pairs[k].icp_overlap > pairs[best].icp_overlap;
+  };
   for (std::size_t added = 1; added < n; ++added) {
     std::size_t best = pairs.size();
     for (std::size_t k = 0; k < pairs.size(); ++k)
-      if (pairs[k].accepted && placed[pairs[k].source] != placed[pairs[k].target] &&
-          (best == pairs.size() || pairs[k].icp_overlap > pairs[best].icp_overlap))
-        best = k;
+      if (pairs[k].accepted && placed[pairs[k].source] != placed[pairs[k].target] && better(k, best)) best = k;
     if (best == pairs.size()) break;
     const CoarsePairReport& p = pairs[best];
     if (placed[p.target]) world[p.source] = world[p.target] * p.target_from_source;
     else world[p.target] = world[p.source] * p.target_from_source.inverse();
     placed[p.source] = placed[p.target] = true;
+    in_tree[best] = true;
   }
   for (std::size_t v = 0; v < n; ++v) {
     if (placed[v]) continue;
@@ -329,9 +414,9 @@ std::vector<Eigen::Isometry3d> chain_pairs(const std::vector<CoarsePairReport>& 
         why += fmt::format("; pair ({}, {}): {}", p.source, p.target, p.accepted ? "accepted, but not connected to view 0" : p.why);
     throw Error("", fmt::format("view {}", v), fmt::format("cannot be placed without a prior{}", why));
   }
+  check_cycles(pairs, in_tree, world);
   return world;
 }
-
 
 std::vector<CoarsePairReport> match_neighbours(const std::vector<PointCloud>& views, const CoarseOptions& o, std::size_t reach,
                                                const Progress& progress) {
@@ -361,7 +446,7 @@ std::vector<CoarsePairReport> match_neighbours(const std::vector<PointCloud>& vi
       p.source = i;
       p.target = j;
       p.coarse = match_views(described[i], described[j], o);
-      if (p.coarse.accepted()) refine_pair(p, views, diagonal);
+      if (p.coarse.accepted()) refine_pair(p, views, described, diagonal, o);
       else p.why = "features: " + p.coarse.why;
       pairs.push_back(std::move(p));
       report(progress, "coarse", static_cast<double>(pairs.size()) / static_cast<double>(n * std::min(reach, n - 1)));

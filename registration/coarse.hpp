@@ -34,6 +34,9 @@ struct CoarseOptions {
   std::size_t min_inliers = 15;
   double min_inlier_ratio = 0.025; // of the matches
   double min_overlap = 0.3;       // share of the source's voxels within inlier_distance of the target, moved
+  bool camera_frames = true;      // views in their cameras' frames (z forward): coarse_priors checks free space
+  double free_space_tolerance = 3;  // voxels in front of the seen surface that count as free space
+  double max_free_space = 0.1;    // refused when more of the moved points lie in the other camera's free space
   double max_rival = 0.7;         // refused when a motion over 25 degrees away has this share of the best's inliers
   std::uint64_t seed = 1;
 };
@@ -65,15 +68,27 @@ CoarseResult match_views(const FeatureCloud& source, const FeatureCloud& target,
 // The same from two clouds with normals: voxel = options.voxel times the larger diagonal.
 CoarseResult align_without_prior(const PointCloud& source, const PointCloud& target, const CoarseOptions& options = {});
 
+// Free space: the share of either view's points that `target_from_source` puts clearly
+// (over `tolerance` voxels) in front of what the other view's camera saw where it saw
+// something; both clouds in their own cameras' frames (z forward), range images of cells
+// of one voxel at the median depth. A right motion puts almost none there; a part matched
+// onto itself the wrong way round puts many (its surfaces land between the other camera
+// and what that camera saw).
+double free_space(const PointCloud& source, const PointCloud& target, const Eigen::Isometry3d& target_from_source, double voxel,
+                  double tolerance = 3);
+
 // Priors for register_views when there are none: views in capture order (a turntable, a
 // robot's path, a part turned by hand), each matched with the next `reach` views (the
 // last wrapping to the first: a full turn closes the loop), the accepted matches refined by
-// pairwise ICP and chained from view 0 along the pairs of largest overlap.
+// pairwise ICP and checked for free space, then chained from view 0 (neighbouring pairs
+// first, then the largest overlap); every accepted pair left out of the chain must agree
+// with it, or the chain is refused.
 struct CoarsePairReport {
   std::size_t source = 0, target = 0;
   CoarseResult coarse;
   Eigen::Isometry3d target_from_source = Eigen::Isometry3d::Identity();  // refined by ICP
   double icp_overlap = 0, icp_rms = 0;
+  double free_space = 0;  // share of points ICP's motion puts in front of what the other camera saw (camera_frames)
   bool accepted = false;
   std::string why;
 };
@@ -83,7 +98,8 @@ struct CoarsePriors {
   double seconds = 0;
 };
 // The two steps: every pair matched and refined (reported, never thrown), then chained
-// (throws Error naming a view no accepted pair reaches, with each of its pairs' reasons).
+// (throws Error naming a view no accepted pair reaches, with each of its pairs' reasons,
+// or a pair that disagrees with the chain of the others).
 std::vector<CoarsePairReport> match_neighbours(const std::vector<PointCloud>& views, const CoarseOptions& options = {}, std::size_t reach = 2,
                                                const Progress& progress = {});
 std::vector<Eigen::Isometry3d> chain_pairs(const std::vector<CoarsePairReport>& pairs, std::size_t views);

@@ -239,3 +239,43 @@ TEST(Coarse, ASymmetricPartIsRefusedOrPlacedUpToItsSymmetry) {
               pairs.size(), right, symmetric);
   EXPECT_GE(ambiguous, 1u);
 }
+
+TEST(Coarse, FreeSpaceTellsARightMotionFromAFlippedOne) {
+  const Turntable t = turntable(read_mesh(data_file("meshes/fandisk.off")), 8, 0.0005, 3);
+  const Eigen::Isometry3d truth = t.truth[1].inverse() * t.truth[0];
+  const double voxel = 0.02 * t.diagonal;
+  const double right = free_space(t.views[0], t.views[1], truth, voxel);
+  // The same view turned half a turn about view 1's line of sight through the part: it
+  // lands on the part, but its far side faces the camera.
+  Eigen::Vector3d centre = Eigen::Vector3d::Zero();
+  for (const auto& p : t.views[1].positions) centre += p / static_cast<double>(t.views[1].size());
+  Eigen::Isometry3d flip = Eigen::Isometry3d::Identity();
+  flip.linear() = Eigen::AngleAxisd(std::numbers::pi, Eigen::Vector3d::UnitY()).toRotationMatrix();
+  flip = Eigen::Translation3d(centre) * flip * Eigen::Translation3d(-centre);
+  const double wrong = free_space(t.views[0], t.views[1], flip * truth, voxel);
+  std::printf("free space: right motion %.3f, flipped %.3f\n", right, wrong);
+  EXPECT_LT(right, 0.02);
+  EXPECT_GT(wrong, 0.2);
+}
+
+TEST(Coarse, AChainWhoseCycleDoesNotCloseIsRefused) {
+  // Three views a quarter turn apart; pairs (0,1) and (1,2) agree, (2,0) is 20 degrees off.
+  const auto turn = [](double deg) {
+    Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+    T.linear() = Eigen::AngleAxisd(deg * std::numbers::pi / 180, Eigen::Vector3d::UnitY()).toRotationMatrix();
+    return T;
+  };
+  std::vector<CoarsePairReport> pairs(3);
+  const std::size_t ends[3][2] = {{0, 1}, {1, 2}, {2, 0}};
+  for (std::size_t k = 0; k < 3; ++k) {
+    pairs[k].source = ends[k][0];
+    pairs[k].target = ends[k][1];
+    pairs[k].accepted = true;
+    pairs[k].icp_overlap = 0.5;
+    pairs[k].target_from_source = turn(-90);  // target_from_source of views 90 degrees apart
+  }
+  pairs[2].target_from_source = turn(180);  // closes the loop: 90 + 90 + 180
+  EXPECT_NO_THROW(chain_pairs(pairs, 3));
+  pairs[2].target_from_source = turn(200);
+  expect_error([&] { chain_pairs(pairs, 3); }, {"pair (2, 0)", "disagrees by 20.0 deg"});
+}
