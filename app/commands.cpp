@@ -83,19 +83,6 @@ void add_output_format(CLI::App* sub, OutputFormat& f) {
   sub->add_flag("--big-endian", f.big_endian, "Write binary PLY big endian");
 }
 
-// The median distance to the nearest neighbour: the scale of default denoising widths.
-double median_spacing(const PointCloud& c) {
-  const KdTree tree(c.positions);
-  std::vector<double> d;
-  std::uint32_t idx[2];
-  double d2[2];
-  for (std::size_t i = 0; i < c.size(); i += std::max<std::size_t>(1, c.size() / 2000))
-    if (tree.knn(c.positions[i], 2, idx, d2) == 2) d.push_back(std::sqrt(d2[1]));
-  if (d.empty()) throw Error("", "denoise", "too few points to estimate the point spacing");
-  std::nth_element(d.begin(), d.begin() + static_cast<long>(d.size() / 2), d.end());
-  return d[d.size() / 2];
-}
-
 bool sub_given(const CLI::Option* o) { return o && o->count() > 0; }
 
 // Runs `step`; an Error it throws that names no file is said of `file`, the input the
@@ -411,8 +398,9 @@ void add_simplify(CLI::App& app, Context& ctx) {
         normal_seconds = seconds_since(t0);
       }
       if (a->denoise) {
-        const double h = median_spacing(c);
-        const BilateralOptions bo{a->sigma_c > 0 ? a->sigma_c : 2 * h, a->sigma_s > 0 ? a->sigma_s : h, 1};
+        BilateralOptions bo = default_bilateral(c);
+        if (a->sigma_c > 0) bo.sigma_c = a->sigma_c;
+        if (a->sigma_s > 0) bo.sigma_s = a->sigma_s;
         bilateral_filter(c, bo, ctx.progress);
         pre["bilateral"] = {{"sigma_c", bo.sigma_c}, {"sigma_s", bo.sigma_s}};
       }

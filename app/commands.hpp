@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "core/progress.hpp"
+#include "pipeline/merge.hpp"
 
 namespace scanpipe::app {
 
@@ -38,6 +39,16 @@ void add_sim_camera(CLI::App* sim, Context& ctx);
 void add_cameras(CLI::App& app, Context& ctx);
 void add_record(CLI::App& app, Context& ctx);
 void add_merge(CLI::App& app, Context& ctx);
+void add_scan(CLI::App& app, Context& ctx);
+void add_replay(CLI::App& app, Context& ctx);
+void add_render(CLI::App& app, Context& ctx);
+
+// OUT's companions: part.ply -> part.poses.yaml, part.report.json.
+std::string beside(const std::string& out, const std::string& suffix);
+
+// The final simplification's options (merge, scan, replay) and their exclusions.
+void add_reduce_options(CLI::App* sub, MergeOptions& options);
+void check_reduce_options(CLI::App* sub, const MergeOptions& options);
 
 // Prints a result for a person (used when --json is not given).
 void print_human(const nlohmann::json& result);

@@ -123,6 +123,9 @@ int main(int argc, char** argv) {
   scanpipe::app::add_cameras(app, ctx);
   scanpipe::app::add_record(app, ctx);
   scanpipe::app::add_merge(app, ctx);
+  scanpipe::app::add_scan(app, ctx);
+  scanpipe::app::add_replay(app, ctx);
+  scanpipe::app::add_render(app, ctx);
 
   const bool json_wanted = asks_for_json(argc, argv);
   try {

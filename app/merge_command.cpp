@@ -27,12 +27,26 @@ json pair_report(const PairReport& p) {
           {"overlap", p.overlap}, {"rms", p.rms}, {"final_rms", p.final_rms}, {"correction_deg", p.correction_deg}, {"correction", p.correction}};
 }
 
-// OUT's companions: part.ply -> part.poses.yaml, part.report.json.
+}  // namespace
+
 std::string beside(const std::string& out, const std::string& suffix) {
   const std::filesystem::path p(out);
   return (p.parent_path() / (p.stem().string() + suffix)).string();
 }
-}  // namespace
+
+void add_reduce_options(CLI::App* sub, MergeOptions& o) {
+  sub->add_option("--ratio", o.ratio, "Kept share of the merged points")->capture_default_str()->check(number_in(0, 1));
+  sub->add_option("--target", o.target, "Kept points (instead of --ratio)");
+  sub->add_option("--interval", o.space_interval, "Space interval DT (instead of --ratio)")->check(positive_number());
+  sub->add_option("--normal-tol", o.normal_tolerance, "Normal tolerance NT (radians)")->capture_default_str()->check(number_in(0, 3.14159));
+  sub->add_option("--min-overlap", o.registration.min_overlap, "A pair needs this share of its samples paired")
+      ->capture_default_str()->check(number_in(0, 1));
+}
+
+void check_reduce_options(CLI::App* sub, const MergeOptions& o) {
+  const int chosen = (sub->get_option("--ratio")->count() > 0) + (o.target > 0) + (o.space_interval > 0);
+  if (chosen > 1) throw CLI::ValidationError("--ratio", "--ratio, --target and --interval exclude each other");
+}
 
 void add_merge(CLI::App& app, Context& ctx) {
   struct Args {
@@ -55,17 +69,11 @@ void add_merge(CLI::App& app, Context& ctx) {
   sub->add_flag("--no-prior", a->opt.without_prior,
                 "Ignore any poses: place the views by FPFH features and RANSAC, each with its next two in capture order, then register");
   sub->add_option("-o,--output", a->out, "The reduced merged cloud")->required();
-  sub->add_option("--ratio", a->opt.ratio, "Kept share of the merged points")->capture_default_str()->check(number_in(0, 1));
-  sub->add_option("--target", a->opt.target, "Kept points (instead of --ratio)");
-  sub->add_option("--interval", a->opt.space_interval, "Space interval DT (instead of --ratio)")->check(positive_number());
-  sub->add_option("--normal-tol", a->opt.normal_tolerance, "Normal tolerance NT (radians)")->capture_default_str()->check(number_in(0, 3.14159));
-  sub->add_option("--min-overlap", a->opt.registration.min_overlap, "A pair needs this share of its samples paired")
-      ->capture_default_str()->check(number_in(0, 1));
+  add_reduce_options(sub, a->opt);
   sub->callback([&ctx, a, sub] {
     ctx.check = [a, sub] {
       if (a->views.empty() == a->recording.empty()) throw CLI::ValidationError("VIEWS", "give view clouds or --recording, one of them");
-      const int chosen = (sub->get_option("--ratio")->count() > 0) + (a->opt.target > 0) + (a->opt.space_interval > 0);
-      if (chosen > 1) throw CLI::ValidationError("--ratio", "--ratio, --target and --interval exclude each other");
+      check_reduce_options(sub, a->opt);
       if (!a->turntable.empty() && a->recording.empty()) throw CLI::ValidationError("--turntable", "needs --recording (its views' angles)");
       if (!a->turntable.empty() && !a->poses.empty()) throw CLI::ValidationError("--turntable", "--turntable and --poses exclude each other");
       if (a->no_register && a->opt.without_prior) throw CLI::ValidationError("--no-prior", "--no-prior and --no-register exclude each other");

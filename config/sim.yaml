@@ -27,15 +27,21 @@ projector:
   white: 1.0
   focus_distance: 480
   defocus: 0.01       # blur sigma in projector pixels per mm from focus
+# The table is tilted 45 degrees toward the camera and the part lies on it, as on a scanner
+# whose camera looks down at the table: every view sees the part's top, and a full turn
+# (scan --turntable 8) sees it from all round. A table square to a level camera would show
+# a lying part edge-on.
 turntable:
   axis_point: [0, 0, 500]
-  axis_direction: [0, -1, 0]
+  axis_direction: [0, -0.7071068, -0.7071068]
   angles_deg: [0, 30, -30]
 scene:
   mesh: builtin:part  # or an .off/.ply file (relative to this file)
   albedo: 0.6
   albedo_texture: 0.3
   scale: 1.0
+  pose:                # the part on the table: its top face toward the axis direction
+    rotation_deg: [-45, 0, 0]
 noise:
   read_sigma: 2.0     # gray levels of an 8-bit image
   shot: 0.05

@@ -4,11 +4,13 @@
 #   scanpipe sim render --rig config/turntable-board.yaml -o out/turntable_board
 #   scanpipe calibrate-turntable out/turntable_board --calibration CALIB -o CALIB
 #
-# Capture plan: seven stops from -45 to +45 degrees. The board's pose is found in each
-# (the corners must all be seen: beyond about 50 degrees they foreshorten too far), and
-# the axis is fitted to the six turns from the first stop; wider turns fix its direction
-# better, more stops average the corner noise. The board stands 40 mm in front of the
-# axis and leans back 15 degrees, so the turns move it in depth as well as across.
+# Capture plan: seven stops from -45 to +45 degrees. The board lies on the table (tilted
+# 45 degrees toward the camera, as in config/sim.yaml), so every stop sees all its
+# corners at the same slant and the turns spin it about the axis; its pose is found in
+# each, and the axis is fitted to the turns between every two stops: wider turns fix the
+# direction better, more stops average the corner noise. Beyond about 50 degrees each
+# way the corner detector may start the 9 x 7 grid at the other end (a half-turn
+# ambiguity of the board), so the plan stays within that.
 camera:
   width: 1280
   height: 1024
@@ -30,14 +32,14 @@ projector:
   white: 1.0
 turntable:
   axis_point: [0, 0, 500]
-  axis_direction: [0, -1, 0]
+  axis_direction: [0, -0.7071068, -0.7071068]
   angles_deg: [-45, -30, -15, 0, 15, 30, 45]
 scene:
   mesh: builtin:board   # 9 x 7 inner corners of 15 mm squares, a white margin
   checker: 15
-  pose:
-    translation: [0, 0, -40]
-    rotation_deg: [-15, 0, 0]
+  pose:                 # lying on the table like the part, 20 mm off the axis
+    translation: [0, 20, 0]
+    rotation_deg: [-45, 0, 0]
 noise:
   read_sigma: 1.0
   ambient: 0.1

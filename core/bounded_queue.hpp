@@ -32,6 +32,10 @@ class BoundedQueue {
     not_full_.notify_one();
     return item;
   }
+  std::size_t size() {
+    std::lock_guard lock(m_);
+    return items_.size();
+  }
   void close() {
     std::lock_guard lock(m_);
     closed_ = true;

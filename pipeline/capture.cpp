@@ -1,12 +1,14 @@
 #include "pipeline/capture.hpp"
 
 #include <chrono>
+#include <filesystem>
 
 #include <fmt/format.h>
 
 #include "acquire/dlpc350.hpp"
 #include "acquire/window_projector.hpp"
 #include "core/error.hpp"
+#include "core/io.hpp"
 #include "sim/camera.hpp"
 #include "sim/record.hpp"
 #include "sim/render.hpp"
@@ -84,6 +86,15 @@ nlohmann::json capture_report(const AcceptedSettings& c, const StreamStats& st) 
             {"missing_packets", st.missing_packets}, {"resent_packets", st.resent_packets}, {"retriggers", st.retriggers}}}};
 }
 
+std::unique_ptr<Recorder> open_recorder(const CaptureRig& r, const sim::Rig& rig, const std::string& dir, FrameFormat format) {
+  const bool simulated = r.manifest.source == "simulator";
+  Manifest base = r.manifest;
+  if (simulated) base.scene = "scene.ply";
+  auto rec = std::make_unique<Recorder>(dir, base, format, simulated ? rig.camera.bit_depth : r.camera.bit_depth);
+  if (simulated) write_mesh((std::filesystem::path(dir) / "scene.ply").string(), sim::load_scene(rig));
+  return rec;
+}
+
 RecordResult record(const sim::Rig& rig, const std::string& rig_path, const std::string& dir, const RecordOptions& options, const Progress& progress) {
   const auto t0 = std::chrono::steady_clock::now();
   CaptureRig r = open_rig(rig, rig_path, options.capture);
@@ -93,7 +104,8 @@ RecordResult record(const sim::Rig& rig, const std::string& rig_path, const std:
   for (std::size_t v : views)
     if (v >= sim::view_count(rig)) throw Error(rig_path, "views", fmt::format("{} is not a view of the rig (it has {})", v, sim::view_count(rig)));
   const bool simulated = r.manifest.source == "simulator";
-  Recorder rec(dir, r.manifest, options.format, simulated ? rig.camera.bit_depth : r.camera.bit_depth);
+  const std::unique_ptr<Recorder> recorder = open_recorder(r, rig, dir, options.format);
+  Recorder& rec = *recorder;
   const std::size_t per_view = pattern_frames(rig.patterns).size();
   std::size_t done = 0;
   RecordResult out;

@@ -52,6 +52,10 @@ struct RecordResult {
   std::size_t frames = 0, bytes = 0;
 };
 
+// A recorder for `dir` with the rig's calibration and pattern set; for the simulator also
+// its scene (scene.ply), so that a replay can score against the truth.
+std::unique_ptr<Recorder> open_recorder(const CaptureRig& r, const sim::Rig& rig, const std::string& dir, FrameFormat format);
+
 // Captures every view into a recording folder, view by view (docs/acquisition.md).
 RecordResult record(const sim::Rig& rig, const std::string& rig_path, const std::string& dir, const RecordOptions& options,
                     const Progress& progress = {});

@@ -551,12 +551,14 @@ void Decoder::finish(DecodedView& d) const {
       }
   }
   if (opt_.local_fit) {
-    smooth_.resize(n);
-    fit_locally(d.column.data(), smooth_.data(), w_, h_, static_cast<float>(opt_.max_neighbour_jump));
-    d.column.swap(smooth_);
+    // The fit's output goes into a buffer of its own, then becomes the view's: finish() is
+    // const and writes nothing of the decoder's, so two threads may finish one decoder.
+    std::vector<float> smooth(n);
+    fit_locally(d.column.data(), smooth.data(), w_, h_, static_cast<float>(opt_.max_neighbour_jump));
+    d.column.swap(smooth);
     if (rows) {
-      fit_locally(d.row.data(), smooth_.data(), w_, h_, static_cast<float>(opt_.max_neighbour_jump));
-      d.row.swap(smooth_);
+      fit_locally(d.row.data(), smooth.data(), w_, h_, static_cast<float>(opt_.max_neighbour_jump));
+      d.row.swap(smooth);
     }
   }
 }

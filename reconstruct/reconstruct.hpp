@@ -104,7 +104,6 @@ class Decoder {
   std::vector<std::uint16_t> code_[2];              // Gray code so far, columns and rows
   std::vector<std::vector<float>> sin_[2], cos_[2]; // phase sums per axis and period
   std::vector<std::uint8_t> saturated_;
-  mutable std::vector<float> smooth_;  // local_fit's output, swapped with the view's
   std::vector<float> inverse_response_; // options.response inverted: 4097 levels over [0, 1]
 };
 

@@ -31,10 +31,12 @@ ctest --test-dir build-asan --output-on-failure -j"$(nproc)" \
 # to the NUL. Only here, where our code under test is a window, is that check off.
 ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 ctest --test-dir build-asan --output-on-failure -R '^WindowProjector'
 
-echo "sanitize: ThreadSanitizer (camera and recorder tests)"
+echo "sanitize: ThreadSanitizer (camera, recorder and scan pipeline tests)"
 cmake -S . -B build-tsan "${common[@]}" -DSCANPIPE_SANITIZE=thread >/dev/null
-cmake --build build-tsan -j"$(nproc)" --target test_camera test_acquire_units scanpipe
+cmake --build build-tsan -j"$(nproc)" --target test_camera test_acquire_units test_pipeline scanpipe
 export TSAN_OPTIONS="halt_on_error=1:second_deadlock_stack=1:suppressions=$here/tests/sanitizers/tsan.supp"
 # One OpenMP thread: the OpenMP runtime is not instrumented, and the camera's threads are the subject.
 OMP_NUM_THREADS=1 build-tsan/tests/test_camera
 OMP_NUM_THREADS=1 build-tsan/tests/test_acquire_units
+# The scan pipeline: capture, decode and view threads joined by bounded queues.
+OMP_NUM_THREADS=1 build-tsan/tests/test_pipeline

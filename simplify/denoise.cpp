@@ -1,5 +1,6 @@
 #include "simplify/denoise.hpp"
 
+#include <algorithm>
 #include <cmath>
 
 #include <fmt/format.h>
@@ -64,6 +65,23 @@ std::vector<std::uint32_t> statistical_outlier_removal(const PointCloud& cloud, 
   for (std::size_t i = 0; i < mean.size(); ++i)
     if (mean[i] <= m + o.std_ratio * sd) kept.push_back(static_cast<std::uint32_t>(i));
   return kept;
+}
+
+double median_spacing(const PointCloud& c) {
+  const KdTree tree(c.positions);
+  std::vector<double> d;
+  std::uint32_t idx[2];
+  double d2[2];
+  for (std::size_t i = 0; i < c.size(); i += std::max<std::size_t>(1, c.size() / 2000))
+    if (tree.knn(c.positions[i], 2, idx, d2) == 2) d.push_back(std::sqrt(d2[1]));
+  if (d.empty()) throw Error("", "denoise", "too few points to estimate the point spacing");
+  std::nth_element(d.begin(), d.begin() + static_cast<long>(d.size() / 2), d.end());
+  return d[d.size() / 2];
+}
+
+BilateralOptions default_bilateral(const PointCloud& c) {
+  const double h = median_spacing(c);
+  return {2 * h, h, 1};
 }
 
 }  // namespace scanpipe

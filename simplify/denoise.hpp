@@ -23,6 +23,13 @@ struct BilateralOptions {
 // the result does not depend on the thread count).
 void bilateral_filter(PointCloud& cloud, const BilateralOptions& options, const Progress& progress = {});
 
+// The median distance to the nearest neighbour (over up to 2,000 evenly chosen points):
+// the scale of the default widths. Throws Error when the cloud has too few points.
+double median_spacing(const PointCloud& cloud);
+// The default widths: sigma_c twice the median spacing, sigma_s the spacing (a scanner's
+// noise is about a spacing; edges sharper than that stay), one iteration.
+BilateralOptions default_bilateral(const PointCloud& cloud);
+
 // Statistical outlier removal (as in PCL): a point whose mean distance to its k nearest
 // neighbours exceeds the mean of those means by more than std_ratio standard deviations
 // is an outlier. Returns the indices of the points kept, ascending.

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <numbers>
 
 #include <fmt/format.h>
@@ -201,6 +202,61 @@ SimplificationError simplification_error(const PointCloud& original, const Point
   e.hole_share = static_cast<double>(holes) / static_cast<double>(n);
   report(progress, "distances", 1);
   return e;
+}
+
+namespace {
+// The closest point of triangle abc to p (Ericson, Real-Time Collision Detection, 5.1.5).
+Eigen::Vector3d closest_on_triangle(const Eigen::Vector3d& p, const Eigen::Vector3d& a, const Eigen::Vector3d& b, const Eigen::Vector3d& c) {
+  const Eigen::Vector3d ab = b - a, ac = c - a, ap = p - a;
+  const double d1 = ab.dot(ap), d2 = ac.dot(ap);
+  if (d1 <= 0 && d2 <= 0) return a;
+  const Eigen::Vector3d bp = p - b;
+  const double d3 = ab.dot(bp), d4 = ac.dot(bp);
+  if (d3 >= 0 && d4 <= d3) return b;
+  const double vc = d1 * d4 - d3 * d2;
+  if (vc <= 0 && d1 >= 0 && d3 <= 0) return a + d1 / (d1 - d3) * ab;
+  const Eigen::Vector3d cp = p - c;
+  const double d5 = ab.dot(cp), d6 = ac.dot(cp);
+  if (d6 >= 0 && d5 <= d6) return c;
+  const double vb = d5 * d2 - d1 * d6;
+  if (vb <= 0 && d2 >= 0 && d6 <= 0) return a + d2 / (d2 - d6) * ac;
+  const double va = d3 * d6 - d5 * d4;
+  if (va <= 0 && d4 - d3 >= 0 && d5 - d6 >= 0) return b + (d4 - d3) / ((d4 - d3) + (d5 - d6)) * (c - b);
+  const double denom = 1 / (va + vb + vc);
+  return a + ab * (vb * denom) + ac * (vc * denom);
+}
+}  // namespace
+
+MeshDistance distance_to_mesh(const PointCloud& cloud, const Mesh& mesh) {
+  if (mesh.triangles.empty()) throw Error("", "mesh", "has no triangles to measure against");
+  const auto& v = mesh.vertices.positions;
+  std::vector<Eigen::Vector3d> centroid(mesh.triangles.size());
+  for (std::size_t t = 0; t < mesh.triangles.size(); ++t)
+    centroid[t] = (v[mesh.triangles[t][0]] + v[mesh.triangles[t][1]] + v[mesh.triangles[t][2]]) / 3;
+  const KdTree tree(centroid);
+  const Neighbours nb = knn_batch(tree, cloud.positions, std::min<std::size_t>(16, centroid.size()));
+  MeshDistance out;
+  out.diagonal = bounding_box(v).diagonal();
+  out.points = cloud.size();
+  double sum = 0, sum2 = 0, worst = 0;
+#pragma omp parallel for schedule(static) reduction(+ : sum, sum2) reduction(max : worst)
+  for (std::size_t i = 0; i < cloud.size(); ++i) {
+    double best = std::numeric_limits<double>::max();
+    for (const std::uint32_t t : nb.of(i)) {
+      const auto& tri = mesh.triangles[t];
+      best = std::min(best, (closest_on_triangle(cloud.positions[i], v[tri[0]], v[tri[1]], v[tri[2]]) - cloud.positions[i]).squaredNorm());
+    }
+    const double d = std::sqrt(best);
+    sum += d;
+    sum2 += d * d;
+    worst = std::max(worst, d);
+  }
+  if (cloud.size()) {
+    out.mean = sum / static_cast<double>(cloud.size());
+    out.rms = std::sqrt(sum2 / static_cast<double>(cloud.size()));
+  }
+  out.max = worst;
+  return out;
 }
 
 }  // namespace scanpipe

@@ -64,3 +64,8 @@ gtest_discover_tests(test_merge DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
 # on 127.0.0.1, and its renders want both cores.
 add_test(NAME ReadmeExamples.RunAsWritten COMMAND ${CMAKE_SOURCE_DIR}/scripts/readme_examples.sh ${CMAKE_SOURCE_DIR}/README.md ${CMAKE_BINARY_DIR})
 set_tests_properties(ReadmeExamples.RunAsWritten PROPERTIES TIMEOUT 900 RUN_SERIAL TRUE)
+
+add_executable(test_pipeline test_pipeline.cpp)
+target_link_libraries(test_pipeline PRIVATE scanpipe_test_support scanpipe_pipeline opencv_imgproc GTest::gtest_main scanpipe_warnings)
+add_dependencies(test_pipeline scanpipe)
+gtest_discover_tests(test_pipeline DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)

@@ -23,14 +23,16 @@ using namespace scanpipe::test;
 namespace fs = std::filesystem;
 
 namespace {
-// Eight views of the fandisk (scaled to a 145 mm diagonal) 45 degrees apart, rendered once.
+// Eight views of the fandisk (scaled to a 145 mm diagonal) 45 degrees apart on the default
+// rig's tilted table, rendered once.
 const std::string& fandisk_run() {
   static const std::string dir = [] {
     const std::string d = (fs::temp_directory_path() / ("scanpipe-merge-" + std::to_string(::getpid()))).string();
     fs::create_directories(d);
     write_text(d + "/rig.yaml",
                "camera: {width: 512, height: 400, fx: 1200, fy: 1200}\n"
-               "projector: {width: 640, height: 400, fx: 1100, fy: 1100, pose: {translation: [120, 0, 0], rotation_deg: [0, -13.5, 0]}}\n");
+               "projector: {width: 640, height: 400, fx: 1100, fy: 1100, pose: {translation: [120, 0, 0], rotation_deg: [0, -13.5, 0]}}\n"
+               "turntable: {axis_point: [0, 0, 500], axis_direction: [0, -0.7071068, -0.7071068]}\n");
     const RunResult r = run_scanpipe("sim render --rig " + d + "/rig.yaml --scene " + data_file("meshes/fandisk.off") +
                                      " --scale 100 --turntable 8 -o " + d + "/rec");
     EXPECT_EQ(r.exit_code, 0) << r.err;
@@ -131,7 +133,8 @@ TEST(Merge, PriorsFromACalibratedTurntableAxis) {
   Manifest calib;
   read_calibration(s.path("calib.yaml"), calib);
   ASSERT_TRUE(calib.turntable.known());
-  EXPECT_LT(std::acos(std::min(1.0, -calib.turntable.direction.y())) * 180 / std::numbers::pi, 0.05) << "the rig's axis is (0, -1, 0)";
+  EXPECT_LT(std::acos(std::min(1.0, calib.turntable.direction.dot(Eigen::Vector3d(0, -1, -1).normalized()))) * 180 / std::numbers::pi, 0.05)
+      << "the rig's axis is (0, -0.707, -0.707)";
   const std::string d = fandisk_run();
   const Manifest m = read_manifest(d + "/rec");
   const RunResult r = run_scanpipe("merge --recording " + d + "/rec --turntable " + s.path("calib.yaml") + " -o " + s.path("part.ply"));

@@ -356,7 +356,7 @@ TEST(Calibrate, TheTurntableAxisFromABoardOnTheTable) {
   rig.camera.cx = 319.5;
   rig.camera.cy = 255.5;
   rig.turntable.axis_point = Eigen::Vector3d(8, -5, 510);
-  rig.turntable.axis_direction = Eigen::Vector3d(0.03, -1, 0.05).normalized();
+  rig.turntable.axis_direction = Eigen::Vector3d(0.03, -0.68, -0.73).normalized();
   Scratch s;
   const sim::Renderer ren(rig, sim::load_scene(rig));
   const Manifest m = sim::render_recording(ren, s.path("tt"));

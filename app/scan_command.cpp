@@ -1,0 +1,115 @@
+// scanpipe scan and replay: the scanner's jobs. Parsing and printing only; the work is
+// pipeline/scan.hpp.
+#include <fmt/format.h>
+
+#include "app/commands.hpp"
+#include "app/options.hpp"
+#include "core/io.hpp"
+#include "core/io_detail.hpp"
+#include "core/outputs.hpp"
+#include "pipeline/report.hpp"
+#include "pipeline/scan.hpp"
+
+namespace scanpipe::app {
+using nlohmann::json;
+
+namespace {
+
+struct JobArgs {
+  std::string out;
+  bool no_denoise = false;
+  ScanOptions opt;
+};
+
+void add_job_options(CLI::App* sub, JobArgs& a) {
+  sub->add_option("-o,--output", a.out, "The simplified merged cloud (.ply, .pcd, .xyz); its .report.json and .poses.yaml beside it")->required();
+  add_reduce_options(sub, a.opt.merge);
+  sub->add_flag("--no-denoise", a.no_denoise, "Keep each view as decoded (no bilateral filter along the normals)");
+}
+
+// Writes the cloud, its report and poses under their final names together.
+json write_job(const ScanResult& r, JobArgs& a, OutputSet& outs) {
+  const std::string out = outs.file(a.out), report_out = outs.file(beside(a.out, ".report.json")),
+                    poses_out = outs.file(beside(a.out, ".poses.yaml")), html_out = outs.file(beside(a.out, ".html"));
+  // The pictures' staged names for writing, their final names for the page.
+  const ScanPictures final_names{beside(a.out, ".png"), beside(a.out, "_views.png"), beside(a.out, "_error.png")};
+  const ScanPictures staged{outs.file(final_names.part), outs.file(final_names.views), outs.file(final_names.error)};
+  write_cloud(out, r.merge.reduced);
+  write_poses(poses_out, r.merge.registration);
+  json j = scan_report(r, a.opt);
+  j["output"] = a.out;
+  j["pictures"] = write_scan_pictures(r, staged);
+  j["pictures"]["files"] = {final_names.part, final_names.views, final_names.error};
+  j["html"] = beside(a.out, ".html");
+  write_scan_html(html_out, j, final_names, j["pictures"]);
+  const std::string text = j.dump(2) + "\n";
+  detail::write_file_atomically(report_out, [&](std::FILE* f) { detail::write_all(f, text.data(), text.size(), report_out); });
+  outs.commit();
+  std::size_t accepted = 0;
+  for (const auto& p : r.merge.registration.pairs) accepted += p.accepted;
+  std::string accuracy;
+  if (r.accuracy)
+    accuracy = fmt::format("; mean distance to the true part {:.4f} mm ({:.4f}% of its diagonal; best single view {:.4f} mm)", r.accuracy->mean,
+                           100 * r.accuracy->mean / r.accuracy->diagonal, r.best_view_accuracy ? r.best_view_accuracy->mean : 0.0);
+  j["summary"] = fmt::format(
+      "{} views, {} frames in {:.2f} s; {} of {} pairs accepted; {} points merged, {} kept; {:.2f} s after the last frame -> {}{}", r.views.size(),
+      r.frames, r.seconds, accepted, r.merge.registration.pairs.size(), r.merge.merged.size(), r.merge.reduced.size(), r.final_seconds, a.out, accuracy);
+  return j;
+}
+
+}  // namespace
+
+void add_scan(CLI::App& app, Context& ctx) {
+  struct Args : JobArgs {
+    std::string rig = sim::default_rig_path(), record, format = "pgm", address = "127.0.0.1";
+  };
+  auto a = std::make_shared<Args>();
+  a->opt.turntable_views = 8;
+  auto* sub = app.add_subcommand("scan",
+      "Scan a part: capture every view of the rig, decode and denoise each view while the next is captured, then register, merge and "
+      "simplify with the k-means method (the simulator's fake GigE Vision camera by default)");
+  sub->add_option("--rig", a->rig, "Rig file (YAML); its capture: section names the camera and projector")->capture_default_str()->check(input_file());
+  add_job_options(sub, *a);
+  sub->add_option("--turntable", a->opt.turntable_views, "A full turn of N stops (0: the rig's own angles)")->capture_default_str()->check(number_in(0, 360));
+  sub->add_option("--record", a->record, "Also keep the raw frames as a recording in this folder (new or empty)");
+  sub->add_option("--frame-format", a->format, "The recording's frame files: pgm or png")->capture_default_str()->check(CLI::IsMember({"pgm", "png"}));
+  sub->add_option("--sim-address", a->address, "Where the simulator's camera is served (127.0.0.x)")->capture_default_str();
+  sub->callback([&ctx, a, sub] {
+    ctx.check = [a, sub] { check_reduce_options(sub, a->opt.merge); };
+    ctx.action = [&ctx, a] {
+      OutputSet outs({a->rig});
+      const sim::Rig rig = sim::load_rig(a->rig);
+      a->opt.denoise = !a->no_denoise;
+      a->opt.record = a->record;
+      a->opt.record_format = frame_format_from_name(a->format);
+      a->opt.capture.sim_address = a->address;
+      const ScanResult r = scan(rig, a->rig, a->opt, ctx.progress);
+      json j = write_job(r, *a, outs);
+      j["rig"] = a->rig;
+      return j;
+    };
+  });
+}
+
+void add_replay(CLI::App& app, Context& ctx) {
+  struct Args : JobArgs {
+    std::string dir;
+  };
+  auto a = std::make_shared<Args>();
+  auto* sub = app.add_subcommand("replay", "The scan pipeline over a recording folder, as fast as the machine allows");
+  sub->add_option("DIR", a->dir, "A recording (scanpipe record, scan --record, sim render) or an image folder")->required()->check(input_folder());
+  add_job_options(sub, *a);
+  sub->callback([&ctx, a, sub] {
+    ctx.check = [a, sub] { check_reduce_options(sub, a->opt.merge); };
+    ctx.action = [&ctx, a] {
+      OutputSet outs({a->dir});
+      a->opt.denoise = !a->no_denoise;
+      const ScanResult r = replay(a->dir, a->opt, ctx.progress);
+      json j = write_job(r, *a, outs);
+      j["recording"] = a->dir;
+      return j;
+    };
+  });
+}
+
+}  // namespace scanpipe::app

@@ -1,0 +1,310 @@
+#include "pipeline/scan.hpp"
+
+#include <chrono>
+#include <exception>
+#include <filesystem>
+#include <mutex>
+#include <thread>
+
+#include <fmt/format.h>
+
+#include "acquire/replay.hpp"
+#include "core/bounded_queue.hpp"
+#include "core/error.hpp"
+#include "core/io.hpp"
+#include "core/normals.hpp"
+#include "simplify/denoise.hpp"
+#include "sim/render.hpp"
+
+namespace scanpipe {
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
+
+struct DecodedItem {
+  PointCloud cloud;
+  ViewReport report;
+  Clock::time_point last_frame;
+};
+
+// The per-view stages behind the capture: a decode thread and a view thread, joined by
+// bounded queues. add() is the sequencer's sink; finish() waits for the last view.
+class ViewPipeline {
+ public:
+  ViewPipeline(const Manifest& m, int bit_depth, const ScanOptions& o, std::size_t views, const Progress& progress)
+      : o_(o),
+        decoder_(m.patterns, m.camera.width, m.camera.height, bit_depth, o.decode),
+        rays_(ray_table(m)),
+        per_view_(pattern_frames(m.patterns).size()),
+        expected_(views * per_view_),
+        progress_(progress),
+        frames_(o.frame_queue),
+        decoded_(o.view_queue) {
+    decode_thread_ = std::thread([this] { guarded([this] { decode_loop(); }); });
+    view_thread_ = std::thread([this] { guarded([this] { view_loop(); }); });
+  }
+  ~ViewPipeline() { stop(); }
+  ViewPipeline(const ViewPipeline&) = delete;
+  ViewPipeline& operator=(const ViewPipeline&) = delete;
+
+  void add(Frame&& f) {
+    if (!frames_.push(std::move(f))) rethrow();  // a stage failed: end the capture with its error
+    max_queued_ = std::max(max_queued_, frames_.size());
+    report(progress_, "capture", static_cast<double>(++added_) / static_cast<double>(expected_));
+  }
+  // Waits for every queued view; rethrows a stage's error.
+  void finish() {
+    stop();
+    rethrow();
+  }
+  std::vector<PointCloud> views;
+  std::vector<ViewReport> reports;
+  std::size_t max_queued() const { return max_queued_; }
+  std::size_t frames() const { return added_; }
+
+ private:
+  template <typename F>
+  void guarded(F&& f) {
+    try {
+      f();
+    } catch (...) {
+      std::lock_guard lock(m_);
+      if (!error_) error_ = std::current_exception();
+      frames_.close();
+      decoded_.close();
+    }
+  }
+  void rethrow() {
+    std::lock_guard lock(m_);
+    if (error_) std::rethrow_exception(error_);
+  }
+  void stop() {
+    frames_.close();
+    if (decode_thread_.joinable()) decode_thread_.join();
+    if (view_thread_.joinable()) view_thread_.join();
+  }
+
+  // Folds each frame in as it arrives; at a view's last frame, decodes and triangulates.
+  void decode_loop() {
+    DecodedItem item;
+    DecodedView d;
+    auto busy = Clock::duration::zero();
+    while (auto f = frames_.pop()) {
+      const auto t0 = Clock::now();
+      if (decoder_.frames_added() == 0) {
+        item.report = {};
+        item.report.view = f->view;
+        first_host_time_ = f->host_time;
+      }
+      decoder_.add(f->pixels.data());
+      item.report.frames = decoder_.frames_added();
+      busy += Clock::now() - t0;
+      if (!decoder_.complete()) continue;
+      item.last_frame = t0;
+      item.report.capture_seconds = f->host_time - first_host_time_;
+      decoder_.finish(d);
+      decoder_.restart();
+      item.report.decode_seconds = std::chrono::duration<double>(busy + (Clock::now() - t0)).count();
+      busy = Clock::duration::zero();
+      item.report.reasons = d.reason_counts();
+      const auto t1 = Clock::now();
+      triangulate(d, rays_, item.cloud, o_.triangulate);
+      item.report.triangulate_seconds = since(t1);
+      if (!decoded_.push(std::move(item))) return;
+      item = {};
+    }
+    decoded_.close();
+  }
+
+  // Normals from the pixel grid (toward the camera) and denoising, while the next view
+  // is captured and decoded.
+  void view_loop() {
+    while (auto item = decoded_.pop()) {
+      PointCloud& c = item->cloud;
+      ViewReport& r = item->report;
+      r.points = c.size();
+      if (c.size() < 100)
+        throw Error("", fmt::format("view {}", r.view), fmt::format("{} points decoded: the part is not in view, or not lit", c.size()));
+      auto t = Clock::now();
+      NormalOptions no;
+      no.viewpoint = Eigen::Vector3d::Zero();
+      estimate_normals(c, no);
+      r.normals_seconds = since(t);
+      if (o_.denoise) {
+        t = Clock::now();
+        bilateral_filter(c, default_bilateral(c));
+        r.denoise_seconds = since(t);
+      }
+      r.ready_after_last_frame = since(item->last_frame);
+      // A merge keeps positions, normals and quality; the rest of a view is not needed.
+      PointCloud kept;
+      kept.positions = std::move(c.positions);
+      kept.normals = std::move(c.normals);
+      kept.quality = std::move(c.quality);
+      views.push_back(std::move(kept));
+      reports.push_back(r);
+    }
+  }
+
+  const ScanOptions& o_;
+  Decoder decoder_;
+  RayTable rays_;
+  std::size_t per_view_, expected_;
+  Progress progress_;
+  BoundedQueue<Frame> frames_;
+  BoundedQueue<DecodedItem> decoded_;
+  std::thread decode_thread_, view_thread_;
+  std::mutex m_;
+  std::exception_ptr error_;
+  std::size_t added_ = 0, max_queued_ = 0;
+  double first_host_time_ = 0;
+};
+
+// After the last view: register, merge, simplify; the accuracy against the truth.
+void conclude(ScanResult& r, ViewPipeline& p, const std::vector<Eigen::Isometry3d>& priors, const ScanOptions& o, const Mesh* truth,
+              Clock::time_point last_frame, const Progress& progress) {
+  p.finish();
+  r.views = p.reports;
+  r.frames = p.frames();
+  r.max_frames_queued = p.max_queued();
+  std::vector<PointCloud> views = std::move(p.views);
+  if (truth) {
+    for (std::size_t v = 0; v < views.size(); ++v) {
+      PointCloud placed;
+      for (const auto& q : views[v].positions) placed.positions.push_back(priors[v] * q);
+      const MeshDistance d = distance_to_mesh(placed, *truth);
+      if (!r.best_view_accuracy || d.mean < r.best_view_accuracy->mean) r.best_view_accuracy = d;
+    }
+  }
+  r.merge = merge_views(std::move(views), priors, o.merge, progress);
+  r.register_seconds = r.merge.registration.seconds + r.merge.coarse.seconds;
+  r.final_seconds = since(last_frame);
+  r.merge_simplify_seconds = r.final_seconds - r.register_seconds;
+  if (truth) r.accuracy = distance_to_mesh(r.merge.reduced, *truth);
+}
+
+// Runs the sequencer into the pipeline; returns when the last frame has been handed on.
+Clock::time_point run_capture(FrameSource& source, PatternProjector& projector, const PatternSet& patterns, const std::vector<std::size_t>& order,
+                              const Positioner& position, ViewPipeline& p, Recorder* rec, const std::function<void(const ViewCapture&)>& view_done) {
+  capture_views(
+      source, projector, patterns, order, position,
+      [&](Frame&& f) {
+        if (rec) {
+          Frame copy = f;
+          rec->add(std::move(copy));
+        }
+        p.add(std::move(f));
+      },
+      view_done);
+  return Clock::now();
+}
+
+}  // namespace
+
+ScanResult scan(const sim::Rig& rig_in, const std::string& rig_path, const ScanOptions& o, const Progress& progress) {
+  const auto t0 = Clock::now();
+  sim::Rig rig = rig_in;
+  if (o.turntable_views > 0) sim::set_turntable_run(rig, o.turntable_views);
+  CaptureRig r = open_rig(rig, rig_path, o.capture);
+  const bool simulated = r.manifest.source == "simulator";
+  const int bit_depth = simulated ? rig.camera.bit_depth : r.camera.bit_depth;
+  const std::size_t n = sim::view_count(rig);
+  std::vector<std::size_t> order(n);
+  std::vector<Eigen::Isometry3d> priors;
+  for (std::size_t v = 0; v < n; ++v) {
+    order[v] = v;
+    // The rig's turntable (the simulator's is the truth: its axis is the calibrated one);
+    // a real rig without one leaves registration to find the poses from identity.
+    priors.push_back(simulated ? sim::view_pose(rig, v).inverse() : Eigen::Isometry3d::Identity());
+  }
+  std::unique_ptr<Recorder> rec;
+  if (!o.record.empty()) rec = open_recorder(r, rig, o.record, o.record_format);
+  ScanResult out;
+  ViewPipeline p(r.manifest, bit_depth, o, n, progress);
+  const Clock::time_point last = run_capture(*r.source, *r.projector, rig.patterns, order, r.position, p, rec.get(), [&](const ViewCapture& c) {
+    if (rec) rec->view_done(c.view, static_cast<int>(c.view), rig.free_views.camera_from_mesh.empty() ? rig.turntable.angles_deg[c.view] : 0.0,
+                            simulated ? sim::view_pose(rig, c.view).matrix() : Eigen::Matrix4d::Identity());
+  });
+  out.capture_seconds = since(t0);
+  out.capture = capture_report(r.camera, r.source->stats());
+  if (rec) {
+    rec->finish(out.capture);
+    out.recording = o.record;
+  }
+  const std::optional<Mesh> truth = simulated ? std::optional<Mesh>(sim::load_scene(rig)) : std::nullopt;
+  conclude(out, p, priors, o, truth ? &*truth : nullptr, last, progress);
+  out.seconds = since(t0);
+  return out;
+}
+
+ScanResult replay(const std::string& dir, const ScanOptions& o, const Progress& progress) {
+  const auto t0 = Clock::now();
+  ReplaySource source(dir);
+  NoProjector projector;
+  const Manifest& m = source.manifest();
+  std::vector<std::size_t> order(m.views.size());
+  std::vector<Eigen::Isometry3d> priors;
+  for (std::size_t v = 0; v < m.views.size(); ++v) {
+    order[v] = v;
+    priors.emplace_back(Eigen::Isometry3d(m.views[v].pose).inverse());  // the manifest's pose maps the scene into the camera
+  }
+  ScanResult out;
+  ViewPipeline p(m, m.bit_depth, o, m.views.size(), progress);
+  const Clock::time_point last = run_capture(source, projector, m.patterns, order, [](std::size_t) {}, p, nullptr, {});
+  out.capture_seconds = since(t0);
+  std::optional<Mesh> truth;
+  if (!m.scene.empty()) truth = read_mesh((std::filesystem::path(dir) / m.scene).string());
+  conclude(out, p, priors, o, truth ? &*truth : nullptr, last, progress);
+  out.seconds = since(t0);
+  return out;
+}
+
+namespace {
+nlohmann::json distance_json(const MeshDistance& d) {
+  return {{"mean", d.mean}, {"rms", d.rms}, {"max", d.max}, {"mean_of_diagonal", d.diagonal > 0 ? d.mean / d.diagonal : 0}, {"points", d.points}};
+}
+}  // namespace
+
+nlohmann::json scan_report(const ScanResult& r, const ScanOptions& o) {
+  using nlohmann::json;
+  json views = json::array();
+  for (const auto& v : r.views) {
+    json reasons = json::object();
+    for (std::size_t k = 0; k < kReasons; ++k) reasons[reason_name(static_cast<Invalid>(k))] = v.reasons[k];
+    views.push_back({{"view", v.view}, {"frames", v.frames}, {"points", v.points}, {"capture_seconds", v.capture_seconds},
+                     {"decode_seconds", v.decode_seconds}, {"triangulate_seconds", v.triangulate_seconds}, {"normals_seconds", v.normals_seconds},
+                     {"denoise_seconds", v.denoise_seconds}, {"ready_after_last_frame", v.ready_after_last_frame}, {"pixels", reasons}});
+  }
+  json pairs = json::array();
+  for (const auto& p : r.merge.registration.pairs)
+    pairs.push_back({{"source", p.source}, {"target", p.target}, {"accepted", p.accepted}, {"why", p.why}, {"overlap", p.overlap}, {"rms", p.rms},
+                     {"final_rms", p.final_rms}, {"correction_deg", p.correction_deg}});
+  json poses = json::array();
+  for (const auto& p : r.merge.registration.poses)
+    poses.push_back({{"rotation_sigma_deg", p.rotation_sigma_deg}, {"translation_sigma", p.translation_sigma}});
+  const SimplifyStats& s = r.merge.simplify;
+  json j{{"parameters",
+          {{"denoise", o.denoise}, {"normal_tolerance", o.merge.normal_tolerance}, {"ratio", o.merge.ratio}, {"target", o.merge.target},
+           {"space_interval", r.merge.space_interval}, {"frame_queue", o.frame_queue}, {"view_queue", o.view_queue}}},
+         {"views", views},
+         {"frames", r.frames},
+         {"max_frames_queued", r.max_frames_queued},
+         {"seconds", {{"total", r.seconds}, {"capture", r.capture_seconds}, {"after_last_frame", r.final_seconds},
+                      {"register", r.register_seconds}, {"merge_and_simplify", r.merge_simplify_seconds}}},
+         {"registration", {{"pairs", pairs}, {"poses", poses}}},
+         {"merged_points", r.merge.merged.size()},
+         {"kept", r.merge.reduced.size()},
+         // The paper's Table 1 for the final simplification.
+         {"simplification", {{"input_points", s.input_points}, {"initial_centroids", s.initial_centroids}, {"boundary_clusters", s.boundary_clusters},
+                             {"boundary_splits", s.boundary_splits}, {"clusters", s.clusters}, {"leaves", s.leaves},
+                             {"refined_clusters", s.refined_clusters}, {"kept", s.kept}, {"max_depth", s.max_depth}}}};
+  if (!r.capture.empty()) j["capture"] = r.capture;
+  if (!r.recording.empty()) j["recording"] = r.recording;
+  if (r.accuracy) j["accuracy"] = distance_json(*r.accuracy);
+  if (r.best_view_accuracy) j["best_single_view_accuracy"] = distance_json(*r.best_view_accuracy);
+  return j;
+}
+
+}  // namespace scanpipe
