@@ -23,7 +23,7 @@ void add_render(CLI::App& app, Context& ctx) {
   sub->add_option("CLOUD", a->in, "The cloud (.ply, .pcd, .xyz, .off)")->required()->check(input_file());
   sub->add_option("-o,--output", a->out, "The picture (.png)")->required();
   sub->add_option("--color", a->color, "shade (gray), normal (RGB of the normal), quality (blue low, red high), view (one colour per view id), "
-                                       "error (distance to --against: blue none, red the 99th percentile, as the paper's Fig. 18)")
+                                       "error (distance to --against, to its nearest point's tangent plane when it has normals: blue none, red the 99th percentile, as the paper's Fig. 18)")
       ->capture_default_str()->check(CLI::IsMember({"shade", "normal", "quality", "view", "error"}));
   sub->add_option("--against", a->against, "The reference cloud or mesh for --color error")->check(input_file());
   sub->add_option("--width", a->width, "Picture width, pixels")->capture_default_str()->check(number_in(16, 8192));

@@ -101,10 +101,12 @@ std::vector<std::array<double, 3>> point_colors(const PointCloud& c, const Pictu
     std::vector<double> d(c.size());
 #pragma omp parallel for schedule(static)
     for (std::size_t i = 0; i < c.size(); ++i) {
-      std::uint32_t j;
+      std::uint32_t j = 0;
       double d2 = 0;
       tree.knn(c.positions[i], 1, &j, &d2);
-      d[i] = std::sqrt(d2);
+      // To the nearest reference point's tangent plane when it has normals (the surface
+      // the kept points stand for, as the paper's error measures), else to the point.
+      d[i] = o.reference->has_normals() ? std::abs(o.reference->normals[j].dot(c.positions[i] - o.reference->positions[j])) : std::sqrt(d2);
     }
     info.error_scale = o.error_scale > 0 ? o.error_scale : percentile(d, 0.99);
     for (std::size_t i = 0; i < c.size(); ++i) col[i] = jet(info.error_scale > 0 ? d[i] / info.error_scale : 0);

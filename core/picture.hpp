@@ -22,7 +22,9 @@ struct PictureOptions {
   // a distance that fits the cloud in the frame.
   std::optional<Eigen::Isometry3d> camera;
   double splat = 0;  // splat side in pixels; 0: from the cloud's median spacing as seen
-  const PointCloud* reference = nullptr;  // error: each point's distance to its nearest here
+  // error: each point's distance to its nearest point here, along that point's normal when
+  // it has one (to the tangent plane: the surface the reference stands for)
+  const PointCloud* reference = nullptr;
   double error_scale = 0;  // error: the distance drawn red; 0: the 99th percentile
 };
 

@@ -80,7 +80,7 @@ void write_scan_html(const std::string& path, const nlohmann::json& j, const Sca
                    escape(name_of(p.part)), number(j["kept"]));
   h += fmt::format("<figure><img src=\"{}\" alt=\"the merged views\"><figcaption>The merged views, one colour per view.</figcaption></figure>\n",
                    escape(name_of(p.views)));
-  h += fmt::format("<figure><img src=\"{}\" alt=\"the simplification error\"><figcaption>Each merged point's distance to the kept points: "
+  h += fmt::format("<figure><img src=\"{}\" alt=\"the simplification error\"><figcaption>Each merged point's distance to the nearest kept point's tangent plane: "
                    "blue none, red {} or more (the paper's Fig. 18).</figcaption></figure>\n",
                    escape(name_of(p.error)), number(pj["error_scale"]));
   if (j.contains("accuracy")) {

@@ -15,7 +15,7 @@ namespace scanpipe {
 struct ScanPictures {
   std::string part;   // the simplified cloud, shaded
   std::string views;  // the merged cloud, one colour per view
-  std::string error;  // the merged cloud coloured by each point's distance to the kept set (the paper's Fig. 18)
+  std::string error;  // the merged cloud coloured by each point's distance to the nearest kept point's tangent plane (the paper's Fig. 18)
 };
 
 // Draws the three pictures; returns the figures the captions need (error scale).

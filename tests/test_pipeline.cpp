@@ -123,7 +123,7 @@ TEST(Pipeline, RenderDrawsACloudByEachColouringAndRefusesWhatItCannotDraw) {
     ASSERT_EQ(img.rows, 300);
   }
   // Error: the dense cloud against its own simplification; red where a point is far from
-  // every kept one, blue on a kept point.
+  // the nearest kept point's tangent plane (sharp edges), blue where it lies on it.
   const RunResult e = run_scanpipe("render " + s.path("dense.ply") + " -o " + s.path("error.png") + " --color error --against " + s.path("few.ply") + " --json");
   ASSERT_EQ(e.exit_code, 0) << e.err;
   EXPECT_GT(nlohmann::json::parse(e.out)["error_scale"].get<double>(), 0);
