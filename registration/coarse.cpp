@@ -384,21 +384,21 @@ void check_cycles(const std::vector<CoarsePairReport>& pairs, const std::vector<
 }
 }  // namespace
 
-// A spanning tree from view 0 that takes neighbouring pairs (capture order) first, then
-// the largest ICP overlap: each view placed through the best accepted pair that reaches it.
+// A spanning tree from view 0 over the accepted neighbouring pairs (capture order), the
+// largest ICP overlap first: each view placed through the best such pair that reaches it.
+// Pairs farther apart in the order only check the tree: on a part symmetric under a half
+// turn, views two stops apart match the wrong way round as well as the right one (and
+// with more overlap), consistently, so a chain through them is wrong everywhere at once.
 std::vector<Eigen::Isometry3d> chain_pairs(const std::vector<CoarsePairReport>& pairs, std::size_t n) {
   std::vector<Eigen::Isometry3d> world(n, Eigen::Isometry3d::Identity());
   std::vector<bool> placed(n, false), in_tree(pairs.size(), false);
   placed[0] = true;
-  const auto better = [&](std::size_t k, std::size_t best) {
-    if (best == pairs.size()) return true;
-    if (neighbours(pairs[k], n) != neighbours(pairs[best], n)) return neighbours(pairs[k], n);
-    return pairs[k].icp_overlap > pairs[best].icp_overlap;
-  };
   for (std::size_t added = 1; added < n; ++added) {
     std::size_t best = pairs.size();
     for (std::size_t k = 0; k < pairs.size(); ++k)
-      if (pairs[k].accepted && placed[pairs[k].source] != placed[pairs[k].target] && better(k, best)) best = k;
+      if (pairs[k].accepted && neighbours(pairs[k], n) && placed[pairs[k].source] != placed[pairs[k].target] &&
+          (best == pairs.size() || pairs[k].icp_overlap > pairs[best].icp_overlap))
+        best = k;
     if (best == pairs.size()) break;
     const CoarsePairReport& p = pairs[best];
     if (placed[p.target]) world[p.source] = world[p.target] * p.target_from_source;
@@ -411,7 +411,8 @@ std::vector<Eigen::Isometry3d> chain_pairs(const std::vector<CoarsePairReport>& 
     std::string why;
     for (const auto& p : pairs)
       if (p.source == v || p.target == v)
-        why += fmt::format("; pair ({}, {}): {}", p.source, p.target, p.accepted ? "accepted, but not connected to view 0" : p.why);
+        why += fmt::format("; pair ({}, {}): {}", p.source, p.target,
+                           !p.accepted ? p.why : neighbours(p, n) ? "accepted, but not connected to view 0" : "accepted, but only neighbours in capture order place views");
     throw Error("", fmt::format("view {}", v), fmt::format("cannot be placed without a prior{}", why));
   }
   check_cycles(pairs, in_tree, world);

@@ -80,9 +80,9 @@ double free_space(const PointCloud& source, const PointCloud& target, const Eige
 // Priors for register_views when there are none: views in capture order (a turntable, a
 // robot's path, a part turned by hand), each matched with the next `reach` views (the
 // last wrapping to the first: a full turn closes the loop), the accepted matches refined by
-// pairwise ICP and checked for free space, then chained from view 0 (neighbouring pairs
-// first, then the largest overlap); every accepted pair left out of the chain must agree
-// with it, or the chain is refused.
+// pairwise ICP and checked for free space, then chained from view 0 through accepted
+// neighbouring pairs (the largest overlap first); every other accepted pair must agree
+// with the chain, or the chain is refused.
 struct CoarsePairReport {
   std::size_t source = 0, target = 0;
   CoarseResult coarse;
