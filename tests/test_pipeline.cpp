@@ -74,6 +74,24 @@ TEST(Pipeline, AScanThroughTheFakeCameraIsRecordedAndReplayedToTheSameCloud) {
   EXPECT_EQ(j["simplification"]["kept"], back.merge.reduced.size());
 }
 
+TEST(Pipeline, TwoViewsThroughEveryStageButRegistration) {
+  // The stages and their queues on a short run with the poses taken as given: what the
+  // sanitizer builds run (registration alone takes minutes there; its own tests cover it).
+  sim::Rig rig = small_rig();
+  sim::set_turntable_run(rig, 2);
+  ScanOptions o;
+  o.capture.sim_address = loopback_alias(63);
+  o.frame_queue = 4;
+  o.merge.register_views = false;
+  const ScanResult r = scan(rig, "small rig", o);
+  ASSERT_EQ(r.views.size(), 2u);
+  EXPECT_EQ(r.frames, 2 * pattern_frames(rig.patterns).size());
+  EXPECT_LE(r.max_frames_queued, 4u);
+  EXPECT_GT(r.merge.reduced.size(), 1000u);
+  ASSERT_TRUE(r.accuracy.has_value());
+  EXPECT_LT(r.accuracy->mean / r.accuracy->diagonal, 0.001) << "the true poses, given";
+}
+
 TEST(Pipeline, TheScanCommandWritesTheCloudItsReportAndPoses) {
   Scratch s;
   write_text(s.path("rig.yaml"),
