@@ -32,6 +32,13 @@
 #include "sim/rig.hpp"
 
 namespace scanpipe::app {
+
+void write_report(const std::string& path, const nlohmann::json& j) {
+  if (path.empty()) return;
+  const std::string text = j.dump(2) + "\n";
+  detail::write_file_atomically(path, [&](std::FILE* f) { detail::write_all(f, text.data(), text.size(), path); });
+}
+
 namespace {
 using nlohmann::json;
 
@@ -139,12 +146,6 @@ void reject_conflicts(const CLI::App& sub, const std::string& method) {
     throw CLI::ValidationError(given("--sigma-c") ? "--sigma-c" : "--sigma-s", "sets the bilateral filter: add --denoise");
   if ((given("--outlier-k") || given("--outlier-std")) && !given("--outliers"))
     throw CLI::ValidationError(given("--outlier-k") ? "--outlier-k" : "--outlier-std", "sets outlier removal: add --outliers");
-}
-
-void write_report(const std::string& path, const json& j) {
-  if (path.empty()) return;
-  const std::string text = j.dump(2) + "\n";
-  detail::write_file_atomically(path, [&](std::FILE* f) { detail::write_all(f, text.data(), text.size(), path); });
 }
 
 struct SimplifyArgs {

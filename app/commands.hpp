@@ -43,6 +43,9 @@ void add_scan(CLI::App& app, Context& ctx);
 void add_replay(CLI::App& app, Context& ctx);
 void add_render(CLI::App& app, Context& ctx);
 
+// A JSON report written atomically (nothing when `path` is empty).
+void write_report(const std::string& path, const nlohmann::json& report);
+
 // OUT's companions: part.ply -> part.poses.yaml, part.report.json.
 std::string beside(const std::string& out, const std::string& suffix);
 

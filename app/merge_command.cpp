@@ -8,7 +8,6 @@
 #include "app/options.hpp"
 #include "core/error.hpp"
 #include "core/io.hpp"
-#include "core/io_detail.hpp"
 #include "core/outputs.hpp"
 #include "pipeline/merge.hpp"
 
@@ -118,8 +117,7 @@ void add_merge(CLI::App& app, Context& ctx) {
         for (const auto& p : r.coarse.pairs) coarse.push_back(coarse_report(p));
         j["no_prior"] = {{"seconds", r.coarse.seconds}, {"pairs", coarse}};
       }
-      const std::string text = j.dump(2) + "\n";
-      detail::write_file_atomically(report_out, [&](std::FILE* f) { detail::write_all(f, text.data(), text.size(), report_out); });
+      write_report(report_out, j);
       outs.commit();
       std::size_t accepted = 0;
       for (const auto& p : r.registration.pairs) accepted += p.accepted;

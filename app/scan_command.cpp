@@ -5,7 +5,6 @@
 #include "app/commands.hpp"
 #include "app/options.hpp"
 #include "core/io.hpp"
-#include "core/io_detail.hpp"
 #include "core/outputs.hpp"
 #include "pipeline/report.hpp"
 #include "pipeline/scan.hpp"
@@ -42,8 +41,7 @@ json write_job(const ScanResult& r, JobArgs& a, OutputSet& outs) {
   j["pictures"]["files"] = {final_names.part, final_names.views, final_names.error};
   j["html"] = beside(a.out, ".html");
   write_scan_html(html_out, j, final_names, j["pictures"]);
-  const std::string text = j.dump(2) + "\n";
-  detail::write_file_atomically(report_out, [&](std::FILE* f) { detail::write_all(f, text.data(), text.size(), report_out); });
+  write_report(report_out, j);
   outs.commit();
   std::size_t accepted = 0;
   for (const auto& p : r.merge.registration.pairs) accepted += p.accepted;

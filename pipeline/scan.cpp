@@ -169,20 +169,23 @@ void conclude(ScanResult& r, ViewPipeline& p, const std::vector<Eigen::Isometry3
   r.views = p.reports;
   r.frames = p.frames();
   r.max_frames_queued = p.max_queued();
-  std::vector<PointCloud> views = std::move(p.views);
-  if (truth) {
-    for (std::size_t v = 0; v < views.size(); ++v) {
-      PointCloud placed;
-      for (const auto& q : views[v].positions) placed.positions.push_back(priors[v] * q);
-      const MeshDistance d = distance_to_mesh(placed, *truth);
-      if (!r.best_view_accuracy || d.mean < r.best_view_accuracy->mean) r.best_view_accuracy = d;
-    }
-  }
-  r.merge = merge_views(std::move(views), priors, o.merge, progress);
+  r.merge = merge_views(std::move(p.views), priors, o.merge, progress);
   r.register_seconds = r.merge.registration.seconds + r.merge.coarse.seconds;
   r.final_seconds = since(last_frame);
   r.merge_simplify_seconds = r.final_seconds - r.register_seconds;
-  if (truth) r.accuracy = distance_to_mesh(r.merge.reduced, *truth);
+  if (!truth) return;
+  // Scored off the clock: the merge, and each view on its own placed by its prior (the
+  // simulator's true pose), taken back out of the merge by its view id.
+  r.accuracy = distance_to_mesh(r.merge.reduced, *truth);
+  const PointCloud& merged = r.merge.merged;
+  for (std::size_t v = 0; v < priors.size(); ++v) {
+    const Eigen::Isometry3d prior_from_world = priors[v] * r.merge.registration.poses[v].world_from_view.inverse();
+    PointCloud placed;
+    for (std::size_t i = 0; i < merged.size(); ++i)
+      if (merged.view_ids[i] == static_cast<int>(v)) placed.positions.push_back(prior_from_world * merged.positions[i]);
+    const MeshDistance d = distance_to_mesh(placed, *truth);
+    if (!r.best_view_accuracy || d.mean < r.best_view_accuracy->mean) r.best_view_accuracy = d;
+  }
 }
 
 // Runs the sequencer into the pipeline; returns when the last frame has been handed on.

@@ -29,4 +29,14 @@ inline sim::Rig rig_of(int w, int h, double f, int pw, int ph, double pf, double
   return r;
 }
 
+// The rig's camera replaced by a w x h pinhole of focal length f, principal point at the
+// centre, its distortion kept: a shipped rig made fast to render.
+inline void set_camera(sim::Rig& r, int w, int h, double f) {
+  r.camera.width = w;
+  r.camera.height = h;
+  r.camera.fx = r.camera.fy = f;
+  r.camera.cx = (w - 1) / 2.0;
+  r.camera.cy = (h - 1) / 2.0;
+}
+
 }  // namespace scanpipe::test

@@ -15,6 +15,7 @@
 #include "pipeline/merge.hpp"
 #include "pipeline/scan.hpp"
 #include "sim/rig.hpp"
+#include "sim_support.hpp"
 #include "support.hpp"
 
 using namespace scanpipe;
@@ -25,22 +26,24 @@ namespace {
 // The default rig's part, tilted table and projector, seen by a 640 x 512 camera (fast), 4 stops.
 sim::Rig small_rig() {
   sim::Rig rig = sim::load_rig(SCANPIPE_CONFIG_DIR "/sim.yaml");
-  rig.camera.width = 640;
-  rig.camera.height = 512;
-  rig.camera.fx = rig.camera.fy = 1500;
-  rig.camera.cx = 319.5;
-  rig.camera.cy = 255.5;
+  set_camera(rig, 640, 512, 1500);
   sim::set_turntable_run(rig, 4);
   return rig;
+}
+
+// A scan of the small rig recorded into `dir`, its fake camera on loopback alias `alias`.
+ScanOptions recorded(const std::string& dir, int alias) {
+  ScanOptions o;
+  o.record = dir;
+  o.capture.sim_address = loopback_alias(alias);
+  return o;
 }
 }  // namespace
 
 TEST(Pipeline, AScanThroughTheFakeCameraIsRecordedAndReplayedToTheSameCloud) {
   Scratch s;
   const sim::Rig rig = small_rig();
-  ScanOptions o;
-  o.record = s.path("rec");
-  o.capture.sim_address = loopback_alias(60);
+  ScanOptions o = recorded(s.path("rec"), 60);
   o.frame_queue = 8;  // less than a view's frames: the capture must wait for the decoder, not drop
   const ScanResult r = scan(rig, "small rig", o);
   const std::size_t per_view = pattern_frames(rig.patterns).size();
@@ -165,11 +168,7 @@ TEST(Pipeline, RenderDrawsACloudByEachColouringAndRefusesWhatItCannotDraw) {
 
 TEST(Pipeline, ABrokenFrameEndsTheReplayNamingItAndWritesNothing) {
   Scratch s;
-  const sim::Rig rig = small_rig();
-  ScanOptions o;
-  o.record = s.path("rec");
-  o.capture.sim_address = loopback_alias(61);
-  scan(rig, "small rig", o);
+  scan(small_rig(), "small rig", recorded(s.path("rec"), 61));
   const RunResult ok = run_scanpipe("replay " + s.path("rec") + " -o " + s.path("part.ply") + " --json");
   ASSERT_EQ(ok.exit_code, 0) << ok.err;
   const auto j = nlohmann::json::parse(ok.out);

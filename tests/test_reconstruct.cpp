@@ -350,11 +350,7 @@ TEST(Calibrate, TheTurntableAxisFromABoardOnTheTable) {
   // The shipped board-on-turntable rig, its camera shrunk to 640 x 512 for speed, and its
   // axis moved and tilted off the nominal one: the calibration must find the rig's.
   sim::Rig rig = sim::load_rig(SCANPIPE_CONFIG_DIR "/turntable-board.yaml");
-  rig.camera.width = 640;
-  rig.camera.height = 512;
-  rig.camera.fx = rig.camera.fy = 1500;
-  rig.camera.cx = 319.5;
-  rig.camera.cy = 255.5;
+  set_camera(rig, 640, 512, 1500);
   rig.turntable.axis_point = Eigen::Vector3d(8, -5, 510);
   rig.turntable.axis_direction = Eigen::Vector3d(0.03, -0.68, -0.73).normalized();
   Scratch s;
