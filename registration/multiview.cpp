@@ -14,6 +14,7 @@
 
 #include "core/error.hpp"
 #include "core/kdtree.hpp"
+#include "registration/so3.hpp"
 
 namespace scanpipe {
 
@@ -45,6 +46,7 @@ Pose6 pose6(const Eigen::Isometry3d& T) {
 struct View {
   PointCloud cloud;
   PointCloud coarse;  // for the overlap test
+  IcpPyramid pyramid; // for pairwise ICP, built once for all the view's pairs
   std::unique_ptr<KdTree> tree, coarse_tree;
 };
 
@@ -53,63 +55,63 @@ struct Pair {
   double weight = 0;
 };
 
-// r = w (R_j n) . (T_i p - T_j q): source sample p of view i against its pair (q, n) in
-// view j, both moved by their views' corrections.
-struct JointPointToPlane {
-  Eigen::Vector3d p;
-  const Pair* pair;
-  template <typename T>
-  bool operator()(const T* xi, const T* xj, T* r) const {
-    const T pt[3] = {T(p.x()), T(p.y()), T(p.z())}, qt[3] = {T(pair->q.x()), T(pair->q.y()), T(pair->q.z())},
-            nt[3] = {T(pair->n.x()), T(pair->n.y()), T(pair->n.z())};
-    T pi[3], qj[3], nj[3];
-    ceres::AngleAxisRotatePoint(xi, pt, pi);
-    ceres::AngleAxisRotatePoint(xj, qt, qj);
-    ceres::AngleAxisRotatePoint(xj, nt, nj);
-    T d = T(0);
-    for (int k = 0; k < 3; ++k) d += nj[k] * ((pi[k] + xi[3 + k]) - (qj[k] + xj[3 + k]));
-    r[0] = T(pair->weight) * d;
-    return true;
-  }
-};
-
 struct Edge {
   std::size_t i, j;                  // samples of view i paired in view j
-  std::vector<Eigen::Vector3d> p;
+  std::vector<Eigen::Vector3d> p, np;  // samples and their normals
   std::vector<Pair> pairs;
 };
 
 // All of one edge's residuals in one block: a problem of a few dozen blocks instead of
 // tens of thousands, which Ceres prepares at each Solve in no time. The robust loss is
 // therefore applied as weights (Tukey's, iteratively reweighted): refresh() sets each
-// pair's weight from its residual when it finds the pair.
+// pair's weight from its residual when it finds the pair. Jacobians in closed form
+// (so3.hpp).
+//
+// Source sample p (normal n_p) of view i against its pair (q, n) in view j, both moved by
+// their views' corrections: d = T_i p - T_j q.
+// - point to plane: r = w (R_j n) . d, which is w (m . a - n . q) with m = R_j n and
+//   a = R_i p + t_i - t_j, since (R_j n) . (R_j q) = n . q;
+// - symmetric (Rusinkiewicz 2019): r = w (R_i n_p + R_j n) . d. Its zero set holds points
+//   on a common sphere, not only a common plane, so a tangential offset on a curved
+//   surface is measured where point to plane only sees it at the next refresh.
 class EdgeCost final : public ceres::CostFunction {
  public:
-  explicit EdgeCost(const Edge& e) : e_(e) {
+  EdgeCost(const Edge& e, bool symmetric) : e_(e), symmetric_(symmetric) {
     set_num_residuals(static_cast<int>(e.p.size()));
     mutable_parameter_block_sizes()->assign({6, 6});
   }
   bool Evaluate(double const* const* x, double* r, double** J) const override {
-    using Jet = ceres::Jet<double, 12>;
-    Jet xi[6], xj[6];
-    for (int k = 0; k < 6; ++k) {
-      xi[k] = Jet(x[0][k], k);
-      xj[k] = Jet(x[1][k], 6 + k);
-    }
+    const Eigen::Matrix3d Ri = so3::rotation(x[0]), Rj = so3::rotation(x[1]);
+    const Eigen::Matrix3d Ji = so3::right_jacobian(x[0]), Jj = so3::right_jacobian(x[1]);
+    const Eigen::Vector3d ti(x[0][3], x[0][4], x[0][5]), tj(x[1][3], x[1][4], x[1][5]);
     for (std::size_t k = 0; k < e_.p.size(); ++k) {
-      const JointPointToPlane f{e_.p[k], &e_.pairs[k]};
-      Jet out;
-      f(xi, xj, &out);
-      r[k] = out.a;
-      for (int b = 0; b < 2; ++b)
-        if (J && J[b])
-          for (int c = 0; c < 6; ++c) J[b][6 * k + static_cast<std::size_t>(c)] = out.v[6 * b + c];
+      const Pair& pr = e_.pairs[k];
+      const Eigen::Vector3d& p = e_.p[k];
+      const Eigen::Vector3d nj = Rj * pr.n, pi = Ri * p, qj = Rj * pr.q;
+      const Eigen::Vector3d ni = symmetric_ ? Eigen::Vector3d(Ri * e_.np[k]) : Eigen::Vector3d::Zero();
+      const Eigen::Vector3d m = ni + nj;
+      r[k] = pr.weight * m.dot(pi + ti - qj - tj);
+      Eigen::RowVector3d dwi = so3::dot_rotated_jacobian(nj, Ri, Ji, p);
+      Eigen::RowVector3d dwj = so3::dot_rotated_jacobian(pi + ti - tj, Rj, Jj, pr.n);
+      if (symmetric_) {
+        dwi += so3::dot_rotated_jacobian(ti - tj - qj, Ri, Ji, e_.np[k]);
+        dwj += so3::dot_rotated_jacobian(-ni, Rj, Jj, pr.q);
+      }
+      if (J && J[0]) {
+        Eigen::Map<Eigen::Matrix<double, 1, 6>> row(J[0] + 6 * k);
+        row << pr.weight * dwi, pr.weight * m.transpose();
+      }
+      if (J && J[1]) {
+        Eigen::Map<Eigen::Matrix<double, 1, 6>> row(J[1] + 6 * k);
+        row << pr.weight * dwj, -pr.weight * m.transpose();
+      }
     }
     return true;
   }
 
  private:
   const Edge& e_;
+  bool symmetric_;
 };
 
 double overlap_share(const View& a, const View& b, double reach) {
@@ -152,9 +154,7 @@ std::vector<View> centred_views(const std::vector<PointCloud>& views, const std:
 // Pairwise ICP of one candidate pair from the priors, judged; returns its motion.
 Eigen::Isometry3d align_pair(PairReport& r, const std::vector<View>& views, const MultiviewOptions& o, double diagonal) {
   try {
-    IcpOptions icp = o.pairwise;
-    if (icp.levels.empty()) icp.levels = default_levels(diagonal);
-    const IcpResult res = icp_point_to_plane(views[r.source].cloud, views[r.target].cloud, icp);
+    const IcpResult res = icp_point_to_plane(views[r.source].pyramid, views[r.target].pyramid, o.pairwise);
     r.aligned = true;
     r.overlap = res.overlap;
     r.rms = res.rms;
@@ -249,22 +249,35 @@ double edge_rms(const Edge& e, const std::vector<Pose6>& x) {
   return n ? std::sqrt(s / static_cast<double>(n)) : 0;
 }
 
-void covariances(ceres::Problem& problem, std::vector<Pose6>& x, std::size_t fixed, double residual_variance, std::vector<ViewPose>& poses) {
-  ceres::Covariance::Options co;
-  co.algorithm_type = ceres::DENSE_SVD;
-  co.null_space_rank = -1;
-  ceres::Covariance cov(co);
-  std::vector<std::pair<const double*, const double*>> blocks;
-  for (std::size_t v = 0; v < x.size(); ++v)
-    if (v != fixed) blocks.emplace_back(x[v].data(), x[v].data());
-  if (blocks.empty() || !cov.Compute(blocks, &problem)) return;
+// 1-sigma pose uncertainty from the joint problem's information J^T J (each edge's 6+6
+// columns, the fixed view left out), scaled by the residual variance.
+void covariances(const std::vector<Edge>& edges, const std::vector<Pose6>& x, std::size_t fixed, double residual_variance, bool symmetric,
+                 std::vector<ViewPose>& poses) {
+  const auto slot = [&](std::size_t v) { return v < fixed ? v : v - 1; };
+  const Eigen::Index n = 6 * static_cast<Eigen::Index>(x.size() - 1);
+  Eigen::MatrixXd H = Eigen::MatrixXd::Zero(n, n);
+  for (const Edge& e : edges) {
+    const EdgeCost cost(e, symmetric);
+    Eigen::Matrix<double, Eigen::Dynamic, 6, Eigen::RowMajor> Ji(e.p.size(), 6), Jj(e.p.size(), 6);
+    std::vector<double> r(e.p.size());
+    const double* params[2] = {x[e.i].data(), x[e.j].data()};
+    double* jac[2] = {Ji.data(), Jj.data()};
+    cost.Evaluate(params, r.data(), jac);
+    const std::array<std::pair<std::size_t, const decltype(Ji)*>, 2> blocks{{{e.i, &Ji}, {e.j, &Jj}}};
+    for (const auto& [a, Ja] : blocks)
+      for (const auto& [b, Jb] : blocks)
+        if (a != fixed && b != fixed)
+          H.block<6, 6>(6 * static_cast<Eigen::Index>(slot(a)), 6 * static_cast<Eigen::Index>(slot(b))) += Ja->transpose() * *Jb;
+  }
+  const Eigen::LDLT<Eigen::MatrixXd> ldlt(H);
+  if (ldlt.info() != Eigen::Success || !ldlt.isPositive()) return;
+  const Eigen::MatrixXd C = ldlt.solve(Eigen::MatrixXd::Identity(n, n)) * residual_variance;
   for (std::size_t v = 0; v < x.size(); ++v) {
     if (v == fixed) continue;
-    Eigen::Matrix<double, 6, 6, Eigen::RowMajor> C;
-    cov.GetCovarianceBlock(x[v].data(), x[v].data(), C.data());
-    C *= residual_variance;
-    poses[v].rotation_sigma_deg = std::sqrt(std::max(0.0, C.topLeftCorner<3, 3>().eigenvalues().real().maxCoeff())) * 180 / std::numbers::pi;
-    poses[v].translation_sigma = std::sqrt(std::max(0.0, C.bottomRightCorner<3, 3>().eigenvalues().real().maxCoeff()));
+    const Eigen::Index o = 6 * static_cast<Eigen::Index>(slot(v));
+    const Eigen::Matrix3d Cw = C.block<3, 3>(o, o), Ct = C.block<3, 3>(o + 3, o + 3);
+    poses[v].rotation_sigma_deg = std::sqrt(std::max(0.0, Cw.selfadjointView<Eigen::Lower>().eigenvalues().maxCoeff())) * 180 / std::numbers::pi;
+    poses[v].translation_sigma = std::sqrt(std::max(0.0, Ct.selfadjointView<Eigen::Lower>().eigenvalues().maxCoeff()));
   }
 }
 
@@ -276,10 +289,13 @@ void joint_refinement(const std::vector<View>& views, std::vector<PairReport>& p
   for (std::size_t k = 0; k < pairs.size(); ++k) {
     if (!pairs[k].accepted) continue;
     for (const auto& [i, j] : {std::pair{pairs[k].source, pairs[k].target}, std::pair{pairs[k].target, pairs[k].source}}) {
-      Edge e{i, j, {}, {}};
+      Edge e{i, j, {}, {}, {}};
       const PointCloud& c = views[i].cloud;
       const std::size_t stride = std::max<std::size_t>(1, c.size() / std::max<std::size_t>(1, o.global_samples));
-      for (std::size_t s = 0; s < c.size(); s += stride) e.p.push_back(c.positions[s]);
+      for (std::size_t s = 0; s < c.size(); s += stride) {
+        e.p.push_back(c.positions[s]);
+        e.np.push_back(c.normals[s]);
+      }
       e.pairs.resize(e.p.size());
       edges.push_back(std::move(e));
       edge_pair.push_back(k);
@@ -287,10 +303,12 @@ void joint_refinement(const std::vector<View>& views, std::vector<PairReport>& p
   }
   const double reach = o.global_distance * diagonal;
   ceres::Problem problem;
-  for (Edge& e : edges) problem.AddResidualBlock(new EdgeCost(e), nullptr, x[e.i].data(), x[e.j].data());
+  for (Edge& e : edges) problem.AddResidualBlock(new EdgeCost(e, o.symmetric), nullptr, x[e.i].data(), x[e.j].data());
   problem.SetParameterBlockConstant(x[o.fixed_view].data());
   ceres::Solver::Options so;
-  so.linear_solver_type = ceres::DENSE_NORMAL_CHOLESKY;
+  // Each residual touches two of the views: a dense Jacobian would be mostly zeros that
+  // Ceres clears and multiplies at every step (most of the joint time when it was dense).
+  so.linear_solver_type = ceres::SPARSE_NORMAL_CHOLESKY;
   so.max_num_iterations = 5;
   so.num_threads = 2;
   // Corrections are a few degrees and millimetres about the part's centre: the default
@@ -300,8 +318,18 @@ void joint_refinement(const std::vector<View>& views, std::vector<PairReport>& p
   ceres::Solver::Summary summary;
   for (int it = 0; it < o.global_iterations; ++it) {
     for (Edge& e : edges) refresh(e, views, x, reach, 0.5 * reach);
+    const std::vector<Pose6> before = x;
     ceres::Solve(so, &problem, &summary);
     report(progress, "register", 0.5 + 0.5 * (it + 1) / o.global_iterations);
+    // Stop when no view moved more than the pairwise ICP's convergence step.
+    double moved = 0;
+    for (std::size_t v = 0; v < x.size(); ++v) {
+      double dw = 0, dt = 0;
+      for (int k = 0; k < 3; ++k)
+        dw += std::pow(x[v][k] - before[v][k], 2), dt += std::pow(x[v][3 + k] - before[v][3 + k], 2);
+      moved = std::max(moved, std::sqrt(dw) + std::sqrt(dt) / diagonal);
+    }
+    if (moved < o.global_convergence) break;
   }
   std::size_t active = 0;
   for (std::size_t k = 0; k < edges.size(); ++k) {
@@ -309,7 +337,7 @@ void joint_refinement(const std::vector<View>& views, std::vector<PairReport>& p
     for (const auto& pr : edges[k].pairs) active += pr.weight > 0;
   }
   const double variance = active > 6 * x.size() ? 2 * summary.final_cost / static_cast<double>(active - 6 * (x.size() - 1)) : 0;
-  covariances(problem, x, o.fixed_view, variance, poses);
+  covariances(edges, x, o.fixed_view, variance, o.symmetric, poses);
 }
 
 }  // namespace
@@ -326,7 +354,10 @@ MultiviewResult register_views(const std::vector<PointCloud>& input, const std::
   }
   MultiviewResult out;
   Eigen::Vector3d centre;
-  const std::vector<View> views = centred_views(input, priors, centre, out.diagonal);
+  std::vector<View> views = centred_views(input, priors, centre, out.diagonal);
+  const std::vector<IcpLevel> levels = o.pairwise.levels.empty() ? default_levels(out.diagonal) : o.pairwise.levels;
+#pragma omp parallel for schedule(dynamic)
+  for (std::size_t v = 0; v < views.size(); ++v) views[v].pyramid = icp_pyramid(views[v].cloud, levels);
   // Within reach of a prior off by 5 degrees and 2% of the diagonal (the turntable's
   // typical error) at the part's rim: candidates only, ICP and its checks decide.
   const double reach = 0.08 * out.diagonal;

@@ -13,6 +13,7 @@
 
 #include "core/error.hpp"
 #include "core/kdtree.hpp"
+#include "registration/so3.hpp"
 
 namespace scanpipe {
 
@@ -70,26 +71,12 @@ struct Pair {
   double weight = 0;  // 0: no pair this iteration (the block contributes nothing)
 };
 
-// r = w n . (R(x) p + t - q), p centred on the source's centroid (so the rotation turns
-// about the part, not about the camera 500 mm away: the step sizes stay comparable).
-struct PointToPlane {
-  Eigen::Vector3d p;
-  const Pair* pair;
-  template <typename T>
-  bool operator()(const T* x, T* r) const {
-    const T pt[3] = {T(p.x()), T(p.y()), T(p.z())};
-    T moved[3];
-    ceres::AngleAxisRotatePoint(x, pt, moved);
-    T d = T(0);
-    for (int k = 0; k < 3; ++k) d += T(pair->n[k]) * (moved[k] + x[3 + k] - T(pair->q[k]));
-    r[0] = T(pair->weight) * d;
-    return true;
-  }
-};
-
-// Every sample's residual in one block (Ceres prepares a problem of one block at each
-// Solve in no time, where thousands of blocks cost more than the solve); the robust loss
-// is applied as Tukey weights that refresh_pairs() sets (iteratively reweighted).
+// Every sample's residual r = w n . (R(x) p + t - q) in one block, p centred on the
+// source's centroid (so the rotation turns about the part, not about the camera 500 mm
+// away: the step sizes stay comparable). One block because Ceres prepares a problem of one
+// block at each Solve in no time, where thousands of blocks cost more than the solve; the
+// robust loss is applied as Tukey weights that refresh_pairs() sets (iteratively
+// reweighted). The Jacobian is in closed form (so3.hpp).
 class SamplesCost final : public ceres::CostFunction {
  public:
   SamplesCost(const std::vector<Eigen::Vector3d>& p, const std::vector<Pair>& pairs) : p_(p), pairs_(pairs) {
@@ -97,16 +84,17 @@ class SamplesCost final : public ceres::CostFunction {
     mutable_parameter_block_sizes()->assign({6});
   }
   bool Evaluate(double const* const* x, double* r, double** J) const override {
-    using Jet = ceres::Jet<double, 6>;
-    Jet xj[6];
-    for (int k = 0; k < 6; ++k) xj[k] = Jet(x[0][k], k);
+    const Eigen::Matrix3d R = so3::rotation(x[0]), Jr = so3::right_jacobian(x[0]);
+    const Eigen::Vector3d t(x[0][3], x[0][4], x[0][5]);
+    const bool jacobian = J && J[0];
 #pragma omp parallel for schedule(static)
     for (std::size_t k = 0; k < p_.size(); ++k) {
-      Jet out;
-      PointToPlane{p_[k], &pairs_[k]}(xj, &out);
-      r[k] = out.a;
-      if (J && J[0])
-        for (int c = 0; c < 6; ++c) J[0][6 * k + static_cast<std::size_t>(c)] = out.v[c];
+      const Pair& pr = pairs_[k];
+      r[k] = pr.weight * pr.n.dot(R * p_[k] + t - pr.q);
+      if (!jacobian) continue;
+      Eigen::Map<Eigen::Matrix<double, 1, 6>> row(J[0] + 6 * k);
+      row.head<3>() = pr.weight * so3::dot_rotated_jacobian(pr.n, R, Jr, p_[k]);
+      row.tail<3>() = pr.weight * pr.n.transpose();
     }
     return true;
   }
@@ -116,11 +104,7 @@ class SamplesCost final : public ceres::CostFunction {
   const std::vector<Pair>& pairs_;
 };
 
-Eigen::Matrix3d rotation_of(const double* x) {
-  Eigen::Matrix3d R;
-  ceres::AngleAxisToRotationMatrix(x, ceres::ColumnMajorAdapter3x3(R.data()));
-  return R;
-}
+Eigen::Matrix3d rotation_of(const double* x) { return so3::rotation(x); }
 
 struct Level {
   std::vector<Eigen::Vector3d> p, n;  // source samples, centred
@@ -164,22 +148,47 @@ std::size_t refresh_pairs(Level& L, const KdTree& tree, const PointCloud& target
   return found;
 }
 
+void check_levels(const std::vector<IcpLevel>& levels) {
+  if (levels.empty()) throw Error("", "icp levels", "at least one level is needed");
+  for (const auto& l : levels)
+    if (!(l.max_distance > 0) || l.iterations < 1 || l.voxel < 0) throw Error("", "icp levels", "each needs max_distance > 0, iterations >= 1, voxel >= 0");
+}
+
 }  // namespace
+
+IcpPyramid icp_pyramid(const PointCloud& cloud, const std::vector<IcpLevel>& levels) {
+  if (cloud.empty()) throw Error("", "icp", "both clouds need points");
+  if (!cloud.has_normals()) throw Error("", "icp", "both clouds need normals for point-to-plane distances and normal agreement");
+  check_levels(levels);
+  IcpPyramid p;
+  p.levels = levels;
+  p.clouds.reserve(levels.size());  // the trees keep views of these clouds' points
+  for (const IcpLevel& lv : levels) {
+    p.clouds.push_back(voxel_reduce(cloud, lv.voxel));
+    p.trees.push_back(std::make_unique<KdTree>(p.clouds.back().positions));
+  }
+  for (const auto& q : cloud.positions) p.centroid += q;
+  p.centroid /= static_cast<double>(cloud.size());
+  p.diagonal = bounding_box(cloud.positions).diagonal();
+  return p;
+}
 
 IcpResult icp_point_to_plane(const PointCloud& source, const PointCloud& target, const IcpOptions& o, const Eigen::Isometry3d& initial) {
   if (source.empty() || target.empty()) throw Error("", "icp", "both clouds need points");
   if (!target.has_normals() || !source.has_normals()) throw Error("", "icp", "both clouds need normals for point-to-plane distances and normal agreement");
-  const double diag = bounding_box(target.positions).diagonal();
-  const std::vector<IcpLevel> levels = o.levels.empty() ? default_levels(diag) : o.levels;
-  for (const auto& l : levels)
-    if (!(l.max_distance > 0) || l.iterations < 1 || l.voxel < 0) throw Error("", "icp levels", "each needs max_distance > 0, iterations >= 1, voxel >= 0");
+  const std::vector<IcpLevel> levels = o.levels.empty() ? default_levels(bounding_box(target.positions).diagonal()) : o.levels;
+  check_levels(levels);
+  return icp_point_to_plane(icp_pyramid(source, levels), icp_pyramid(target, levels), o, initial);
+}
+
+IcpResult icp_point_to_plane(const IcpPyramid& source, const IcpPyramid& target, const IcpOptions& o, const Eigen::Isometry3d& initial) {
+  if (source.levels.size() != target.levels.size()) throw Error("", "icp levels", "the two pyramids were built with different levels");
+  const double diag = target.diagonal;
   const double cos_agree = std::cos(o.normal_agreement_deg * std::numbers::pi / 180);
 
   // x: angle-axis and translation of target_from_source about the source centroid c:
   // target_from_source(p) = R (p - c) + c + t.
-  Eigen::Vector3d c = Eigen::Vector3d::Zero();
-  for (const auto& p : source.positions) c += p;
-  c /= static_cast<double>(source.size());
+  const Eigen::Vector3d c = source.centroid;
   double x[6];
   {
     const Eigen::AngleAxisd aa(initial.linear());
@@ -189,10 +198,11 @@ IcpResult icp_point_to_plane(const PointCloud& source, const PointCloud& target,
   }
   IcpResult res;
   Level L;
-  for (const IcpLevel& lv : levels) {
-    const PointCloud s = voxel_reduce(source, lv.voxel), tg = voxel_reduce(target, lv.voxel);
-    const KdTree tree(tg.positions);
-    L = source_samples(s, c, o.max_points);
+  for (std::size_t level = 0; level < source.levels.size(); ++level) {
+    const IcpLevel& lv = source.levels[level];
+    const PointCloud& tg = target.clouds[level];
+    const KdTree& tree = *target.trees[level];
+    L = source_samples(source.clouds[level], c, o.max_points);
     // The problem is built once per level: its block reads L.pairs, refreshed below.
     ceres::Problem problem;
     problem.AddResidualBlock(new SamplesCost(L.p, L.pairs), nullptr, x);

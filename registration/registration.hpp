@@ -6,8 +6,10 @@
 // the source's centroid); iterations only refresh the correspondences the blocks point
 // at, searched in parallel. See docs/registration.md.
 #include <Eigen/Geometry>
+#include <memory>
 #include <vector>
 
+#include "core/kdtree.hpp"
 #include "core/point_cloud.hpp"
 
 namespace scanpipe {
@@ -44,6 +46,22 @@ struct IcpResult {
 // Aligns `source` to `target` (both need normals) from `initial`. Throws Error when a
 // level finds fewer than min_pairs pairs (the clouds do not overlap from this start).
 IcpResult icp_point_to_plane(const PointCloud& source, const PointCloud& target, const IcpOptions& options = {},
+                             const Eigen::Isometry3d& initial = Eigen::Isometry3d::Identity());
+
+// A cloud reduced for each of a set of ICP levels, with a k-d tree per level: a view that
+// takes part in several pairs is reduced and indexed once, not once per pair.
+struct IcpPyramid {
+  std::vector<IcpLevel> levels;
+  std::vector<PointCloud> clouds;                // per level
+  std::vector<std::unique_ptr<KdTree>> trees;    // per level, over clouds[k]
+  Eigen::Vector3d centroid = Eigen::Vector3d::Zero();  // of the whole cloud
+  double diagonal = 0;                           // of the whole cloud's bounding box
+};
+// Throws Error when the cloud is empty or has no normals, or a level is out of its domain.
+IcpPyramid icp_pyramid(const PointCloud& cloud, const std::vector<IcpLevel>& levels);
+
+// The same alignment over pyramids built with the same levels (options.levels is ignored).
+IcpResult icp_point_to_plane(const IcpPyramid& source, const IcpPyramid& target, const IcpOptions& options = {},
                              const Eigen::Isometry3d& initial = Eigen::Isometry3d::Identity());
 
 // One point per occupied voxel: the mean position and the mean (renormalized) normal of

@@ -12,10 +12,29 @@
 #include "registration/coarse.hpp"
 #include "registration/multiview.hpp"
 #include "registration/registration.hpp"
+#include "registration/so3.hpp"
 #include "support.hpp"
 
 using namespace scanpipe;
 using namespace scanpipe::test;
+
+// The closed-form derivative of m . R(w) p that the ICP costs use, against central
+// differences, at rotations from none to 170 degrees.
+TEST(Registration, TheRotationJacobianMatchesFiniteDifferences) {
+  const Eigen::Vector3d m(0.3, -1.2, 0.7), p(40, -15, 22);
+  for (const double angle : {0.0, 1e-6, 0.05, 1.0, 2.97}) {
+    const Eigen::Vector3d w = angle * Eigen::Vector3d(1, 2, -0.5).normalized();
+    const Eigen::RowVector3d J = so3::dot_rotated_jacobian(m, so3::rotation(w.data()), so3::right_jacobian(w.data()), p);
+    for (int k = 0; k < 3; ++k) {
+      const double h = 1e-6;
+      Eigen::Vector3d a = w, b = w;
+      a[k] += h;
+      b[k] -= h;
+      const double numeric = (m.dot(so3::rotation(a.data()) * p) - m.dot(so3::rotation(b.data()) * p)) / (2 * h);
+      EXPECT_NEAR(J[k], numeric, 1e-5 * p.norm()) << "angle " << angle << ", component " << k;
+    }
+  }
+}
 
 TEST(Registration, RecoversAKnownMotionOfTheFandisk) {
   const Mesh m = read_mesh(data_file("meshes/fandisk.off"));
