@@ -132,8 +132,10 @@ DecodeMapFiles stage_maps(OutputSet& outs, const std::string& dir) {
 // silently ignoring them would run something other than what was asked.
 void reject_conflicts(const CLI::App& sub, const std::string& method) {
   auto given = [&](const char* name) { return sub.get_option(name)->count() > 0; };
-  if (given("--target") && given("--interval"))
-    throw CLI::ValidationError("--target", "give --target N (DT is searched for) or --interval DT, not both");
+  const int counts = given("--target") + given("--ratio") + given("--interval");
+  if (counts > 1)
+    throw CLI::ValidationError(given("--target") ? "--target" : "--ratio",
+                               "give one of --target N or --ratio SHARE (DT is searched for) or --interval DT");
   const std::pair<const char*, const char*> owner[] = {
       {"--normal-std", "grid3d"}, {"--max-size", "hierarchy"}, {"--max-variation", "hierarchy"}, {"--seed", "random"},
       {"--mode", "kmeans"}, {"--init", "kmeans"}, {"--boundary", "kmeans"}, {"--refine", "kmeans"},
@@ -150,7 +152,7 @@ void reject_conflicts(const CLI::App& sub, const std::string& method) {
 
 struct SimplifyArgs {
   std::string in, out, report, mode = "default", init, boundary, refine;
-  double interval = 0, normal_tol = 0;
+  double interval = 0, normal_tol = SimplifyOptions{}.normal_tolerance, ratio = 0;
   std::size_t target = 0;
   bool repeat_split = false;
   double coverage_spacing = 0.7;
@@ -332,9 +334,13 @@ void add_simplify(CLI::App& app, Context& ctx) {
   sub->add_option("IN", a->in, "Input cloud (normals are estimated when missing)")->required()->check(input_file());
   sub->add_option("-o,--output", a->out, "Output cloud: the kept points with all their attributes")->required();
   sub->add_option("--interval", a->interval, "Space interval DT, a length in the cloud's units (paper, 3.1)")->check(positive_number());
-  sub->add_option("--normal-tol", a->normal_tol, "Normal tolerance NT in radians, in (0, pi); the paper recommends 0.2-0.4 (3.3)")
-      ->check(number_in(1e-9, std::numbers::pi - 1e-9));
+  sub->add_option("--normal-tol", a->normal_tol,
+                  fmt::format("Normal tolerance NT in radians, in (0, pi); default {:g}, in the range the paper recommends, 0.2-0.4 (3.3)",
+                              SimplifyOptions{}.normal_tolerance))
+      ->check(number_in(1e-9, std::numbers::pi - 1e-9))->capture_default_str();
   sub->add_option("--target", a->target, "Find DT so that the output has this many points (within 1%)")->check(positive_number());
+  sub->add_option("--ratio", a->ratio, "Find DT so that the output keeps this share of the input: 0.1 or 10% (within 1%)")
+      ->transform(share());
   sub->add_option("--mode", a->mode, "paper: every step as the paper wrote it; default: the options the bench found best")
       ->check(CLI::IsMember({"paper", "default"}))->capture_default_str();
   sub->add_option("--init", a->init, "Cluster initialization: marking (input order, paper) or grid (order-independent)")
@@ -367,11 +373,10 @@ void add_simplify(CLI::App& app, Context& ctx) {
   sub->callback([&ctx, a, sub] {
     ctx.check = [a, sub] {
       reject_conflicts(*sub, a->method);
-      if (a->method == "random" && a->target == 0) throw CLI::ValidationError("--target", "the random method needs --target");
-      if ((a->method == "kmeans" || a->method == "voxel" || a->method == "grid3d") && a->target == 0 && a->interval == 0)
-        throw CLI::ValidationError("--interval", "give the space interval DT (--interval) or a point count (--target)");
-      if (a->method == "kmeans" && a->normal_tol == 0)
-        throw CLI::ValidationError("--normal-tol", "the normal tolerance NT is required (radians, e.g. 0.3)");
+      const bool count = a->target > 0 || a->ratio > 0;
+      if (a->method == "random" && !count) throw CLI::ValidationError("--target", "the random method needs --target or --ratio");
+      if ((a->method == "kmeans" || a->method == "voxel" || a->method == "grid3d") && !count && a->interval == 0)
+        throw CLI::ValidationError("--interval", "give the space interval DT (--interval), a point count (--target) or a share (--ratio)");
     };
     ctx.action = [&ctx, a] {
       format_from_path(a->out);
@@ -404,6 +409,10 @@ void add_simplify(CLI::App& app, Context& ctx) {
         if (a->sigma_s > 0) bo.sigma_s = a->sigma_s;
         bilateral_filter(c, bo, ctx.progress);
         pre["bilateral"] = {{"sigma_c", bo.sigma_c}, {"sigma_s", bo.sigma_s}};
+      }
+      if (a->ratio > 0) {
+        a->target = std::max<std::size_t>(1, static_cast<std::size_t>(std::llround(a->ratio * static_cast<double>(c.size()))));
+        pre["ratio"] = a->ratio;
       }
       if (a->method != "kmeans") return run_baseline(*a, c, pre, ctx, outs, out, report_path);
       SimplifyOptions o = a->mode == "paper" ? paper_options(a->interval, a->normal_tol)

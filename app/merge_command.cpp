@@ -34,7 +34,7 @@ std::string beside(const std::string& out, const std::string& suffix) {
 }
 
 void add_reduce_options(CLI::App* sub, MergeOptions& o) {
-  sub->add_option("--ratio", o.ratio, "Kept share of the merged points")->capture_default_str()->check(number_in(0, 1));
+  sub->add_option("--ratio", o.ratio, "Kept share of the merged points: 0.1 or 10%")->capture_default_str()->transform(share());
   sub->add_option("--target", o.target, "Kept points (instead of --ratio)");
   sub->add_option("--interval", o.space_interval, "Space interval DT (instead of --ratio)")->check(positive_number());
   sub->add_option("--normal-tol", o.normal_tolerance, "Normal tolerance NT (radians)")->capture_default_str()->check(number_in(0, 3.14159));

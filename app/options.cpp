@@ -74,6 +74,21 @@ CLI::Validator number_in(double lo, double hi) {
   });
 }
 
+CLI::Validator share() {
+  return CLI::Validator(
+      [](std::string& text) {
+        const bool percent = !text.empty() && text.back() == '%';
+        double v = 0;
+        const std::string problem = parse_finite(percent ? text.substr(0, text.size() - 1) : text, v);
+        if (!problem.empty()) return problem;
+        if (percent) v /= 100;
+        if (!(v > 0 && v <= 1)) return fmt::format("{} is not a share in (0, 1] (give 0.1 or 10%)", text);
+        if (percent) text = fmt::format("{:.17g}", v);
+        return std::string();
+      },
+      "SHARE");
+}
+
 CLI::Validator input_file() {
   return CLI::Validator([](std::string& p) { return path_problem(p, false); }, "FILE");
 }

@@ -11,6 +11,9 @@ CLI::Validator finite_number();                      // any finite number
 CLI::Validator positive_number();                    // finite and > 0
 CLI::Validator non_negative_number();                // finite and >= 0
 CLI::Validator number_in(double lo, double hi);      // finite and in [lo, hi]
+// A share in (0, 1], written as a fraction (0.1) or a percentage (10%); a percentage is
+// rewritten as the fraction.
+CLI::Validator share();
 // An existing regular file / folder; says what is wrong otherwise (missing, a loop of
 // symbolic links, a folder, a named pipe, unreadable) in words.
 CLI::Validator input_file();

@@ -22,20 +22,22 @@ SimplifyOptions paper_options(double dt, double nt) {
   SimplifyOptions o;
   o.space_interval = dt;
   o.normal_tolerance = nt;
+  o.init = InitMode::Marking;
+  o.boundary = BoundaryMode::Paper;
+  o.refine = RefineMode::Paper;
+  o.exact_deviation_limit = 16384;
   return o;
 }
 
 SimplifyOptions default_options(double dt, double nt) {
-  // Chosen from bench/bench_simplify (see the README): the grid start is order-independent
-  // and spaces centroids evenly, the angle-gap detector does not misfire in the interior,
-  // and the coverage refinement does not collapse deep clusters on organic shapes; its
-  // spacing of 0.7 DT (measured against 1/3, 0.5, 0.6, 0.8, 0.9) kept Delta_max at or
-  // below the voxel grid's on CAD parts at equal count.
-  SimplifyOptions o = paper_options(dt, nt);
-  o.init = InitMode::Grid;
-  o.boundary = BoundaryMode::Angle;
-  o.refine = RefineMode::Coverage;
-  o.exact_deviation_limit = 4096;
+  // The defaults were chosen from bench/bench_simplify (see the README): the grid start is
+  // order-independent and spaces centroids evenly, the angle-gap detector does not misfire
+  // in the interior, and the coverage refinement does not collapse deep clusters on
+  // organic shapes; its spacing of 0.7 DT (measured against 1/3, 0.5, 0.6, 0.8, 0.9) kept
+  // Delta_max at or below the voxel grid's on CAD parts at equal count.
+  SimplifyOptions o;
+  o.space_interval = dt;
+  o.normal_tolerance = nt;
   return o;
 }
 
@@ -53,6 +55,26 @@ void validate(const SimplifyOptions& o) {
   if (o.refine_min_depth < 1) throw Error("", "refine_min_depth", "must be at least 1");
   if (!(o.seed_tie_tolerance >= 0 && o.seed_tie_tolerance < 2)) throw Error("", "seed_tie_tolerance", "must lie in [0, 2)");
   if (o.max_boundary_splits < 1) throw Error("", "max_boundary_splits", "must be at least 1");
+}
+
+std::uint32_t boundary_split_member(std::span<const Eigen::Vector3d> pts, const Eigen::Vector3d& centre,
+                                    std::span<const std::uint32_t> part, std::span<const Eigen::Vector3d> neighbours, double alpha) {
+  if (neighbours.empty() || part.size() < 2) return UINT32_MAX;
+  double dc = 0;
+  for (const auto& q : neighbours) dc += (centre - q).norm();
+  dc /= static_cast<double>(neighbours.size());  // Eq. 11, D_C
+  double best = -1;
+  std::uint32_t arg = UINT32_MAX;
+  for (auto m : part) {
+    double dm = 0;
+    for (const auto& q : neighbours) dm += (pts[m] - q).norm();
+    dm /= static_cast<double>(neighbours.size());  // D_M of member m
+    if (dm > best) {
+      best = dm;
+      arg = m;
+    }
+  }
+  return best > alpha * dc ? arg : UINT32_MAX;  // Eq. 13 with MaxD_M (Eq. 12)
 }
 
 namespace {
@@ -193,28 +215,6 @@ bool angle_gap_boundary(const Eigen::Vector3d& c, const Eigen::Vector3d& n, std:
   return widest > gap;
 }
 
-// Eqs. 11-13 for the part of a cluster seeded at `centre`: returns the member realizing
-// MaxD_M when MaxD_M > alpha D_C, else UINT32_MAX.
-std::uint32_t far_member(std::span<const Eigen::Vector3d> pts, const Eigen::Vector3d& centre,
-                         std::span<const std::uint32_t> part, std::span<const Eigen::Vector3d> neighbours, double alpha) {
-  if (neighbours.empty() || part.size() < 2) return UINT32_MAX;
-  double dc = 0;
-  for (const auto& q : neighbours) dc += (centre - q).norm();
-  dc /= static_cast<double>(neighbours.size());  // Eq. 11, D_C
-  double best = -1;
-  std::uint32_t arg = UINT32_MAX;
-  for (auto m : part) {
-    double dm = 0;
-    for (const auto& q : neighbours) dm += (pts[m] - q).norm();
-    dm /= static_cast<double>(neighbours.size());  // D_M of member m
-    if (dm > best) {
-      best = dm;
-      arg = m;
-    }
-  }
-  return best > alpha * dc ? arg : UINT32_MAX;  // Eq. 13 with MaxD_M (Eq. 12)
-}
-
 struct BoundaryOutcome {
   Clusters clusters;
   std::vector<std::uint8_t> is_boundary;  // per initial cluster
@@ -260,7 +260,7 @@ BoundaryOutcome boundary_step(const PointCloud& cloud, const Clusters& init, con
         std::vector<std::uint32_t> part(init.of(c).begin(), init.of(c).end());
         std::uint32_t centre = init.seed[c];
         for (int s = 0; s < o.max_boundary_splits; ++s) {
-          const std::uint32_t m = far_member(pts, pts[centre], part, npos, o.alpha);
+          const std::uint32_t m = boundary_split_member(pts, pts[centre], part, npos, o.alpha);
           if (m == UINT32_MAX) break;
           split_seeds[c].push_back(m);
           if (!o.repeat_boundary_split) break;
@@ -496,6 +496,46 @@ void check_normals(const PointCloud& cloud) {
       throw Error("", "normals", fmt::format("normal of point {} is not unit length (|n| = {:.4g})", i, std::sqrt(l2)));
   }
 }
+
+// Consistent orientation, checked on a sample: a point disagrees when its normal faces
+// away (negative dot product) from most of its nearest neighbours'. Consistent normals
+// disagree only right at edges sharper than a right angle; unoriented ones (a plain PCA's,
+// each flipped at random) at about half the points. The neighbours come from a strided
+// subset of at most 50,000 points, which keeps the check to a few milliseconds.
+void check_orientation(const PointCloud& cloud) {
+  const std::size_t n = cloud.size();
+  if (n < 64) return;
+  const std::size_t stride = (n + 49'999) / 50'000;
+  std::vector<Eigen::Vector3d> sub_pos;
+  std::vector<std::uint32_t> sub_index;
+  for (std::size_t i = 0; i < n; i += stride) {
+    sub_pos.push_back(cloud.positions[i]);
+    sub_index.push_back(static_cast<std::uint32_t>(i));
+  }
+  const KdTree tree(sub_pos);
+  constexpr std::size_t k = 9;  // the query point itself and 8 neighbours
+  const std::size_t samples = std::min<std::size_t>(5000, sub_pos.size()), step = sub_pos.size() / samples;
+  std::size_t disagree = 0;
+  std::uint32_t idx[k];
+  double d2[k];
+  for (std::size_t s = 0; s < samples; ++s) {
+    const std::size_t q = s * step;
+    const std::size_t found = tree.knn(sub_pos[q], k, idx, d2);
+    const Eigen::Vector3d& nq = cloud.normals[sub_index[q]];
+    std::size_t away = 0, others = 0;
+    for (std::size_t j = 0; j < found; ++j) {
+      if (idx[j] == q) continue;
+      ++others;
+      away += nq.dot(cloud.normals[sub_index[idx[j]]]) < 0;
+    }
+    disagree += 2 * away > others;
+  }
+  const double share = static_cast<double>(disagree) / static_cast<double>(samples);
+  if (share > 0.05)
+    throw Error("", "normals", fmt::format("not oriented consistently: {:.0f}% of {} points checked face away from most of their neighbours "
+                                           "(at most 5%); orient them (towards the scanner, or outwards) first",
+                                           100 * share, samples));
+}
 }  // namespace
 
 SimplifyResult simplify_kmeans(const PointCloud& cloud, const SimplifyOptions& o, const Progress& progress) {
@@ -503,6 +543,7 @@ SimplifyResult simplify_kmeans(const PointCloud& cloud, const SimplifyOptions& o
   if (cloud.empty()) throw Error("", "input", "the cloud is empty");
   check_coordinates(cloud.positions);
   check_normals(cloud);
+  check_orientation(cloud);
   const auto& pts = cloud.positions;
   const auto& nrm = cloud.normals;
   SimplifyResult res;

@@ -8,6 +8,7 @@
 // Results are deterministic for a given input and options, whatever the thread count.
 #include <cstdint>
 #include <numbers>
+#include <span>
 #include <string>
 #include <vector>
 
@@ -20,13 +21,16 @@ enum class InitMode { Marking, Grid };             // section 3.1: radius markin
 enum class BoundaryMode { Paper, Angle, None };    // section 3.2 detector: neighbour count, angle gap, off
 enum class RefineMode { Paper, Coverage };         // section 3.4 as written, or keep coverage
 
+// The defaults are the default mode: the options the bench found best (docs/
+// simplification.md); paper_options() gives the paper's steps as written. Only the space
+// interval has no default (or let simplify_kmeans_to_count find it for a point count).
 struct SimplifyOptions {
   double space_interval = 0;     // DT, a length (> 0)
-  double normal_tolerance = 0;   // NT, radians in (0, pi); the paper recommends 0.2-0.4
+  double normal_tolerance = 0.3; // NT, radians in (0, pi); the paper recommends 0.2-0.4
 
-  InitMode init = InitMode::Marking;
+  InitMode init = InitMode::Grid;  // paper: Marking
 
-  BoundaryMode boundary = BoundaryMode::Paper;
+  BoundaryMode boundary = BoundaryMode::Angle;   // paper: Paper
   int min_neighbours = 6;                        // paper: fewer than 6 centroids within sqrt(3) DT
   double angle_gap = std::numbers::pi / 2;       // angle detector: largest tangent-plane gap
   double angle_radius_factor = 2.0;              // angle detector looks within this times DT
@@ -42,9 +46,9 @@ struct SimplifyOptions {
   // sweeps instead of all pairs (O(m) instead of O(m^2)); 0 = always exact. Paper mode
   // keeps the exact test up to 16384 members, far beyond any cluster a sensible DT makes
   // (a target search can try absurd ones on the way).
-  std::size_t exact_deviation_limit = 16384;
+  std::size_t exact_deviation_limit = 4096;      // paper: 16384
 
-  RefineMode refine = RefineMode::Paper;
+  RefineMode refine = RefineMode::Coverage;      // paper: Paper
   double delta = 1.0 / 3.0;                      // Eqs. 15-16
   double coverage_spacing = 0.7;                 // coverage refinement: kept leaves of a deep
                                                  // cluster at least this times DT apart
@@ -53,7 +57,7 @@ struct SimplifyOptions {
 
 // Paper mode: every step exactly as the paper and the spec describe it.
 SimplifyOptions paper_options(double space_interval, double normal_tolerance);
-// The default mode: the options the bench shows best (see bench/ and the README).
+// The default mode (SimplifyOptions{}) with DT and NT set.
 SimplifyOptions default_options(double space_interval, double normal_tolerance);
 
 // Throws Error naming the option when a parameter is out of its domain.
@@ -93,8 +97,20 @@ struct SimplifyResult {
   SimplifyDiagnostics diagnostics;
 };
 
-// Needs unit normals oriented consistently (throws Error otherwise).
+// Needs unit normals oriented consistently: throws Error when a normal is not unit length,
+// or when over 5% of the points checked (up to 20,000, spread over the cloud) have a
+// normal facing away from most of their nearest neighbours' (unoriented normals, as from
+// a plain PCA, flip about half of them).
 SimplifyResult simplify_kmeans(const PointCloud& cloud, const SimplifyOptions& options, const Progress& progress = {});
+
+// Section 3.2's split test (Eqs. 11-13) for the members `part` of a boundary cluster
+// whose centroid is `centre`, with `neighbours` the centroids within sqrt(3) DT: D_C is
+// the centre's mean distance to them (Eq. 11), D_M a member's (Eq. 12 takes the largest);
+// returns the member with the largest D_M when MaxD_M > alpha D_C (Eq. 13), the new
+// cluster's seed, else UINT32_MAX (no split).
+std::uint32_t boundary_split_member(std::span<const Eigen::Vector3d> points, const Eigen::Vector3d& centre,
+                                    std::span<const std::uint32_t> part, std::span<const Eigen::Vector3d> neighbours,
+                                    double alpha);
 
 // Target-count mode: searches DT so the result has `target` points within `tolerance`
 // (relative); NT and every other option stay as given. Throws Error when the target

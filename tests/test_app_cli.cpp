@@ -38,6 +38,26 @@ TEST(Cli, UsageErrorsExitTwo) {
   EXPECT_NE(none.err.find("--interval"), std::string::npos) << none.err;
 }
 
+// A point count or a share alone is enough: NT has a default in the paper's range, which
+// --help states.
+TEST(Cli, SimplifyToACountOrAShareWithTheDefaultNormalTolerance) {
+  const RunResult help = run_scanpipe("simplify --help");
+  EXPECT_NE(help.out.find("0.2-0.4"), std::string::npos) << help.out;
+  EXPECT_NE(help.out.find("default 0.3"), std::string::npos) << help.out;
+  Scratch s;
+  const std::string in = data_file("points_3/kitten.xyz");
+  const std::size_t n = read_cloud(in).size();
+  const RunResult t = run_scanpipe("simplify " + in + " -o " + s.path("t.ply") + " --target 2000");
+  ASSERT_EQ(t.exit_code, 0) << t.err;
+  EXPECT_NEAR(static_cast<double>(read_cloud(s.path("t.ply")).size()), 2000.0, 20.0);
+  for (const std::string ratio : {"10%", "0.1"}) {
+    const RunResult r = run_scanpipe("simplify " + in + " -o " + s.path("r.ply") + " --ratio " + ratio);
+    ASSERT_EQ(r.exit_code, 0) << r.err;
+    EXPECT_NEAR(static_cast<double>(read_cloud(s.path("r.ply")).size()), 0.1 * static_cast<double>(n), 0.001 * static_cast<double>(n) + 1)
+        << ratio;
+  }
+}
+
 TEST(Cli, BadFileExitsOneNamingTheFile) {
   Scratch s;
   write_text(s.path("bad.ply"), "ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nend_header\n1\n");

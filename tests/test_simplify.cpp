@@ -251,3 +251,113 @@ TEST(Simplify, BadParametersAndInputs) {
   long_normals.normals[5] *= 2;
   expect_error([&] { simplify_kmeans(long_normals, default_options(0.03, 0.3)); }, {"point 5", "unit length"});
 }
+
+TEST(Simplify, DefaultOptionsAreTheDefaultModeAndPaperOptionsThePapers) {
+  const SimplifyOptions d{}, m = default_options(0.03, 0.3), p = paper_options(0.03, 0.3);
+  EXPECT_EQ(d.init, m.init);
+  EXPECT_EQ(d.boundary, m.boundary);
+  EXPECT_EQ(d.refine, m.refine);
+  EXPECT_EQ(d.exact_deviation_limit, m.exact_deviation_limit);
+  EXPECT_DOUBLE_EQ(d.normal_tolerance, 0.3);  // inside the paper's recommended 0.2-0.4
+  EXPECT_EQ(p.init, InitMode::Marking);
+  EXPECT_EQ(p.boundary, BoundaryMode::Paper);
+  EXPECT_EQ(p.refine, RefineMode::Paper);
+  EXPECT_EQ(p.exact_deviation_limit, 16384u);
+  // Same run either way.
+  SimplifyOptions braced{};
+  braced.space_interval = 0.03;
+  EXPECT_EQ(simplify_kmeans(fandisk(), braced).kept, simplify_kmeans(fandisk(), m).kept);
+}
+
+// Eqs. 11-13 on a hand-built cluster: centroids to the right, above and to the left of
+// the centre (none below: the border), D_C = 1. The member below the centre, (0, -0.5),
+// lies 1.118, 1.5 and 1.118 from them: D_M = 1.2454, the largest; the other member
+// (0.2, 0.1) has D_M = 0.977. The split fires when alpha D_C < 1.2454.
+TEST(Simplify, TheBoundarySplitOfEquations11To13OnAHandBuiltCluster) {
+  const std::vector<Eigen::Vector3d> pts{{0, 0, 0}, {0, -0.5, 0}, {0.2, 0.1, 0}};
+  const std::vector<Eigen::Vector3d> centroids{{1, 0, 0}, {0, 1, 0}, {-1, 0, 0}};
+  const std::vector<std::uint32_t> part{0, 1, 2};
+  EXPECT_EQ(boundary_split_member(pts, pts[0], part, centroids, 7.0 / 6.0), 1u);
+  EXPECT_EQ(boundary_split_member(pts, pts[0], part, centroids, 1.24), 1u);
+  EXPECT_EQ(boundary_split_member(pts, pts[0], part, centroids, 1.25), UINT32_MAX);
+  EXPECT_EQ(boundary_split_member(pts, pts[0], part, {}, 7.0 / 6.0), UINT32_MAX);  // no neighbours: no D_C
+}
+
+// Alpha, the neighbour count, the angle gap and the repeated split each move the result
+// the way their definition says, on the flat square (whose border is known).
+TEST(Simplify, BoundaryKnobsMoveTheResultTheWayTheyShould) {
+  const PointCloud c = flat_square(120);
+  const auto run = [&](auto set) {
+    SimplifyOptions o = paper_options(0.05, 0.3);
+    set(o);
+    return simplify_kmeans(c, o).stats;
+  };
+  // Eq. 13: a larger alpha asks more of a split.
+  const auto low = run([](SimplifyOptions& o) { o.alpha = 1.0; });
+  const auto high = run([](SimplifyOptions& o) { o.alpha = 1.5; });
+  EXPECT_GT(low.boundary_splits, high.boundary_splits);
+  EXPECT_EQ(low.boundary_clusters, high.boundary_clusters);  // detection does not use alpha
+  // Paper detector: a cluster is boundary with fewer than min_neighbours centroids near.
+  const auto few = run([](SimplifyOptions& o) { o.min_neighbours = 3; });
+  const auto many = run([](SimplifyOptions& o) { o.min_neighbours = 9; });
+  EXPECT_LT(few.boundary_clusters, many.boundary_clusters);
+  // Angle detector: a wider gap required finds fewer boundary clusters.
+  const auto narrow = run([](SimplifyOptions& o) { o.boundary = BoundaryMode::Angle; o.angle_gap = std::numbers::pi / 3; });
+  const auto wide = run([](SimplifyOptions& o) { o.boundary = BoundaryMode::Angle; o.angle_gap = 0.9 * std::numbers::pi; });
+  EXPECT_GT(narrow.boundary_clusters, wide.boundary_clusters);
+  // Repeating the split while Eq. 13 holds splits more often (with alpha 0.8 the new
+  // cluster by the border is often still far from its neighbours).
+  const auto once = run([](SimplifyOptions& o) { o.alpha = 0.8; });
+  const auto again = run([](SimplifyOptions& o) { o.alpha = 0.8; o.repeat_boundary_split = true; });
+  EXPECT_GT(again.boundary_splits, once.boundary_splits);
+  EXPECT_EQ(again.boundary_clusters, once.boundary_clusters);
+}
+
+// Two faces at a right angle in one cluster (DT wider than the part): the exact pairwise
+// test and the farther-normal sweeps (clusters beyond exact_deviation_limit) both split it
+// into exactly its two faces.
+TEST(Simplify, ExactAndSweptDeviationSplitARightAngleIntoItsFaces) {
+  PointCloud c;
+  for (int i = 0; i < 20; ++i)
+    for (int j = 0; j < 20; ++j) {
+      c.positions.emplace_back(0.01 + i * 0.05, j * 0.05, 0);  // floor, normal +z
+      c.normals.emplace_back(0, 0, 1);
+      c.positions.emplace_back(0, j * 0.05, 0.01 + i * 0.05);  // wall, normal +x
+      c.normals.emplace_back(1, 0, 0);
+    }
+  for (const std::size_t limit : {std::size_t{0}, std::size_t{1}}) {
+    SCOPED_TRACE(limit ? "sweeps" : "exact");
+    SimplifyOptions o = paper_options(5.0, 0.3);
+    o.init = InitMode::Grid;
+    o.refine_min_depth = 99;  // keep every leaf
+    o.exact_deviation_limit = limit;
+    const SimplifyResult r = simplify_kmeans(c, o);
+    ASSERT_EQ(r.stats.initial_centroids, 1u);
+    EXPECT_EQ(r.stats.leaves, 2u);
+    ASSERT_EQ(r.kept.size(), 2u);
+    EXPECT_NE(c.normals[r.kept[0]].dot(c.normals[r.kept[1]]), 1.0);  // one per face
+  }
+}
+
+TEST(Simplify, NormalsThatAreNotOrientedConsistentlyAreRefused) {
+  PointCloud c = fandisk();
+  PointCloud flipped_all = c;
+  for (auto& n : flipped_all.normals) n = -n;  // consistent the other way: fine
+  EXPECT_NO_THROW(simplify_kmeans(flipped_all, default_options(0.03, 0.3)));
+  Random rng(5);
+  for (auto& n : c.normals)
+    if (rng.uniform() < 0.5) n = -n;  // unoriented, as a plain PCA leaves them
+  expect_error([&] { simplify_kmeans(c, default_options(0.03, 0.3)); }, {"normals", "not oriented consistently"});
+}
+
+// The grid start keys cells by 21 bits an axis: a space interval that needs more is
+// refused by name, never folded onto other cells; within the limit, three points in
+// three cells are three centroids.
+TEST(Simplify, GridCellsBeyondTheKeysRangeAreRefused) {
+  PointCloud c;
+  c.positions = {{0, 0, 0}, {1, 0, 0}, {2, 0, 0}};
+  c.normals.assign(3, Eigen::Vector3d(0, 0, 1));
+  EXPECT_EQ(simplify_kmeans(c, default_options(0.5, 0.3)).stats.initial_centroids, 3u);
+  EXPECT_EQ(simplify_kmeans(c, default_options(1e-6, 0.3)).stats.initial_centroids, 3u);  // 2,000,000 cells: just inside
+  expect_error([&] { simplify_kmeans(c, default_options(1e-7, 0.3)); }, {"interval", "2^21 cells"});
+}
