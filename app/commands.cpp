@@ -82,7 +82,12 @@ double seconds_since(std::chrono::steady_clock::time_point t0) {
 struct OutputFormat {
   bool ascii = false;
   bool big_endian = false;
-  WriteOptions options() const { return WriteOptions{!ascii, big_endian}; }
+  WriteOptions options() const {
+    WriteOptions o;
+    o.binary = !ascii;
+    o.big_endian = big_endian;
+    return o;
+  }
 };
 
 void add_output_format(CLI::App* sub, OutputFormat& f) {
@@ -431,7 +436,6 @@ void add_simplify(CLI::App& app, Context& ctx) {
         return a->target > 0 ? simplify_kmeans_to_count(c, o, a->target, 0.01, &search, ctx.progress) : simplify_kmeans(c, o, ctx.progress);
       });
       if (a->target > 0) o.space_interval = search.space_interval;
-      write_cloud(out, select(c, r.kept), a->format.options());
       const auto& s = r.stats;
       const auto name = [](auto v, const char* a0, const char* a1, const char* a2) {
         return static_cast<int>(v) == 0 ? a0 : static_cast<int>(v) == 1 ? a1 : a2;
@@ -470,6 +474,9 @@ void add_simplify(CLI::App& app, Context& ctx) {
              {"points_per_second", s.seconds_total() > 0 ? static_cast<double>(s.input_points) / s.seconds_total() : 0.0}};
       if (a->target > 0) j["target"] = {{"points", a->target}, {"evaluations", search.evaluations}};
       if (!pre.empty()) j["preprocessing"] = pre;
+      WriteOptions wo = a->format.options();
+      wo.comments = {"scanpipe simplify of " + a->in + " (" + a->mode + " mode)", "parameters " + j["options"].dump()};
+      write_cloud(out, select(c, r.kept), wo);
       j["summary"] = fmt::format(
           "{} -> {} points ({:.1f}%) with DT = {:.6g}, NT = {:.3g} ({} mode)\n"
           "  initial centroids {}, boundary clusters {} (split {}), leaves after subdivision {}, kept {}\n"

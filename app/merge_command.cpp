@@ -104,13 +104,19 @@ void add_merge(CLI::App& app, Context& ctx) {
       }
       a->opt.register_views = !a->no_register;
       const MergeResult r = merge_views(std::move(views), priors, a->opt, ctx.progress);
-      write_cloud(out, r.reduced);
+      const json parameters{{"normal_tolerance", a->opt.normal_tolerance}, {"ratio", a->opt.ratio},      {"target", a->opt.target},
+                            {"space_interval", r.space_interval},         {"register", a->opt.register_views},
+                            {"no_prior", a->opt.without_prior},            {"min_overlap", a->opt.registration.min_overlap}};
+      WriteOptions header;
+      header.comments = {fmt::format("scanpipe merge of {} views{}", r.registration.poses.size(), a->recording.empty() ? "" : " from " + a->recording),
+                         "parameters " + parameters.dump()};
+      write_cloud(out, r.reduced, header);
       write_poses(poses_out, r.registration);
       json pairs = json::array();
       for (const auto& p : r.registration.pairs) pairs.push_back(pair_report(p));
       json poses = json::array();
       for (const auto& p : r.registration.poses) poses.push_back({{"rotation_sigma_deg", p.rotation_sigma_deg}, {"translation_sigma", p.translation_sigma}});
-      json j{{"output", a->out}, {"views", r.registration.poses.size()}, {"merged_points", r.merged.size()}, {"kept", r.reduced.size()},
+      json j{{"output", a->out}, {"parameters", parameters}, {"views", r.registration.poses.size()}, {"merged_points", r.merged.size()}, {"kept", r.reduced.size()},
              {"space_interval", r.space_interval}, {"registration_seconds", r.registration.seconds}, {"pairs", pairs}, {"poses", poses}};
       if (a->opt.without_prior) {
         json coarse = json::array();

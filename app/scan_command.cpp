@@ -27,15 +27,18 @@ void add_job_options(CLI::App* sub, JobArgs& a) {
 }
 
 // Writes the cloud, its report and poses under their final names together.
-json write_job(const ScanResult& r, JobArgs& a, OutputSet& outs) {
+// `what`: the job and its input ("scan of config/sim.yaml"), for the cloud's header.
+json write_job(const ScanResult& r, JobArgs& a, OutputSet& outs, const std::string& what) {
   const std::string out = outs.file(a.out), report_out = outs.file(beside(a.out, ".report.json")),
                     poses_out = outs.file(beside(a.out, ".poses.yaml")), html_out = outs.file(beside(a.out, ".html"));
   // The pictures' staged names for writing, their final names for the page.
   const ScanPictures final_names{beside(a.out, ".png"), beside(a.out, "_views.png"), beside(a.out, "_error.png")};
   const ScanPictures staged{outs.file(final_names.part), outs.file(final_names.views), outs.file(final_names.error)};
-  write_cloud(out, r.merge.reduced);
-  write_poses(poses_out, r.merge.registration);
   json j = scan_report(r, a.opt);
+  WriteOptions header;
+  header.comments = {"scanpipe " + what, "parameters " + j["parameters"].dump()};
+  write_cloud(out, r.merge.reduced, header);
+  write_poses(poses_out, r.merge.registration);
   j["output"] = a.out;
   j["pictures"] = write_scan_pictures(r, staged);
   j["pictures"]["files"] = {final_names.part, final_names.views, final_names.error};
@@ -82,7 +85,7 @@ void add_scan(CLI::App& app, Context& ctx) {
       a->opt.record_format = frame_format_from_name(a->format);
       a->opt.capture.sim_address = a->address;
       const ScanResult r = scan(rig, a->rig, a->opt, ctx.progress);
-      json j = write_job(r, *a, outs);
+      json j = write_job(r, *a, outs, "scan of " + a->rig);
       j["rig"] = a->rig;
       return j;
     };
@@ -103,7 +106,7 @@ void add_replay(CLI::App& app, Context& ctx) {
       OutputSet outs({a->dir});
       a->opt.denoise = !a->no_denoise;
       const ScanResult r = replay(a->dir, a->opt, ctx.progress);
-      json j = write_job(r, *a, outs);
+      json j = write_job(r, *a, outs, "replay of " + a->dir);
       j["recording"] = a->dir;
       return j;
     };

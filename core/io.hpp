@@ -12,6 +12,7 @@
 #include <span>
 #include <string_view>
 #include <string>
+#include <vector>
 
 #include "core/point_cloud.hpp"
 
@@ -25,6 +26,9 @@ FileFormat format_from_path(const std::string& path);
 struct WriteOptions {
   bool binary = true;       // PLY and PCD; XYZ and OFF are always text
   bool big_endian = false;  // binary PLY only
+  // Header comment lines (PLY "comment", PCD "#"): what made the file, with its parameters.
+  // A line break in one becomes a space.
+  std::vector<std::string> comments;
 };
 
 PointCloud read_cloud(const std::string& path);  // OFF: its vertices

@@ -151,6 +151,26 @@ std::vector<View> centred_views(const std::vector<PointCloud>& views, const std:
   return out;
 }
 
+// The candidates among each view's `per_view` largest prior overlaps (a pair stays when
+// it is among either view's): views seen from all round (a tilted turntable) overlap
+// every other, and all to all grows as the square of the views while the far pairs add
+// little that the near ones do not already hold.
+std::vector<PairReport> best_pairs_per_view(std::vector<PairReport> pairs, std::size_t views, std::size_t per_view) {
+  if (per_view == 0) return pairs;
+  std::vector<char> keep(pairs.size(), 0);
+  for (std::size_t v = 0; v < views; ++v) {
+    std::vector<std::size_t> mine;
+    for (std::size_t k = 0; k < pairs.size(); ++k)
+      if (pairs[k].source == v || pairs[k].target == v) mine.push_back(k);
+    std::stable_sort(mine.begin(), mine.end(), [&](std::size_t a, std::size_t b) { return pairs[a].prior_overlap > pairs[b].prior_overlap; });
+    for (std::size_t i = 0; i < std::min(per_view, mine.size()); ++i) keep[mine[i]] = 1;
+  }
+  std::vector<PairReport> out;
+  for (std::size_t k = 0; k < pairs.size(); ++k)
+    if (keep[k]) out.push_back(pairs[k]);
+  return out;
+}
+
 // Pairwise ICP of one candidate pair from the priors, judged; returns its motion.
 Eigen::Isometry3d align_pair(PairReport& r, const std::vector<View>& views, const MultiviewOptions& o, double diagonal) {
   try {
@@ -281,27 +301,41 @@ void covariances(const std::vector<Edge>& edges, const std::vector<Pose6>& x, st
   }
 }
 
+// Samples of view i for its edge to view j: an even spread of `samples` points. Those
+// outside the overlap find no pair and add nothing; an edge's weight therefore goes with
+// its overlap. (Keeping only the samples paired at the start, or spreading a fixed count
+// over the overlap, both measured worse on the CAD parts: docs/registration.md.)
+Edge edge_samples(const PointCloud& c, std::size_t i, std::size_t j, std::size_t samples) {
+  Edge e{i, j, {}, {}, {}};
+  const std::size_t stride = std::max<std::size_t>(1, c.size() / std::max<std::size_t>(1, samples));
+  for (std::size_t s = 0; s < c.size(); s += stride) {
+    e.p.push_back(c.positions[s]);
+    e.np.push_back(c.normals[s]);
+  }
+  e.pairs.resize(e.p.size());
+  return e;
+}
+
 // All accepted pairs, both directions, refined together; the fixed view held.
 void joint_refinement(const std::vector<View>& views, std::vector<PairReport>& pairs, std::vector<Pose6>& x, const MultiviewOptions& o,
                       double diagonal, std::vector<ViewPose>& poses, const Progress& progress) {
+  // The reach follows the noise: at least global_distance, and at least global_reach_rms
+  // times the median accepted pair's rms, so that on noisy views the Tukey loss (c = half the
+  // reach) does not cut into the true residuals' spread and bias the poses.
+  std::vector<double> rms;
+  for (const auto& p : pairs)
+    if (p.accepted) rms.push_back(p.rms);
+  std::nth_element(rms.begin(), rms.begin() + static_cast<std::ptrdiff_t>(rms.size() / 2), rms.end());
+  const double reach = std::max(o.global_distance * diagonal, rms.empty() ? 0.0 : o.global_reach_rms * rms[rms.size() / 2]);
   std::vector<Edge> edges;
   std::vector<std::size_t> edge_pair;
   for (std::size_t k = 0; k < pairs.size(); ++k) {
     if (!pairs[k].accepted) continue;
     for (const auto& [i, j] : {std::pair{pairs[k].source, pairs[k].target}, std::pair{pairs[k].target, pairs[k].source}}) {
-      Edge e{i, j, {}, {}, {}};
-      const PointCloud& c = views[i].cloud;
-      const std::size_t stride = std::max<std::size_t>(1, c.size() / std::max<std::size_t>(1, o.global_samples));
-      for (std::size_t s = 0; s < c.size(); s += stride) {
-        e.p.push_back(c.positions[s]);
-        e.np.push_back(c.normals[s]);
-      }
-      e.pairs.resize(e.p.size());
-      edges.push_back(std::move(e));
+      edges.push_back(edge_samples(views[i].cloud, i, j, o.global_samples));
       edge_pair.push_back(k);
     }
   }
-  const double reach = o.global_distance * diagonal;
   ceres::Problem problem;
   for (Edge& e : edges) problem.AddResidualBlock(new EdgeCost(e, o.symmetric), nullptr, x[e.i].data(), x[e.j].data());
   problem.SetParameterBlockConstant(x[o.fixed_view].data());
@@ -375,6 +409,7 @@ MultiviewResult register_views(const std::vector<PointCloud>& input, const std::
       if (r.prior_overlap < o.min_overlap) continue;  // not a pair: distant views converge to plausible wrong answers
       out.pairs.push_back(r);
     }
+  out.pairs = best_pairs_per_view(std::move(out.pairs), views.size(), o.max_pairs_per_view);
   for (std::size_t k = 0; k < out.pairs.size(); ++k) {
     motion.push_back(align_pair(out.pairs[k], views, o, out.diagonal));
     report(progress, "register", 0.5 * static_cast<double>(k + 1) / static_cast<double>(out.pairs.size()));

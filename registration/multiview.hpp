@@ -19,14 +19,16 @@ namespace scanpipe {
 struct MultiviewOptions {
   IcpOptions pairwise;                // levels empty: default_levels of the part's diagonal
   double min_overlap = 0.25;          // a pair needs this share of the smaller view's samples paired
+  std::size_t max_pairs_per_view = 0; // candidates: only each view's this many largest prior overlaps (0: every pair)
   double max_prior_rotation_deg = 10; // a pair's correction beyond this disagrees with the priors
   double max_prior_translation = 0.05;  // ... or beyond this share of the diagonal
   double max_rms = 0.004;             // a pair's point-to-plane rms beyond this share of the diagonal is not trusted
   int global_iterations = 24;         // at most this many correspondence refreshes of the joint problem,
   double global_convergence = 1e-5;   // ... ending when no view moves more (radians + diagonals)
   bool symmetric = true;              // joint residuals: symmetric (both normals), or point to plane
-  std::size_t global_samples = 3000;  // per view and direction of each pair
-  double global_distance = 0.004;     // pairs within this share of the diagonal in the joint problem
+  std::size_t global_samples = 6000;  // per view and direction of each pair
+  double global_distance = 0.004;     // pairs within this share of the diagonal in the joint problem,
+  double global_reach_rms = 6;        // ... or within this many times the median pair's rms, if farther
   std::size_t fixed_view = 0;         // the view whose pose is held
 };
 

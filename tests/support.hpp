@@ -10,6 +10,7 @@
 #include <map>
 #include <string>
 
+#include "core/io.hpp"
 #include "core/point_cloud.hpp"
 
 namespace scanpipe::test {
@@ -64,6 +65,14 @@ PointCloud full_cloud(std::size_t n);
 
 // Exact equality of every attribute (values, not storage types).
 void expect_same_cloud(const PointCloud& a, const PointCloud& b);
+
+// Write options of one encoding, no header comments.
+inline WriteOptions encoding(bool binary, bool big_endian) {
+  WriteOptions o;
+  o.binary = binary;
+  o.big_endian = big_endian;
+  return o;
+}
 
 }  // namespace scanpipe::test
 

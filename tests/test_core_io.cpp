@@ -18,10 +18,29 @@ namespace fs = std::filesystem;
 TEST(PlyRoundTrip, EveryEncodingKeepsEveryAttribute) {
   Scratch s;
   const PointCloud c = full_cloud(300);
-  for (WriteOptions o : {WriteOptions{true, false}, WriteOptions{true, true}, WriteOptions{false, false}}) {
+  for (WriteOptions o : {encoding(true, false), encoding(true, true), encoding(false, false)}) {
     const std::string p = s.path("c.ply");
     write_cloud(p, c, o);
     expect_same_cloud(c, read_cloud(p));
+  }
+}
+
+// Comments go into the header (PLY "comment", PCD "#"), one line each even when the text
+// holds a line break, and the file reads back the same.
+TEST(PlyRoundTrip, HeaderCommentsAreWrittenAndSkipped) {
+  Scratch s;
+  const PointCloud c = full_cloud(200);
+  for (const char* name : {"c.ply", "c.pcd"}) {
+    for (bool binary : {true, false}) {
+      WriteOptions o = encoding(binary, false);
+      o.comments = {"scanpipe test", "parameters {\"a\":1}\nsecond line"};
+      write_cloud(s.path(name), c, o);
+      const std::string text = read_text(s.path(name));
+      const std::string lead = std::string(name) == "c.ply" ? "comment " : "# ";
+      EXPECT_NE(text.find(lead + "scanpipe test\n"), std::string::npos) << name;
+      EXPECT_NE(text.find(lead + "parameters {\"a\":1} second line\n"), std::string::npos) << name;
+      EXPECT_EQ(read_cloud(s.path(name)).size(), c.size()) << name;
+    }
   }
 }
 
@@ -31,7 +50,7 @@ TEST(PlyRoundTrip, DoublePrecisionPositionsStayDouble) {
   c.positions = {{0.1, 1.0 / 3.0, 1e-17}, {123456789.123456789, -2, 3}};
   c.storage.position = ScalarType::Float64;
   for (bool binary : {true, false}) {
-    write_cloud(s.path("d.ply"), c, {binary, false});
+    write_cloud(s.path("d.ply"), c, encoding(binary, false));
     const PointCloud r = read_cloud(s.path("d.ply"));
     EXPECT_EQ(r.positions, c.positions);
     EXPECT_EQ(r.storage.position, ScalarType::Float64);
@@ -42,7 +61,7 @@ TEST(PlyRoundTrip, MeshFacesSurvive) {
   Scratch s;
   const Mesh m = read_off(data_file("meshes/fandisk.off"));
   for (bool binary : {true, false}) {
-    write_mesh(s.path("m.ply"), m, {binary, false});
+    write_mesh(s.path("m.ply"), m, encoding(binary, false));
     const Mesh r = read_ply(s.path("m.ply"));
     EXPECT_EQ(r.triangles, m.triangles);
     EXPECT_EQ(r.vertices.positions, m.vertices.positions);
@@ -147,7 +166,7 @@ TEST(PcdRoundTrip, AsciiAndBinary) {
       for (auto& v : e.values) v = static_cast<float>(v);
     }
   for (bool binary : {true, false}) {
-    write_cloud(s.path("c.pcd"), c, {binary, false});
+    write_cloud(s.path("c.pcd"), c, encoding(binary, false));
     expect_same_cloud(expected, read_cloud(s.path("c.pcd")));
   }
 }
@@ -155,7 +174,7 @@ TEST(PcdRoundTrip, AsciiAndBinary) {
 TEST(PcdWrite, OrganizedScansArePclOrganized) {
   Scratch s;
   const PointCloud c = full_cloud(200);  // 64 x 4 pixels, 200 of them with a point
-  write_cloud(s.path("o.pcd"), c, {false, false});
+  write_cloud(s.path("o.pcd"), c, encoding(false, false));
   const std::string text = read_text(s.path("o.pcd"));
   EXPECT_NE(text.find("WIDTH 64\nHEIGHT 4\n"), std::string::npos) << text.substr(0, 400);
   EXPECT_NE(text.find("POINTS 256\n"), std::string::npos);

@@ -56,8 +56,8 @@ TEST(Open3d, ReadsWhatScanpipeWrites) {
   Scratch s;
   const PointCloud c = scan_like(300);
   const std::vector<std::pair<std::string, WriteOptions>> files{
-      {"binary.pcd", {true, false}}, {"ascii.pcd", {false, false}}, {"binary.ply", {true, false}},
-      {"big_endian.ply", {true, true}}, {"ascii.ply", {false, false}}, {"cloud.xyzn", {}}, {"cloud.xyzrgb", {}}};
+      {"binary.pcd", encoding(true, false)}, {"ascii.pcd", encoding(false, false)}, {"binary.ply", encoding(true, false)},
+      {"big_endian.ply", encoding(true, true)}, {"ascii.ply", encoding(false, false)}, {"cloud.xyzn", {}}, {"cloud.xyzrgb", {}}};
   std::string args = "read";
   for (const auto& [name, opt] : files) {
     write_cloud(s.path(name), c, opt);

@@ -112,6 +112,12 @@ TEST(Pipeline, TheScanCommandWritesTheCloudItsReportAndPoses) {
   const auto report = nlohmann::json::parse(read_text(s.path("part.report.json")));
   EXPECT_EQ(report["kept"], j["kept"]);
   EXPECT_EQ(read_poses(s.path("part.poses.yaml"), 4).size(), 4u);
+  // The run's parameters in the cloud's header, where MeshLab and CloudCompare show them.
+  const std::string ply = read_text(s.path("part.ply"));
+  const std::string header = ply.substr(0, ply.find("end_header"));
+  EXPECT_NE(header.find("comment scanpipe scan of " + s.path("rig.yaml")), std::string::npos) << header;
+  EXPECT_NE(header.find("comment parameters {"), std::string::npos) << header;
+  EXPECT_NE(header.find("\"normal_tolerance\":0.3"), std::string::npos) << header;
   // The pictures, and the page that shows them with the tables: every picture it names is
   // there and shows the part (not a blank frame).
   const std::string html = read_text(s.path("part.html"));
