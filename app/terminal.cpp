@@ -21,6 +21,7 @@ Progress ProgressDisplay::callback() {
 
 void ProgressDisplay::update(std::string_view step, double fraction) {
   if (!enabled_) return;
+  const std::lock_guard lock(m_);
   const auto now = std::chrono::steady_clock::now();
   const bool new_step = step != step_;
   if (new_step) step_ = std::string(step);
@@ -45,6 +46,7 @@ void ProgressDisplay::update(std::string_view step, double fraction) {
 }
 
 void ProgressDisplay::finish() {
+  const std::lock_guard lock(m_);
   if (drawn_) {
     std::fprintf(stderr, "\r%60s\r", "");
     std::fflush(stderr);

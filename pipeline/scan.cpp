@@ -38,6 +38,7 @@ class ViewPipeline {
         decoder_(m.patterns, m.camera.width, m.camera.height, bit_depth, o.decode),
         rays_(ray_table(m)),
         per_view_(pattern_frames(m.patterns).size()),
+        views_(views),
         expected_(views * per_view_),
         progress_(progress),
         frames_(o.frame_queue),
@@ -52,7 +53,10 @@ class ViewPipeline {
   void add(Frame&& f) {
     if (!frames_.push(std::move(f))) rethrow();  // a stage failed: end the capture with its error
     max_queued_ = std::max(max_queued_, frames_.size());
-    report(progress_, "capture", static_cast<double>(++added_) / static_cast<double>(expected_));
+    // The step names the view being captured: a terminal shows it, --json prints a line
+    // when each view starts; the fraction counts frames over the whole run.
+    ++added_;
+    report(progress_, fmt::format("capture view {}/{}", (added_ - 1) / per_view_ + 1, views_), static_cast<double>(added_) / static_cast<double>(expected_));
   }
   // Waits for every queued view; rethrows a stage's error.
   void finish() {
@@ -145,13 +149,14 @@ class ViewPipeline {
       kept.quality = std::move(c.quality);
       views.push_back(std::move(kept));
       reports.push_back(r);
+      report(progress_, fmt::format("view {}/{} ready", views.size(), views_), static_cast<double>(views.size()) / static_cast<double>(views_));
     }
   }
 
   const ScanOptions& o_;
   Decoder decoder_;
   RayTable rays_;
-  std::size_t per_view_, expected_;
+  std::size_t per_view_, views_, expected_;
   Progress progress_;
   BoundedQueue<Frame> frames_;
   BoundedQueue<DecodedItem> decoded_;

@@ -110,42 +110,64 @@ std::vector<std::uint32_t> init_marking(const KdTree& tree, double dt) {
 }
 
 // 3.1, the paper's order-independent alternative: cubes of side DT over the bounding box;
-// in each non-empty cube the point nearest its centre.
-std::vector<std::uint32_t> init_grid(std::span<const Eigen::Vector3d> pts, double dt, std::vector<std::uint32_t>& cell_order) {
+// in each non-empty cube the point nearest its centre. The occupied cubes are kept (their
+// points and their centroid), so that the assignment can search a point's neighbouring
+// cubes instead of a k-d tree.
+struct GridCells {
+  BoundingBox box;                       // the cubes' origin (box.min) ...
+  double side = 0;                       // ... and side
+  std::vector<std::uint64_t> key;        // per occupied cube, ascending: ix << 42 | iy << 21 | iz
+  std::vector<std::uint32_t> centroid;   // per occupied cube: the point nearest its centre
+  std::vector<std::uint32_t> offsets{0}; // points of cube k: points[offsets[k] .. offsets[k+1])
+  std::vector<std::uint32_t> points;
+};
+
+std::uint64_t cube_key(std::uint64_t ix, std::uint64_t iy, std::uint64_t iz) { return (ix << 42) | (iy << 21) | iz; }
+
+GridCells grid_cells(std::span<const Eigen::Vector3d> pts, double dt) {
   // Centre the cubes on the box, so no sliver of cells holds only the points on its far
   // faces (which would put a row of centroids right behind the true border row).
-  BoundingBox box = bounding_box(pts);
-  const Eigen::Vector3d extent = box.max - box.min;
-  const Eigen::Vector3d cells_per_axis = (extent / dt).array().floor() + 1;
-  box.min -= 0.5 * (cells_per_axis * dt - extent);
-  struct Cell {
-    std::uint64_t key;
-    double d2;
-    std::uint32_t index;
-  };
-  std::vector<Cell> cells(pts.size());
-  const long n = static_cast<long>(pts.size());
+  GridCells g;
+  g.side = dt;
+  g.box = bounding_box(pts);
+  const Eigen::Vector3d extent = g.box.max - g.box.min;
+  const Eigen::Array3d per_axis = (extent / dt).array().floor() + 1;
+  g.box.min -= 0.5 * (per_axis.matrix() * dt - extent);
+  const std::size_t n = pts.size();
+  std::vector<std::uint64_t> key(n);
+  std::vector<double> d2(n);
 #pragma omp parallel for schedule(static)
-  for (long i = 0; i < n; ++i) {
-    const Eigen::Vector3d rel = (pts[static_cast<std::size_t>(i)] - box.min) / dt;
-    const Eigen::Vector3d cell = rel.array().floor();
-    const Eigen::Vector3d centre = cell.array() + 0.5;
-    const auto ix = static_cast<std::uint64_t>(cell.x()), iy = static_cast<std::uint64_t>(cell.y()),
-               iz = static_cast<std::uint64_t>(cell.z());
-    cells[static_cast<std::size_t>(i)] = Cell{(ix << 42) | (iy << 21) | iz, (rel - centre).squaredNorm(), static_cast<std::uint32_t>(i)};
+  for (std::size_t i = 0; i < n; ++i) {
+    const Eigen::Vector3d rel = (pts[i] - g.box.min) / dt;
+    const Eigen::Array3d cell = rel.array().floor().min(per_axis - 1);  // the far faces' points into the last cube
+    key[i] = cube_key(static_cast<std::uint64_t>(cell.x()), static_cast<std::uint64_t>(cell.y()), static_cast<std::uint64_t>(cell.z()));
+    d2[i] = (rel.array() - cell - 0.5).matrix().squaredNorm();
   }
-  // (An exact tie in distance is broken by index; real coordinates practically never tie.)
-  __gnu_parallel::sort(cells.begin(), cells.end(), [](const Cell& a, const Cell& b) {
-    return a.key != b.key ? a.key < b.key : a.d2 != b.d2 ? a.d2 < b.d2 : a.index < b.index;
-  });
-  std::vector<std::uint32_t> centroids;
-  cell_order.resize(cells.size());
-  for (std::size_t i = 0; i < cells.size(); ++i) {
-    if (i == 0 || cells[i].key != cells[i - 1].key) centroids.push_back(cells[i].index);
-    cell_order[i] = cells[i].index;
+  // Points by cube, in input order within a cube: a counting sort over the occupied keys.
+  std::vector<std::uint64_t> sorted(key);
+  __gnu_parallel::sort(sorted.begin(), sorted.end());
+  sorted.erase(std::unique(sorted.begin(), sorted.end()), sorted.end());
+  g.key = std::move(sorted);
+  std::vector<std::uint32_t> cube(n);
+#pragma omp parallel for schedule(static)
+  for (std::size_t i = 0; i < n; ++i)
+    cube[i] = static_cast<std::uint32_t>(std::lower_bound(g.key.begin(), g.key.end(), key[i]) - g.key.begin());
+  g.offsets.assign(g.key.size() + 1, 0);
+  for (const auto c : cube) ++g.offsets[c + 1];
+  for (std::size_t k = 0; k < g.key.size(); ++k) g.offsets[k + 1] += g.offsets[k];
+  g.points.resize(n);
+  std::vector<std::uint32_t> fill(g.offsets.begin(), g.offsets.end() - 1);
+  for (std::size_t i = 0; i < n; ++i) g.points[fill[cube[i]]++] = static_cast<std::uint32_t>(i);
+  // (An exact tie in distance goes to the lower index; real coordinates practically never tie.)
+  g.centroid.resize(g.key.size());
+#pragma omp parallel for schedule(static)
+  for (std::size_t k = 0; k < g.key.size(); ++k) {
+    std::uint32_t best = g.points[g.offsets[k]];
+    for (std::size_t j = g.offsets[k] + 1; j < g.offsets[k + 1]; ++j)
+      if (d2[g.points[j]] < d2[best]) best = g.points[j];
+    g.centroid[k] = best;
   }
-  std::sort(centroids.begin(), centroids.end());
-  return centroids;
+  return g;
 }
 
 bool position_less(const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
@@ -158,23 +180,8 @@ std::vector<Eigen::Vector3d> positions_of(std::span<const Eigen::Vector3d> pts, 
   return out;
 }
 
-// One k-means assignment step: every point joins its nearest centroid. Centroids do not
-// move: they must stay input points (spec, 3.1).
-// `order` visits the points in a spatially coherent order (queries stay in cache).
-Clusters assign(std::span<const Eigen::Vector3d> pts, std::vector<std::uint32_t> centroids,
-                std::span<const std::uint32_t> order) {
-  const auto cpos = positions_of(pts, centroids);
-  const KdTree ctree(cpos);
-  std::vector<std::uint32_t> label(pts.size());
-  const long n = static_cast<long>(pts.size());
-#pragma omp parallel for schedule(static)
-  for (long j = 0; j < n; ++j) {
-    const std::size_t i = order[static_cast<std::size_t>(j)];
-    std::uint32_t idx;
-    double d2;
-    ctree.knn(pts[i], 1, &idx, &d2);
-    label[i] = idx;
-  }
+// Clusters from each point's label (its centroid's slot in `centroids`).
+Clusters clusters_of(std::span<const Eigen::Vector3d> pts, std::vector<std::uint32_t> centroids, std::vector<std::uint32_t>& label) {
   // A centroid always belongs to its own cluster, even when another centroid coincides.
   for (std::size_t k = 0; k < centroids.size(); ++k) label[centroids[k]] = static_cast<std::uint32_t>(k);
   Clusters c;
@@ -194,6 +201,95 @@ Clusters assign(std::span<const Eigen::Vector3d> pts, std::vector<std::uint32_t>
               c.members.begin() + c.offsets[static_cast<std::size_t>(k) + 1],
               [&](std::uint32_t a, std::uint32_t b) { return position_less(pts[a], pts[b]); });
   return c;
+}
+
+// One k-means assignment step: every point joins its nearest centroid. Centroids do not
+// move: they must stay input points (spec, 3.1).
+// `order` visits the points in a spatially coherent order (queries stay in cache).
+Clusters assign(std::span<const Eigen::Vector3d> pts, std::vector<std::uint32_t> centroids,
+                std::span<const std::uint32_t> order) {
+  const auto cpos = positions_of(pts, centroids);
+  const KdTree ctree(cpos);
+  std::vector<std::uint32_t> label(pts.size());
+  const long n = static_cast<long>(pts.size());
+#pragma omp parallel for schedule(static)
+  for (long j = 0; j < n; ++j) {
+    const std::size_t i = order[static_cast<std::size_t>(j)];
+    std::uint32_t idx;
+    double d2;
+    ctree.knn(pts[i], 1, &idx, &d2);
+    label[i] = idx;
+  }
+  return clusters_of(pts, std::move(centroids), label);
+}
+
+// The same step for the grid start, without a k-d tree: each cube's centroid lies inside
+// it, so a point's own cube's centroid is within sqrt(3) DT, and every centroid nearer than
+// the point's distance to the outside of the 3 x 3 x 3 cubes around it is among those
+// cubes' centroids. Points whose best lies farther than that (a corner of their cube, its
+// centroid at the far corner) ask the k-d tree, so the answer is the exact nearest.
+Clusters assign_grid(std::span<const Eigen::Vector3d> pts, const GridCells& g) {
+  const std::size_t cubes = g.key.size();
+  std::vector<std::uint32_t> by_index(cubes);  // cube -> its cluster (clusters in ascending centroid order)
+  std::vector<std::uint32_t> centroids(g.centroid);
+  std::iota(by_index.begin(), by_index.end(), 0u);
+  std::sort(by_index.begin(), by_index.end(), [&](std::uint32_t a, std::uint32_t b) { return g.centroid[a] < g.centroid[b]; });
+  std::vector<std::uint32_t> cluster_of_cube(cubes);
+  for (std::size_t k = 0; k < cubes; ++k) {
+    cluster_of_cube[by_index[k]] = static_cast<std::uint32_t>(k);
+    centroids[k] = g.centroid[by_index[k]];
+  }
+  std::vector<std::uint32_t> label(pts.size());
+  std::vector<std::uint32_t> far;  // points whose nearest centroid may lie beyond their 27 cubes
+  const long nc = static_cast<long>(cubes);
+  constexpr std::uint64_t mask = (1u << 21) - 1;
+#pragma omp parallel
+  {
+    std::vector<std::uint32_t> near, my_far;
+#pragma omp for schedule(dynamic, 64)
+    for (long kc = 0; kc < nc; ++kc) {
+      const std::size_t k = static_cast<std::size_t>(kc);
+      const std::uint64_t ix = g.key[k] >> 42, iy = (g.key[k] >> 21) & mask, iz = g.key[k] & mask;
+      near.clear();
+      for (std::uint64_t x = ix ? ix - 1 : 0; x <= ix + 1; ++x)
+        for (std::uint64_t y = iy ? iy - 1 : 0; y <= iy + 1; ++y)
+          for (std::uint64_t z = iz ? iz - 1 : 0; z <= iz + 1; ++z) {
+            const auto it = std::lower_bound(g.key.begin(), g.key.end(), cube_key(x, y, z));
+            if (it != g.key.end() && *it == cube_key(x, y, z)) near.push_back(static_cast<std::uint32_t>(it - g.key.begin()));
+          }
+      const Eigen::Array3d lo = g.box.min.array() + g.side * (Eigen::Array3d(double(ix), double(iy), double(iz)) - 1);
+      const Eigen::Array3d hi = lo + 3 * g.side;
+      for (std::size_t j = g.offsets[k]; j < g.offsets[k + 1]; ++j) {
+        const std::uint32_t i = g.points[j];
+        double best = std::numeric_limits<double>::infinity();
+        std::uint32_t arg = 0;
+        for (const auto c : near) {
+          const double d = (pts[i] - pts[g.centroid[c]]).squaredNorm();
+          if (d < best || (d == best && cluster_of_cube[c] < arg)) {
+            best = d;
+            arg = cluster_of_cube[c];
+          }
+        }
+        const double margin = std::min((pts[i].array() - lo).minCoeff(), (hi - pts[i].array()).minCoeff());
+        label[i] = arg;
+        if (best > margin * margin) my_far.push_back(i);
+      }
+    }
+#pragma omp critical
+    far.insert(far.end(), my_far.begin(), my_far.end());
+  }
+  if (!far.empty()) {
+    const auto cpos = positions_of(pts, centroids);
+    const KdTree ctree(cpos);
+#pragma omp parallel for schedule(static)
+    for (std::size_t j = 0; j < far.size(); ++j) {
+      std::uint32_t idx;
+      double d2;
+      ctree.knn(pts[far[j]], 1, &idx, &d2);
+      label[far[j]] = idx;
+    }
+  }
+  return clusters_of(pts, std::move(centroids), label);
 }
 
 // Tangent-plane angle-gap test: a centroid is on the boundary when its neighbours leave
@@ -558,11 +654,10 @@ SimplifyResult simplify_kmeans(const PointCloud& cloud, const SimplifyOptions& o
     centroids = init_marking(tree, o.space_interval);
     order.assign(tree.spatial_order().begin(), tree.spatial_order().end());
   } else {
-    check_grid_cells(bounding_box(pts), o.space_interval, "interval");  // init_grid packs 21 bits an axis
-    centroids = init_grid(pts, o.space_interval, order);
+    check_grid_cells(bounding_box(pts), o.space_interval, "interval");  // cube keys pack 21 bits an axis
   }
-  st.initial_centroids = centroids.size();
-  Clusters init = assign(pts, std::move(centroids), order);
+  Clusters init = o.init == InitMode::Marking ? assign(pts, std::move(centroids), order) : assign_grid(pts, grid_cells(pts, o.space_interval));
+  st.initial_centroids = init.size();
   st.seconds_initialization = seconds_since(t0);
 
   t0 = Clock::now();

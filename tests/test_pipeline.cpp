@@ -109,6 +109,10 @@ TEST(Pipeline, TheScanCommandWritesTheCloudItsReportAndPoses) {
   EXPECT_EQ(j["views"].size(), 4u);
   EXPECT_NEAR(j["kept"].get<double>(), 5000, 250);
   EXPECT_TRUE(j.contains("capture")) << "the camera and its stream's counters";
+  // Progress as JSON lines on stderr: each view's capture and its processed cloud, then
+  // registration and the simplification.
+  for (const char* step : {"\"capture view 1/4\"", "\"capture view 4/4\"", "\"view 4/4 ready\"", "\"register\""})
+    EXPECT_NE(r.err.find(step), std::string::npos) << step << " in " << r.err.substr(0, 2000);
   const auto report = nlohmann::json::parse(read_text(s.path("part.report.json")));
   EXPECT_EQ(report["kept"], j["kept"]);
   EXPECT_EQ(read_poses(s.path("part.poses.yaml"), 4).size(), 4u);

@@ -1,0 +1,103 @@
+// The replay job end to end against its floor, in the same run: an 8-view turntable
+// recording of the default rig (1280 x 1024, the default pattern set) rendered by the
+// simulator, then
+//   baseline: only reading the recording's image files and decoding them, the views shared
+//             out over the same 2 threads;
+//   replay:   scanpipe's replay() (read, decode, triangulate, normals, denoise, register,
+//             merge, simplify to 10%).
+// Prints the ratio, the breakdown by stage, the final cloud's mean distance to the true
+// part as a share of its diagonal (with the best single view's), and each view's pose
+// error after registration (a view more than 1 degree off counts as misplaced).
+//
+//   bench_scan [scene ...]     (default: builtin:part meshes/fandisk.off meshes/bunny00.off)
+#include <omp.h>
+
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include "bench_common.hpp"
+#include "core/recording.hpp"
+#include "pipeline/scan.hpp"
+#include "reconstruct/reconstruct.hpp"
+#include "registration/multiview.hpp"
+#include "sim/record.hpp"
+#include "sim/render.hpp"
+
+using namespace scanpipe;
+namespace fs = std::filesystem;
+
+namespace {
+
+double since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+// Read every frame file of every view and decode it; views over 2 threads.
+double read_and_decode(const std::string& dir, const Manifest& m) {
+  const auto t0 = std::chrono::steady_clock::now();
+  std::size_t valid = 0;
+#pragma omp parallel for schedule(dynamic) num_threads(2) reduction(+ : valid)
+  for (std::size_t v = 0; v < m.views.size(); ++v) {
+    Decoder decoder(m.patterns, m.camera.width, m.camera.height, m.bit_depth);
+    for (std::size_t k = 0; k < m.views[v].frames.size(); ++k) decoder.add(read_recorded_frame(dir, m, v, k).data());
+    const DecodedView d = decoder.finish();
+    for (const float c : d.column) valid += !std::isnan(c);
+  }
+  std::printf("    (baseline decoded %zu pixels)\n", valid);
+  return since(t0);
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  std::vector<std::string> scenes;
+  for (int i = 1; i < argc; ++i) scenes.emplace_back(argv[i]);
+  if (scenes.empty()) scenes = {"builtin:part", "meshes/fandisk.off", "meshes/bunny00.off"};
+  std::printf("8-view turntable recordings of the default rig, replayed; baseline: reading and decoding the frame files on 2 threads\n");
+  for (const std::string& scene : scenes) {
+    sim::Rig rig = sim::load_rig(sim::default_rig_path());
+    if (scene != "builtin:part") {
+      rig.scene.mesh = bench::data_file(scene);
+      rig.scene.scale = 100;  // CGAL's meshes are about 1.5 units across: about 150 mm
+    }
+    sim::set_turntable_run(rig, 8);
+    const std::string dir = "/tmp/scanpipe-bench-scan";
+    fs::remove_all(dir);
+    const sim::Renderer renderer(rig, sim::load_scene(rig));
+    const Manifest m = sim::render_recording(renderer, dir);
+    std::printf("%s: %zu views of %d x %d, %zu frames each\n", scene.c_str(), m.views.size(), m.camera.width, m.camera.height,
+                m.views[0].frames.size());
+    const double floor_s = read_and_decode(dir, m);
+    const ScanResult r = replay(dir, ScanOptions{});
+    double decode = 0, triangulate = 0, normals = 0, denoise = 0;
+    for (const auto& v : r.views) {
+      decode += v.decode_seconds;
+      triangulate += v.triangulate_seconds;
+      normals += v.normals_seconds;
+      denoise += v.denoise_seconds;
+    }
+    std::printf("  replay %.2f s, read+decode %.2f s: %.2fx\n", r.seconds, floor_s, r.seconds / floor_s);
+    std::printf("  stages (thread busy time, overlapped): decode %.2f s, triangulate %.2f s, normals %.2f s, denoise %.2f s; "
+                "after the last frame: register %.2f s, merge and simplify %.2f s\n",
+                decode, triangulate, normals, denoise, r.register_seconds, r.merge_simplify_seconds);
+    double worst = 0, mean = 0;
+    std::size_t misplaced = 0;
+    for (std::size_t v = 1; v < m.views.size(); ++v) {
+      const Eigen::Isometry3d truth = Eigen::Isometry3d(m.views[v].pose).inverse();
+      const double deg = rotation_between_deg(truth, r.merge.registration.poses[v].world_from_view);
+      worst = std::max(worst, deg);
+      mean += deg / static_cast<double>(m.views.size() - 1);
+      misplaced += deg > 1.0;
+    }
+    std::printf("  poses: mean %.4f deg, worst %.4f deg from the truth, %zu misplaced\n", mean, worst, misplaced);
+    if (r.accuracy && r.best_view_accuracy)
+      std::printf("  accuracy: %zu points kept, mean distance to the true part %.4f mm = %.4f%% of its diagonal; best single view %.4f mm (%.4f%%)\n",
+                  r.merge.reduced.size(), r.accuracy->mean, 100 * r.accuracy->mean / r.accuracy->diagonal, r.best_view_accuracy->mean,
+                  100 * r.best_view_accuracy->mean / r.best_view_accuracy->diagonal);
+    std::fflush(stdout);
+  }
+  return 0;
+}
