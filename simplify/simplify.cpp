@@ -745,6 +745,43 @@ SimplifyResult simplify_kmeans(const PointCloud& cloud, const SimplifyOptions& o
   return res;
 }
 
+namespace {
+
+// Occupied cubes of side x over the cloud: the grid start's initial clusters, without
+// running anything else (a key per point, then the distinct keys).
+std::size_t occupied_cubes(std::span<const Eigen::Vector3d> pts, const BoundingBox& box, double x) {
+  std::vector<std::uint64_t> key(pts.size());
+#pragma omp parallel for schedule(static)
+  for (std::size_t i = 0; i < pts.size(); ++i) {
+    const Eigen::Array3d c = ((pts[i] - box.min) / x).array().floor();
+    key[i] = cube_key(static_cast<std::uint64_t>(c.x()), static_cast<std::uint64_t>(c.y()), static_cast<std::uint64_t>(c.z()));
+  }
+  __gnu_parallel::sort(key.begin(), key.end());
+  return static_cast<std::size_t>(std::unique(key.begin(), key.end()) - key.begin());
+}
+
+// The DT whose cube count times `rho` is the target: secant steps in log-log space over
+// the cheap count (about DT^-2 on a surface), stopping within 0.2% or after 8 counts.
+double predicted_interval(std::span<const Eigen::Vector3d> pts, const BoundingBox& box, double rho, std::size_t target, double x,
+                          double x_min, double x_max) {
+  const double goal = std::max(1.0, static_cast<double>(target) / rho);
+  double prev_x = 0, prev_c = 0, best_x = x, best_err = std::numeric_limits<double>::infinity();
+  for (int k = 0; k < 8; ++k) {
+    const double c = static_cast<double>(std::max<std::size_t>(1, occupied_cubes(pts, box, x)));
+    const double err = std::abs(c - goal) / goal;
+    if (err < best_err) best_err = err, best_x = x;
+    if (err <= 0.002) break;
+    double slope = -2;
+    if (prev_x > 0 && x != prev_x && c != prev_c) slope = std::clamp(std::log(c / prev_c) / std::log(x / prev_x), -3.0, -1.0);
+    prev_x = x;
+    prev_c = c;
+    x = std::clamp(x * std::pow(goal / c, 1 / slope), std::max(x_min, x / 4), std::min(x_max, x * 4));
+  }
+  return best_x;
+}
+
+}  // namespace
+
 SimplifyResult simplify_kmeans_to_count(const PointCloud& cloud, SimplifyOptions o, std::size_t target, double tol,
                                         TargetSearch* search, const Progress& progress) {
   if (target == 0) throw Error("", "target", "must be at least 1 point");
@@ -752,23 +789,54 @@ SimplifyResult simplify_kmeans_to_count(const PointCloud& cloud, SimplifyOptions
   check_coordinates(cloud.positions);
   if (target > cloud.size())
     throw Error("", "target", fmt::format("{} points asked of a cloud of {}", target, cloud.size()));
-  // On a surface the count falls roughly as DT^-2 (one centroid per DT^2 of area).
-  const double x0 = o.space_interval > 0 ? o.space_interval
-                                         : bounding_box(cloud.positions).diagonal() / std::sqrt(static_cast<double>(target));
-  SimplifyResult last;
+  const BoundingBox box = bounding_box(cloud.positions);
+  const double diag = box.diagonal();
+  const double x_min = diag * 1e-6, x_max = diag / 8;
   int evals = 0;
+  SimplifyResult last;
+  const auto run = [&](const PointCloud& c, double x) {
+    o.space_interval = x;
+    SimplifyResult r = simplify_kmeans(c, o);
+    report(progress, "target search", std::min(1.0, ++evals / 4.0));
+    return r;
+  };
+  const auto within = [&](std::size_t kept) {
+    return std::abs(static_cast<double>(kept) - static_cast<double>(target)) <= tol * static_cast<double>(target);
+  };
+  // Kept points per occupied cube (rho) changes slowly with DT, and the cube count is cheap:
+  // rho from a run on every 4th point at the predicted DT (a quarter of the work, nearly
+  // the same clusters), then full runs at the DT the cube counts predict, rho corrected
+  // by each, until the count is within tolerance.
+  double x = o.space_interval > 0 ? o.space_interval : diag / std::sqrt(static_cast<double>(target));
+  double rho = 1.5;
+  if (cloud.size() >= 20 * target) {  // the sample must still fill every cube
+    PointCloud sample;
+    for (std::size_t i = 0; i < cloud.size(); i += 4) {
+      sample.positions.push_back(cloud.positions[i]);
+      sample.normals.push_back(cloud.normals[i]);
+    }
+    x = predicted_interval(cloud.positions, box, rho, target, x, x_min, x_max);
+    const SimplifyResult r = run(sample, x);
+    rho = static_cast<double>(r.kept.size()) / static_cast<double>(occupied_cubes(sample.positions, box, x));
+  }
+  for (int attempt = 0; attempt < 3; ++attempt) {
+    x = predicted_interval(cloud.positions, box, rho, target, x, x_min, x_max);
+    last = run(cloud, x);
+    if (within(last.kept.size())) {
+      if (search) *search = {x, evals};
+      report(progress, "target search", 1.0);
+      return last;
+    }
+    rho = static_cast<double>(last.kept.size()) / static_cast<double>(occupied_cubes(cloud.positions, box, x));
+  }
+  // The model did not settle (a count that jumps with DT): search on full runs from here.
   const double dt = search_parameter_for_count(
-      [&](double x) {
-        o.space_interval = x;
-        last = simplify_kmeans(cloud, o);
-        report(progress, "target search", std::min(1.0, ++evals / 8.0));
+      [&](double xx) {
+        last = run(cloud, xx);
         return last.kept.size();
       },
-      target, tol, x0, -2.0, &evals, 0, bounding_box(cloud.positions).diagonal() / 8);
-  if (search) {
-    search->space_interval = dt;
-    search->evaluations = evals;
-  }
+      target, tol, x, -2.0, nullptr, x_min, x_max);
+  if (search) *search = {dt, evals};
   report(progress, "target search", 1.0);
   return last;
 }
