@@ -1,5 +1,6 @@
 #pragma once
 // Helpers shared by the format readers and writers (not part of the public API).
+#include <algorithm>
 #include <charconv>
 #include <cmath>
 #include <cstdio>
@@ -79,6 +80,17 @@ class LineReader {
 void split_ws(std::string_view line, std::vector<std::string_view>& out);
 
 inline std::string line_at(std::size_t line) { return fmt::format("line {}", line); }
+// WriteOptions::comments as header lines, each after `lead` ("comment ", "# "), a line
+// break inside one turned into a space.
+inline std::string comment_lines(const std::vector<std::string>& comments, std::string_view lead) {
+  std::string out;
+  for (std::string line : comments) {
+    std::replace(line.begin(), line.end(), '\n', ' ');
+    std::replace(line.begin(), line.end(), '\r', ' ');
+    out += std::string(lead) + line + "\n";
+  }
+  return out;
+}
 inline std::string byte_at(std::size_t offset) { return fmt::format("byte {}", offset); }
 
 // Parses a number token; throws Error(file, line N, "...") naming `what` on failure.

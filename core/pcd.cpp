@@ -408,11 +408,7 @@ void write_pcd(const std::string& path, const PointCloud& cloud, const WriteOpti
   }
   std::string head = "# .PCD v0.7 - Point Cloud Data file format (written by scanpipe)\n";
   if (c.width > 0 && c.height > 0 && !organized) head += fmt::format("# scanpipe_organized {} {}\n", c.width, c.height);
-  for (std::string line : opt.comments) {
-    std::replace(line.begin(), line.end(), '\n', ' ');
-    std::replace(line.begin(), line.end(), '\r', ' ');
-    head += "# " + line + "\n";
-  }
+  head += detail::comment_lines(opt.comments, "# ");
   head += "VERSION 0.7\nFIELDS" + names + "\nSIZE" + sizes + "\nTYPE" + types + "\nCOUNT" + counts + "\n";
   const std::size_t width = organized ? static_cast<std::size_t>(c.width) : c.size();
   const std::size_t height = organized ? static_cast<std::size_t>(c.height) : 1;

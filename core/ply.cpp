@@ -330,11 +330,7 @@ void write_ply(const std::string& path, const PointCloud& c, Triangles triangles
           : opt.big_endian ? "format binary_big_endian 1.0\n"
                            : "format binary_little_endian 1.0\n";
   head += "comment written by scanpipe\n";
-  for (std::string line : opt.comments) {
-    std::replace(line.begin(), line.end(), '\n', ' ');
-    std::replace(line.begin(), line.end(), '\r', ' ');
-    head += "comment " + line + "\n";
-  }
+  head += detail::comment_lines(opt.comments, "comment ");
   if (c.width > 0 && c.height > 0) head += fmt::format("comment scanpipe_organized {} {}\n", c.width, c.height);
   head += fmt::format("element vertex {}\n", c.size());
   for (const auto& col : cols) head += fmt::format("property {} {}\n", ply_type_name(col.type), col.name);

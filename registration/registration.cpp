@@ -104,8 +104,6 @@ class SamplesCost final : public ceres::CostFunction {
   const std::vector<Pair>& pairs_;
 };
 
-Eigen::Matrix3d rotation_of(const double* x) { return so3::rotation(x); }
-
 struct Level {
   std::vector<Eigen::Vector3d> p, n;  // source samples, centred
   std::vector<Pair> pairs;
@@ -125,7 +123,7 @@ Level source_samples(const PointCloud& reduced, const Eigen::Vector3d& centroid,
 // Nearest target point of every moved sample, in parallel; returns how many are pairs.
 std::size_t refresh_pairs(Level& L, const KdTree& tree, const PointCloud& target, const double* x, const Eigen::Vector3d& centroid,
                           double max_d, double cos_agree, double tukey_c) {
-  const Eigen::Matrix3d R = rotation_of(x);
+  const Eigen::Matrix3d R = so3::rotation(x);
   const Eigen::Vector3d t(x[3], x[4], x[5]);
   std::size_t found = 0;
 #pragma omp parallel for schedule(static) reduction(+ : found)
@@ -227,7 +225,7 @@ IcpResult icp_point_to_plane(const IcpPyramid& source, const IcpPyramid& target,
     res.overlap = L.p.empty() ? 0 : static_cast<double>(res.pairs) / static_cast<double>(L.p.size());
   }
   // The last level's pairs at the solution: the residual and the information matrix.
-  const Eigen::Matrix3d R = rotation_of(x);
+  const Eigen::Matrix3d R = so3::rotation(x);
   double sum2 = 0;
   for (std::size_t i = 0; i < L.p.size(); ++i) {
     const Pair& pr = L.pairs[i];

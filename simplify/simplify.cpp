@@ -124,30 +124,44 @@ struct GridCells {
 
 std::uint64_t cube_key(std::uint64_t ix, std::uint64_t iy, std::uint64_t iz) { return (ix << 42) | (iy << 21) | iz; }
 
+// Each point's cube key, and (when `d2` is given) its squared distance to its cube's
+// centre in cube sides. The cubes are centred on the box, so no sliver of cells holds only
+// the points on its far faces (which would put a row of centroids right behind the true
+// border row). Returns the cubes' origin.
+Eigen::Vector3d cube_keys(std::span<const Eigen::Vector3d> pts, const BoundingBox& box, double dt, std::vector<std::uint64_t>& key,
+                          std::vector<double>* d2) {
+  const Eigen::Vector3d extent = box.max - box.min;
+  const Eigen::Array3d per_axis = (extent / dt).array().floor() + 1;
+  const Eigen::Vector3d origin = box.min - 0.5 * (per_axis.matrix() * dt - extent);
+  key.resize(pts.size());
+  if (d2) d2->resize(pts.size());
+#pragma omp parallel for schedule(static)
+  for (std::size_t i = 0; i < pts.size(); ++i) {
+    const Eigen::Vector3d rel = (pts[i] - origin) / dt;
+    const Eigen::Array3d cell = rel.array().floor().min(per_axis - 1);  // the far faces' points into the last cube
+    key[i] = cube_key(static_cast<std::uint64_t>(cell.x()), static_cast<std::uint64_t>(cell.y()), static_cast<std::uint64_t>(cell.z()));
+    if (d2) (*d2)[i] = (rel.array() - cell - 0.5).matrix().squaredNorm();
+  }
+  return origin;
+}
+
+// The distinct keys, ascending.
+std::vector<std::uint64_t> distinct(std::vector<std::uint64_t> keys) {
+  __gnu_parallel::sort(keys.begin(), keys.end());
+  keys.erase(std::unique(keys.begin(), keys.end()), keys.end());
+  return keys;
+}
+
 GridCells grid_cells(std::span<const Eigen::Vector3d> pts, double dt) {
-  // Centre the cubes on the box, so no sliver of cells holds only the points on its far
-  // faces (which would put a row of centroids right behind the true border row).
   GridCells g;
   g.side = dt;
   g.box = bounding_box(pts);
-  const Eigen::Vector3d extent = g.box.max - g.box.min;
-  const Eigen::Array3d per_axis = (extent / dt).array().floor() + 1;
-  g.box.min -= 0.5 * (per_axis.matrix() * dt - extent);
   const std::size_t n = pts.size();
-  std::vector<std::uint64_t> key(n);
-  std::vector<double> d2(n);
-#pragma omp parallel for schedule(static)
-  for (std::size_t i = 0; i < n; ++i) {
-    const Eigen::Vector3d rel = (pts[i] - g.box.min) / dt;
-    const Eigen::Array3d cell = rel.array().floor().min(per_axis - 1);  // the far faces' points into the last cube
-    key[i] = cube_key(static_cast<std::uint64_t>(cell.x()), static_cast<std::uint64_t>(cell.y()), static_cast<std::uint64_t>(cell.z()));
-    d2[i] = (rel.array() - cell - 0.5).matrix().squaredNorm();
-  }
+  std::vector<std::uint64_t> key;
+  std::vector<double> d2;
+  g.box.min = cube_keys(pts, g.box, dt, key, &d2);
   // Points by cube, in input order within a cube: a counting sort over the occupied keys.
-  std::vector<std::uint64_t> sorted(key);
-  __gnu_parallel::sort(sorted.begin(), sorted.end());
-  sorted.erase(std::unique(sorted.begin(), sorted.end()), sorted.end());
-  g.key = std::move(sorted);
+  g.key = distinct(key);
   std::vector<std::uint32_t> cube(n);
 #pragma omp parallel for schedule(static)
   for (std::size_t i = 0; i < n; ++i)
@@ -750,14 +764,9 @@ namespace {
 // Occupied cubes of side x over the cloud: the grid start's initial clusters, without
 // running anything else (a key per point, then the distinct keys).
 std::size_t occupied_cubes(std::span<const Eigen::Vector3d> pts, const BoundingBox& box, double x) {
-  std::vector<std::uint64_t> key(pts.size());
-#pragma omp parallel for schedule(static)
-  for (std::size_t i = 0; i < pts.size(); ++i) {
-    const Eigen::Array3d c = ((pts[i] - box.min) / x).array().floor();
-    key[i] = cube_key(static_cast<std::uint64_t>(c.x()), static_cast<std::uint64_t>(c.y()), static_cast<std::uint64_t>(c.z()));
-  }
-  __gnu_parallel::sort(key.begin(), key.end());
-  return static_cast<std::size_t>(std::unique(key.begin(), key.end()) - key.begin());
+  std::vector<std::uint64_t> key;
+  cube_keys(pts, box, x, key, nullptr);
+  return distinct(std::move(key)).size();
 }
 
 // The DT whose cube count times `rho` is the target: secant steps in log-log space over
@@ -827,7 +836,9 @@ SimplifyResult simplify_kmeans_to_count(const PointCloud& cloud, SimplifyOptions
       report(progress, "target search", 1.0);
       return last;
     }
-    rho = static_cast<double>(last.kept.size()) / static_cast<double>(occupied_cubes(cloud.positions, box, x));
+    // With the grid start the run's initial clusters are these cubes: no need to count them.
+    const std::size_t cubes = o.init == InitMode::Grid ? last.stats.initial_centroids : occupied_cubes(cloud.positions, box, x);
+    rho = static_cast<double>(last.kept.size()) / static_cast<double>(cubes);
   }
   // The model did not settle (a count that jumps with DT): search on full runs from here.
   const double dt = search_parameter_for_count(
