@@ -5,10 +5,12 @@
 #include "simplify/simplify.hpp"
 
 #include <algorithm>
+#include <array>
+#include <bit>
+#include <utility>
 #include <chrono>
 #include <cmath>
 #include <numeric>
-#include <parallel/algorithm>
 
 #include <fmt/format.h>
 
@@ -113,73 +115,129 @@ std::vector<std::uint32_t> init_marking(const KdTree& tree, double dt) {
 // in each non-empty cube the point nearest its centre. The occupied cubes are kept (their
 // points and their centroid), so that the assignment can search a point's neighbouring
 // cubes instead of a k-d tree.
+//
+// A cube is keyed densely, x-major: (ix * ny + iy) * nz + iz. No axis has a fixed bit
+// budget; only the whole grid must stay under 2^62 cubes (a DT a millionth of the
+// diagonal still does).
+struct CubeGrid {
+  Eigen::Vector3d origin = Eigen::Vector3d::Zero();
+  double side = 0;
+  std::uint64_t nx = 1, ny = 1, nz = 1;
+  std::uint64_t key(std::uint64_t ix, std::uint64_t iy, std::uint64_t iz) const { return (ix * ny + iy) * nz + iz; }
+  std::array<std::uint64_t, 3> cell(std::uint64_t k) const { return {k / (ny * nz), (k / nz) % ny, k % nz}; }
+  int key_bits() const { return std::bit_width(nx * ny * nz - 1); }
+};
+
+// The cubes are centred on the box, so no sliver of cells holds only the points on its far
+// faces (which would put a row of centroids right behind the true border row).
+CubeGrid cube_grid(const BoundingBox& box, double dt) {
+  const Eigen::Vector3d extent = box.max - box.min;
+  const Eigen::Array3d per_axis = (extent / dt).array().floor() + 1;
+  if (!(per_axis.prod() < 0x1p62))
+    throw Error("", "interval", fmt::format("DT = {:g} is too small for the cloud's extent {:g}: over 2^62 cubes", dt, extent.maxCoeff()));
+  CubeGrid g;
+  g.side = dt;
+  g.origin = box.min - 0.5 * (per_axis.matrix() * dt - extent);
+  g.nx = static_cast<std::uint64_t>(per_axis.x());
+  g.ny = static_cast<std::uint64_t>(per_axis.y());
+  g.nz = static_cast<std::uint64_t>(per_axis.z());
+  return g;
+}
+
+// Each point's cube key.
+void cube_keys(std::span<const Eigen::Vector3d> pts, const CubeGrid& g, std::vector<std::uint64_t>& key) {
+  const Eigen::Array3d last(double(g.nx - 1), double(g.ny - 1), double(g.nz - 1));
+  key.resize(pts.size());
+#pragma omp parallel for schedule(static)
+  for (std::size_t i = 0; i < pts.size(); ++i) {
+    const Eigen::Array3d cell = ((pts[i] - g.origin) / g.side).array().floor().min(last).max(0.0);  // the far faces' points into the last cube
+    key[i] = g.key(static_cast<std::uint64_t>(cell.x()), static_cast<std::uint64_t>(cell.y()), static_cast<std::uint64_t>(cell.z()));
+  }
+}
+
+// A point's squared distance to the centre of its cube `key`, in cube sides.
+double centre_distance2(const Eigen::Vector3d& p, const CubeGrid& g, std::uint64_t key) {
+  const auto [ix, iy, iz] = g.cell(key);
+  const Eigen::Array3d rel = ((p - g.origin) / g.side).array();
+  return (rel - Eigen::Array3d(double(ix), double(iy), double(iz)) - 0.5).matrix().squaredNorm();
+}
+
+// Stable LSD radix sort of `v` by its bits [from, to), 11 bits a pass: a grid's keys need
+// two or three passes.
+void radix_sort(std::vector<std::uint64_t>& v, int from, int to) {
+  constexpr int digit = 11;
+  constexpr std::size_t buckets = std::size_t{1} << digit;
+  std::vector<std::uint64_t> scratch(from < to ? v.size() : 0);
+  std::vector<std::size_t> start(buckets);
+  for (int shift = from; shift < to; shift += digit) {
+    std::fill(start.begin(), start.end(), 0);
+    for (const auto k : v) ++start[(k >> shift) & (buckets - 1)];
+    std::size_t sum = 0;
+    for (auto& s : start) sum += std::exchange(s, sum);
+    for (const auto k : v) scratch[start[(k >> shift) & (buckets - 1)]++] = k;
+    v.swap(scratch);
+  }
+}
+
+// Sorts the points by cube key, keeping input order within a cube: `key` becomes the sorted
+// keys and `points` the point indices in that order.
+void sort_by_cube(std::vector<std::uint64_t>& key, int key_bits, std::vector<std::uint32_t>& points) {
+  const std::size_t n = key.size();
+  points.resize(n);
+  if (key_bits <= 32) {  // the index rides in the low half: one array of 8 bytes a point to sort
+#pragma omp parallel for schedule(static)
+    for (std::size_t i = 0; i < n; ++i) key[i] = key[i] << 32 | i;
+    radix_sort(key, 32, 32 + key_bits);
+#pragma omp parallel for schedule(static)
+    for (std::size_t i = 0; i < n; ++i) {
+      points[i] = static_cast<std::uint32_t>(key[i]);
+      key[i] >>= 32;
+    }
+    return;
+  }
+  // Over 2^32 cubes in the box (a DT far below the sampling): a comparison sort will do.
+  std::iota(points.begin(), points.end(), 0u);
+  std::stable_sort(points.begin(), points.end(), [&](std::uint32_t a, std::uint32_t b) { return key[a] < key[b]; });
+  std::vector<std::uint64_t> sorted(n);
+  for (std::size_t i = 0; i < n; ++i) sorted[i] = key[points[i]];
+  key.swap(sorted);
+}
+
 struct GridCells {
-  BoundingBox box;                       // the cubes' origin (box.min) ...
-  double side = 0;                       // ... and side
-  std::vector<std::uint64_t> key;        // per occupied cube, ascending: ix << 42 | iy << 21 | iz
+  CubeGrid grid;
+  std::vector<std::uint64_t> key;        // per occupied cube, ascending
   std::vector<std::uint32_t> centroid;   // per occupied cube: the point nearest its centre
   std::vector<std::uint32_t> offsets{0}; // points of cube k: points[offsets[k] .. offsets[k+1])
   std::vector<std::uint32_t> points;
+  std::vector<Eigen::Vector3d> position;  // of points[j], gathered once: the assignment then reads in order
 };
-
-std::uint64_t cube_key(std::uint64_t ix, std::uint64_t iy, std::uint64_t iz) { return (ix << 42) | (iy << 21) | iz; }
-
-// Each point's cube key, and (when `d2` is given) its squared distance to its cube's
-// centre in cube sides. The cubes are centred on the box, so no sliver of cells holds only
-// the points on its far faces (which would put a row of centroids right behind the true
-// border row). Returns the cubes' origin.
-Eigen::Vector3d cube_keys(std::span<const Eigen::Vector3d> pts, const BoundingBox& box, double dt, std::vector<std::uint64_t>& key,
-                          std::vector<double>* d2) {
-  const Eigen::Vector3d extent = box.max - box.min;
-  const Eigen::Array3d per_axis = (extent / dt).array().floor() + 1;
-  const Eigen::Vector3d origin = box.min - 0.5 * (per_axis.matrix() * dt - extent);
-  key.resize(pts.size());
-  if (d2) d2->resize(pts.size());
-#pragma omp parallel for schedule(static)
-  for (std::size_t i = 0; i < pts.size(); ++i) {
-    const Eigen::Vector3d rel = (pts[i] - origin) / dt;
-    const Eigen::Array3d cell = rel.array().floor().min(per_axis - 1);  // the far faces' points into the last cube
-    key[i] = cube_key(static_cast<std::uint64_t>(cell.x()), static_cast<std::uint64_t>(cell.y()), static_cast<std::uint64_t>(cell.z()));
-    if (d2) (*d2)[i] = (rel.array() - cell - 0.5).matrix().squaredNorm();
-  }
-  return origin;
-}
-
-// The distinct keys, ascending.
-std::vector<std::uint64_t> distinct(std::vector<std::uint64_t> keys) {
-  __gnu_parallel::sort(keys.begin(), keys.end());
-  keys.erase(std::unique(keys.begin(), keys.end()), keys.end());
-  return keys;
-}
 
 GridCells grid_cells(std::span<const Eigen::Vector3d> pts, double dt) {
   GridCells g;
-  g.side = dt;
-  g.box = bounding_box(pts);
-  const std::size_t n = pts.size();
+  g.grid = cube_grid(bounding_box(pts), dt);
   std::vector<std::uint64_t> key;
-  std::vector<double> d2;
-  g.box.min = cube_keys(pts, g.box, dt, key, &d2);
-  // Points by cube, in input order within a cube: a counting sort over the occupied keys.
-  g.key = distinct(key);
-  std::vector<std::uint32_t> cube(n);
-#pragma omp parallel for schedule(static)
-  for (std::size_t i = 0; i < n; ++i)
-    cube[i] = static_cast<std::uint32_t>(std::lower_bound(g.key.begin(), g.key.end(), key[i]) - g.key.begin());
-  g.offsets.assign(g.key.size() + 1, 0);
-  for (const auto c : cube) ++g.offsets[c + 1];
-  for (std::size_t k = 0; k < g.key.size(); ++k) g.offsets[k + 1] += g.offsets[k];
-  g.points.resize(n);
-  std::vector<std::uint32_t> fill(g.offsets.begin(), g.offsets.end() - 1);
-  for (std::size_t i = 0; i < n; ++i) g.points[fill[cube[i]]++] = static_cast<std::uint32_t>(i);
+  cube_keys(pts, g.grid, key);
+  sort_by_cube(key, g.grid.key_bits(), g.points);
+  for (std::size_t i = 0; i < key.size(); ++i) {
+    if (i > 0 && key[i] == key[i - 1]) continue;
+    if (i > 0) g.offsets.push_back(static_cast<std::uint32_t>(i));
+    g.key.push_back(key[i]);
+  }
+  g.offsets.push_back(static_cast<std::uint32_t>(key.size()));
   // (An exact tie in distance goes to the lower index; real coordinates practically never tie.)
   g.centroid.resize(g.key.size());
+  g.position.resize(key.size());
 #pragma omp parallel for schedule(static)
   for (std::size_t k = 0; k < g.key.size(); ++k) {
-    std::uint32_t best = g.points[g.offsets[k]];
-    for (std::size_t j = g.offsets[k] + 1; j < g.offsets[k + 1]; ++j)
-      if (d2[g.points[j]] < d2[best]) best = g.points[j];
-    g.centroid[k] = best;
+    double best_d2 = std::numeric_limits<double>::infinity();
+    for (std::size_t j = g.offsets[k]; j < g.offsets[k + 1]; ++j) {
+      g.position[j] = pts[g.points[j]];
+      const double d2 = centre_distance2(g.position[j], g.grid, g.key[k]);
+      if (d2 < best_d2) {
+        best_d2 = d2;
+        g.centroid[k] = g.points[j];
+      }
+    }
   }
   return g;
 }
@@ -256,35 +314,45 @@ Clusters assign_grid(std::span<const Eigen::Vector3d> pts, const GridCells& g) {
   std::vector<std::uint32_t> label(pts.size());
   std::vector<std::uint32_t> far;  // points whose nearest centroid may lie beyond their 27 cubes
   const long nc = static_cast<long>(cubes);
-  constexpr std::uint64_t mask = (1u << 21) - 1;
+  const CubeGrid& grid = g.grid;
 #pragma omp parallel
   {
-    std::vector<std::uint32_t> near, my_far;
+    std::vector<std::uint32_t> near, near_cluster, my_far;
+    std::vector<Eigen::Vector3d> near_pos;
 #pragma omp for schedule(dynamic, 64)
     for (long kc = 0; kc < nc; ++kc) {
       const std::size_t k = static_cast<std::size_t>(kc);
-      const std::uint64_t ix = g.key[k] >> 42, iy = (g.key[k] >> 21) & mask, iz = g.key[k] & mask;
+      const auto [ix, iy, iz] = grid.cell(g.key[k]);
       near.clear();
-      for (std::uint64_t x = ix ? ix - 1 : 0; x <= ix + 1; ++x)
-        for (std::uint64_t y = iy ? iy - 1 : 0; y <= iy + 1; ++y)
-          for (std::uint64_t z = iz ? iz - 1 : 0; z <= iz + 1; ++z) {
-            const auto it = std::lower_bound(g.key.begin(), g.key.end(), cube_key(x, y, z));
-            if (it != g.key.end() && *it == cube_key(x, y, z)) near.push_back(static_cast<std::uint32_t>(it - g.key.begin()));
-          }
-      const Eigen::Array3d lo = g.box.min.array() + g.side * (Eigen::Array3d(double(ix), double(iy), double(iz)) - 1);
-      const Eigen::Array3d hi = lo + 3 * g.side;
+      // The 3 x 3 x 3 cubes around: per (x, y) row, the cubes z - 1 .. z + 1 are adjacent keys.
+      const std::uint64_t z0 = iz ? iz - 1 : 0, z1 = std::min(iz + 1, grid.nz - 1);
+      for (std::uint64_t x = ix ? ix - 1 : 0; x <= std::min(ix + 1, grid.nx - 1); ++x)
+        for (std::uint64_t y = iy ? iy - 1 : 0; y <= std::min(iy + 1, grid.ny - 1); ++y) {
+          const std::uint64_t last = grid.key(x, y, z1);
+          for (auto it = std::lower_bound(g.key.begin(), g.key.end(), grid.key(x, y, z0)); it != g.key.end() && *it <= last; ++it)
+            near.push_back(static_cast<std::uint32_t>(it - g.key.begin()));
+        }
+      const Eigen::Array3d lo = grid.origin.array() + grid.side * (Eigen::Array3d(double(ix), double(iy), double(iz)) - 1);
+      const Eigen::Array3d hi = lo + 3 * grid.side;
+      near_pos.clear();
+      near_cluster.clear();
+      for (const auto c : near) {  // gathered once per cube, not once per point
+        near_pos.push_back(pts[g.centroid[c]]);
+        near_cluster.push_back(cluster_of_cube[c]);
+      }
       for (std::size_t j = g.offsets[k]; j < g.offsets[k + 1]; ++j) {
         const std::uint32_t i = g.points[j];
+        const Eigen::Vector3d& p = g.position[j];
         double best = std::numeric_limits<double>::infinity();
         std::uint32_t arg = 0;
-        for (const auto c : near) {
-          const double d = (pts[i] - pts[g.centroid[c]]).squaredNorm();
-          if (d < best || (d == best && cluster_of_cube[c] < arg)) {
+        for (std::size_t c = 0; c < near_pos.size(); ++c) {
+          const double d = (p - near_pos[c]).squaredNorm();
+          if (d < best || (d == best && near_cluster[c] < arg)) {
             best = d;
-            arg = cluster_of_cube[c];
+            arg = near_cluster[c];
           }
         }
-        const double margin = std::min((pts[i].array() - lo).minCoeff(), (hi - pts[i].array()).minCoeff());
+        const double margin = std::min((p.array() - lo).minCoeff(), (hi - p.array()).minCoeff());
         label[i] = arg;
         if (best > margin * margin) my_far.push_back(i);
       }
@@ -611,11 +679,12 @@ void check_normals(const PointCloud& cloud) {
 // away (negative dot product) from most of its nearest neighbours'. Consistent normals
 // disagree only right at edges sharper than a right angle; unoriented ones (a plain PCA's,
 // each flipped at random) at about half the points. The neighbours come from a strided
-// subset of at most 50,000 points, which keeps the check to a few milliseconds.
+// subset of at most 20,000 points (5,000 of them checked), which keeps the check to a few
+// milliseconds.
 void check_orientation(const PointCloud& cloud) {
   const std::size_t n = cloud.size();
   if (n < 64) return;
-  const std::size_t stride = (n + 49'999) / 50'000;
+  const std::size_t stride = (n + 19'999) / 20'000;
   std::vector<Eigen::Vector3d> sub_pos;
   std::vector<std::uint32_t> sub_index;
   for (std::size_t i = 0; i < n; i += stride) {
@@ -626,9 +695,10 @@ void check_orientation(const PointCloud& cloud) {
   constexpr std::size_t k = 9;  // the query point itself and 8 neighbours
   const std::size_t samples = std::min<std::size_t>(5000, sub_pos.size()), step = sub_pos.size() / samples;
   std::size_t disagree = 0;
-  std::uint32_t idx[k];
-  double d2[k];
+#pragma omp parallel for reduction(+ : disagree) schedule(static)
   for (std::size_t s = 0; s < samples; ++s) {
+    std::uint32_t idx[k];
+    double d2[k];
     const std::size_t q = s * step;
     const std::size_t found = tree.knn(sub_pos[q], k, idx, d2);
     const Eigen::Vector3d& nq = cloud.normals[sub_index[q]];
@@ -667,8 +737,6 @@ SimplifyResult simplify_kmeans(const PointCloud& cloud, const SimplifyOptions& o
     const KdTree tree(pts);
     centroids = init_marking(tree, o.space_interval);
     order.assign(tree.spatial_order().begin(), tree.spatial_order().end());
-  } else {
-    check_grid_cells(bounding_box(pts), o.space_interval, "interval");  // cube keys pack 21 bits an axis
   }
   Clusters init = o.init == InitMode::Marking ? assign(pts, std::move(centroids), order) : assign_grid(pts, grid_cells(pts, o.space_interval));
   st.initial_centroids = init.size();
@@ -764,9 +832,11 @@ namespace {
 // Occupied cubes of side x over the cloud: the grid start's initial clusters, without
 // running anything else (a key per point, then the distinct keys).
 std::size_t occupied_cubes(std::span<const Eigen::Vector3d> pts, const BoundingBox& box, double x) {
+  const CubeGrid grid = cube_grid(box, x);
   std::vector<std::uint64_t> key;
-  cube_keys(pts, box, x, key, nullptr);
-  return distinct(std::move(key)).size();
+  cube_keys(pts, grid, key);
+  radix_sort(key, 0, grid.key_bits());
+  return static_cast<std::size_t>(std::unique(key.begin(), key.end()) - key.begin());
 }
 
 // The DT whose cube count times `rho` is the target: secant steps in log-log space over
@@ -805,7 +875,11 @@ SimplifyResult simplify_kmeans_to_count(const PointCloud& cloud, SimplifyOptions
   SimplifyResult last;
   const auto run = [&](const PointCloud& c, double x) {
     o.space_interval = x;
-    SimplifyResult r = simplify_kmeans(c, o);
+    // Each run names its steps, so a long run (millions of points) shows where it is.
+    const std::string label = fmt::format("target search, run {} ({} points)", evals + 1, c.size());
+    SimplifyResult r = simplify_kmeans(c, o, [&](std::string_view step, double f) {
+      report(progress, fmt::format("{}: {}", label, step), std::min(1.0, (evals + f) / 4.0));
+    });
     report(progress, "target search", std::min(1.0, ++evals / 4.0));
     return r;
   };
@@ -818,7 +892,7 @@ SimplifyResult simplify_kmeans_to_count(const PointCloud& cloud, SimplifyOptions
   // by each, until the count is within tolerance.
   double x = o.space_interval > 0 ? o.space_interval : diag / std::sqrt(static_cast<double>(target));
   double rho = 1.5;
-  if (cloud.size() >= 20 * target) {  // the sample must still fill every cube
+  if (cloud.size() >= 8 * target) {  // at least 2 sample points per kept point
     PointCloud sample;
     for (std::size_t i = 0; i < cloud.size(); i += 4) {
       sample.positions.push_back(cloud.positions[i]);
@@ -843,10 +917,12 @@ SimplifyResult simplify_kmeans_to_count(const PointCloud& cloud, SimplifyOptions
   // The model did not settle (a count that jumps with DT): search on full runs from here.
   const double dt = search_parameter_for_count(
       [&](double xx) {
-        last = run(cloud, xx);
+        if (xx != x) last = run(cloud, xx);  // the search starts where the model stopped: that run is done
+        x = xx;
         return last.kept.size();
       },
       target, tol, x, -2.0, nullptr, x_min, x_max);
+  if (dt != x) last = run(cloud, dt);  // the result returned is the run at the DT returned
   if (search) *search = {dt, evals};
   report(progress, "target search", 1.0);
   return last;

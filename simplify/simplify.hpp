@@ -98,7 +98,7 @@ struct SimplifyResult {
 };
 
 // Needs unit normals oriented consistently: throws Error when a normal is not unit length,
-// or when over 5% of the points checked (up to 20,000, spread over the cloud) have a
+// or when over 5% of the points checked (5,000, spread over the cloud) have a
 // normal facing away from most of their nearest neighbours' (unoriented normals, as from
 // a plain PCA, flip about half of them).
 SimplifyResult simplify_kmeans(const PointCloud& cloud, const SimplifyOptions& options, const Progress& progress = {});

@@ -237,6 +237,22 @@ TEST(Simplify, TargetCountWithinOnePercent) {
   expect_error([&] { simplify_kmeans_to_count(c, default_options(0, 0.3), c.size() + 1); }, {"target"});
 }
 
+TEST(Simplify, TargetSearchNamesEachRunAndItsSteps) {
+  // A search on millions of points takes a minute: its progress says which run and step.
+  std::vector<std::pair<std::string, double>> seen;
+  TargetSearch s;
+  simplify_kmeans_to_count(fandisk(), default_options(0, 0.3), 3107, 0.01, &s,
+                           [&](std::string_view step, double f) { seen.emplace_back(step, f); });
+  ASSERT_GE(s.evaluations, 2);  // 3% kept: the quarter sample first, then full runs
+  auto has = [&](const std::string& text) {
+    return std::any_of(seen.begin(), seen.end(), [&](const auto& e) { return e.first == text; });
+  };
+  EXPECT_TRUE(has("target search, run 1 (25893 points): initialization"));
+  EXPECT_TRUE(has("target search, run 2 (103570 points): subdivision"));
+  EXPECT_EQ(seen.back(), (std::pair<std::string, double>{"target search", 1.0}));
+  for (std::size_t i = 1; i < seen.size(); ++i) EXPECT_GE(seen[i].second, seen[i - 1].second) << seen[i].first;
+}
+
 TEST(Simplify, BadParametersAndInputs) {
   const PointCloud& c = fandisk();
   expect_error([&] { simplify_kmeans(c, default_options(0, 0.3)); }, {"interval", "positive"});
@@ -353,11 +369,16 @@ TEST(Simplify, NormalsThatAreNotOrientedConsistentlyAreRefused) {
 // The grid start keys cells by 21 bits an axis: a space interval that needs more is
 // refused by name, never folded onto other cells; within the limit, three points in
 // three cells are three centroids.
-TEST(Simplify, GridCellsBeyondTheKeysRangeAreRefused) {
+TEST(Simplify, GridKeysHaveNoLimitPerAxisAndRefuseOver2To62Cubes) {
+  // Dense keys: 20 million cubes along one axis are fine (21 bits an axis would not be).
   PointCloud c;
   c.positions = {{0, 0, 0}, {1, 0, 0}, {2, 0, 0}};
   c.normals.assign(3, Eigen::Vector3d(0, 0, 1));
   EXPECT_EQ(simplify_kmeans(c, default_options(0.5, 0.3)).stats.initial_centroids, 3u);
-  EXPECT_EQ(simplify_kmeans(c, default_options(1e-6, 0.3)).stats.initial_centroids, 3u);  // 2,000,000 cells: just inside
-  expect_error([&] { simplify_kmeans(c, default_options(1e-7, 0.3)); }, {"interval", "2^21 cells"});
+  EXPECT_EQ(simplify_kmeans(c, default_options(1e-7, 0.3)).stats.initial_centroids, 3u);
+  // Spread over three axes, the same DT asks for 8e21 cubes.
+  c.positions = {{0, 0, 0}, {2, 0, 0}, {0, 2, 0}, {0, 0, 2}};
+  c.normals.assign(4, Eigen::Vector3d(0, 0, 1));
+  EXPECT_EQ(simplify_kmeans(c, default_options(1e-5, 0.3)).stats.initial_centroids, 4u);  // 8e15 cubes
+  expect_error([&] { simplify_kmeans(c, default_options(1e-7, 0.3)); }, {"interval", "2^62 cubes"});
 }
