@@ -17,6 +17,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "afsr_metric.hpp"
 #include "bench_common.hpp"
 #include "core/error.hpp"
 #include "core/io.hpp"
@@ -67,19 +68,24 @@ double length0(const PointCloud& c, std::size_t target) {
   return bounding_box(c.positions).diagonal() / std::sqrt(2.0 * static_cast<double>(target));
 }
 
-std::vector<Method> methods(double nt) {
+// `tried`: the default mode with one knob changed (bench_simplify --try KNOB=VALUE).
+std::vector<Method> methods(double nt, const SimplifyOptions& tried) {
   std::vector<Method> m;
-  auto kmeans = [nt](const std::string& name, bool paper) {
+  auto kmeans = [nt, tried](const std::string& name, bool paper) {
+    auto options = [nt, tried, paper](double dt) {
+      SimplifyOptions o = paper ? paper_options(dt, nt) : tried;
+      o.space_interval = dt;
+      o.normal_tolerance = nt;
+      return o;
+    };
     return Method{name,
-                  [nt, paper](const PointCloud& c, std::size_t target, double& p) {
+                  [options](const PointCloud& c, std::size_t target, double& p) {
                     TargetSearch s;
-                    auto r = simplify_kmeans_to_count(c, paper ? paper_options(0, nt) : default_options(0, nt), target, 0.01, &s);
+                    auto r = simplify_kmeans_to_count(c, options(0), target, 0.01, &s);
                     p = s.space_interval;
                     return r.kept;
                   },
-                  [nt, paper](const PointCloud& c, double p) {
-                    return simplify_kmeans(c, paper ? paper_options(p, nt) : default_options(p, nt)).kept;
-                  }};
+                  [options](const PointCloud& c, double p) { return simplify_kmeans(c, options(p)).kept; }};
   };
   m.push_back(kmeans("k-means default", false));
   m.push_back(kmeans("k-means paper", true));
@@ -131,92 +137,186 @@ std::vector<Method> methods(double nt) {
                  const double frac = p - size;
                  return cgal_hierarchy(c, size, frac > 0 ? frac * 10 : 1.0 / 3);
                }});
+  // The adaptive use of CGAL's hierarchy (the peer the paper's Eq. 3 claim is about): a
+  // cluster size three times the mean (flat regions go coarse), the maximum variation
+  // searched below its default for the count (curved regions go fine).
+  m.push_back({"CGAL hierarchy adaptive",
+               [](const PointCloud& c, std::size_t t, double& p) {
+                 std::vector<std::uint32_t> out;
+                 const unsigned size = std::max(2u, static_cast<unsigned>(3 * c.size() / t));
+                 const double v = search_parameter_for_count([&](double x) { return (out = cgal_hierarchy(c, size, x)).size(); }, t, 0.02,
+                                                              0.05, -0.5, nullptr, 1e-6, 1.0 / 3);
+                 p = size + v;  // both in one number: the size is whole, the variation below 1
+                 return out;
+               },
+               [](const PointCloud& c, double p) {
+                 const double size = std::floor(p);
+                 return cgal_hierarchy(c, static_cast<unsigned>(size), p - size);
+               }});
   return m;
 }
 
 struct Cloud {
-  std::string name, kind;
+  std::string name, kind, set;  // set: "tuning" (defaults were chosen on it) or "validation" (never)
   PointCloud points;
 };
+
+struct Scores {
+  SimplificationError own;  // umbrella triangulation (simplify/metrics.hpp)
+  bench::AfsrError afsr;    // CGAL advancing front + AABB distances
+};
+
+// The default mode's ratios at one (cloud, share), by both instruments: Delta_avg against
+// the best uniform method, Delta_max against the voxel grid, sigma/mean against the
+// feature-adaptive peers (Lee's 3D grid, CGAL's hierarchy run adaptively).
+struct Ratios {
+  double avg, max, sigma_lee, sigma_hier;
+};
+Ratios ratios(const std::map<std::string, Scores>& s, const std::string& mode, bool afsr) {
+  auto avg = [&](const char* n) { return afsr ? s.at(n).afsr.delta_avg : s.at(n).own.delta_avg; };
+  auto max = [&](const char* n) { return afsr ? s.at(n).afsr.delta_max : s.at(n).own.delta_max; };
+  auto som = [&](const std::string& n) { return afsr ? s.at(n).afsr.sigma_over_mean : s.at(n).own.sigma / s.at(n).own.edge_mean; };
+  const std::string m = "k-means " + mode;
+  const double mean_avg = afsr ? s.at(m).afsr.delta_avg : s.at(m).own.delta_avg;
+  const double mean_max = afsr ? s.at(m).afsr.delta_max : s.at(m).own.delta_max;
+  return {mean_avg / std::min(avg("voxel grid"), avg("CGAL grid_simplify")), mean_max / max("voxel grid"), som(m) / som("3D grid (Lee 2001)"),
+          som(m) / som("CGAL hierarchy adaptive")};
+}
+
+void compare(const Cloud& cl, double share, double nt, const SimplifyOptions& tried, json& out, std::vector<std::string>& summary) {
+  const std::size_t target = static_cast<std::size_t>(std::lround(share * static_cast<double>(cl.points.size())));
+  std::printf("\n%s (%s, %s set), %zu points -> %zu (%.0f%%)\n", cl.name.c_str(), cl.kind.c_str(), cl.set.c_str(), cl.points.size(), target,
+              share * 100);
+  std::printf("  %-24s %7s %8s | %11s %11s %9s %7s | %11s %11s %9s\n", "method", "kept", "seconds", "Delta_avg/d", "Delta_max/d",
+              "sigma/mean", "holes%", "AFSR avg/d", "AFSR max/d", "sigma/mean");
+  std::map<std::string, Scores> scores;
+  std::map<std::string, double> search_cost;  // target-count time / one run's
+  for (const auto& m : methods(nt, tried)) {
+    double param = 0;
+    std::vector<std::uint32_t> kept;
+    double search_secs = 0;
+    try {
+      search_secs = bench::median_seconds(1, [&] { kept = m.to_count(cl.points, target, param); });
+    } catch (const Error& e) {
+      std::printf("  %-24s missed the target: %s\n", m.name.c_str(), e.what());
+      continue;
+    }
+    const double secs = bench::median_seconds(3, [&] { m.run(cl.points, param); });
+    search_cost[m.name] = search_secs / secs;
+    const PointCloud simplified = select(cl.points, kept);
+    const Scores sc{simplification_error(cl.points, simplified), bench::afsr_error(cl.points, simplified)};
+    scores[m.name] = sc;
+    const auto& e = sc.own;
+    std::printf("  %-24s %7zu %8.4f | %11.3e %11.3e %9.3f %7.3f | %11.3e %11.3e %9.3f\n", m.name.c_str(), kept.size(), secs,
+                e.relative(e.delta_avg), e.relative(e.delta_max), e.sigma / e.edge_mean, 100 * e.hole_share, sc.afsr.delta_avg,
+                sc.afsr.delta_max, sc.afsr.sigma_over_mean);
+    out.push_back({{"cloud", cl.name}, {"kind", cl.kind}, {"set", cl.set}, {"points", cl.points.size()}, {"share", share},
+                   {"method", m.name}, {"kept", kept.size()}, {"seconds", secs}, {"delta_avg_rel", e.relative(e.delta_avg)},
+                   {"delta_max_rel", e.relative(e.delta_max)}, {"sigma_over_mean", e.sigma / e.edge_mean}, {"holes", e.hole_share},
+                   {"afsr_delta_avg_rel", sc.afsr.delta_avg}, {"afsr_delta_max_rel", sc.afsr.delta_max},
+                   {"afsr_sigma_over_mean", sc.afsr.sigma_over_mean}, {"afsr_triangles", sc.afsr.triangles}, {"search_seconds", search_secs}});
+  }
+  for (const char* n : {"k-means default", "k-means paper", "voxel grid", "CGAL grid_simplify", "3D grid (Lee 2001)", "CGAL hierarchy adaptive"})
+    if (!scores.count(n)) return;
+  char line[512];
+  for (bool afsr : {false, true}) {
+    const Ratios d = ratios(scores, "default", afsr), p = ratios(scores, "paper", afsr);
+    std::snprintf(line, sizeof line, "%-10s %-13s %-8s %3.0f%% %-8s | %5.2f (%5.2f) | %5.2f (%5.2f) | %5.2f (%5.2f) | %5.2f (%5.2f) | %4.2f (%4.2f)",
+                  cl.set.c_str(), cl.name.c_str(), cl.kind.c_str(), share * 100, afsr ? "AFSR" : "umbrella", d.avg, p.avg, d.max, p.max,
+                  d.sigma_lee, p.sigma_lee, d.sigma_hier, p.sigma_hier, search_cost["k-means default"], search_cost["k-means paper"]);
+    summary.emplace_back(line);
+  }
+}
+
+int write_report(const json& out) {
+  const std::string text = out.dump(2) + "\n";
+  detail::write_file_atomically("bench_simplify.json", [&](std::FILE* f) { detail::write_all(f, text.data(), text.size(), "bench_simplify.json"); });
+  std::printf("\nwrote bench_simplify.json\n");
+  return 0;
+}
 
 }  // namespace
 
 int main(int argc, char** argv) {
-  const std::string arg = argc > 1 ? argv[1] : "";
-  const bool quick = arg == "--quick", speed_only = arg == "--speed";
+  bool quick = false, speed_only = false, tuning = true, validation = true;
+  SimplifyOptions tried;
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (a == "--quick") quick = true;
+    else if (a == "--speed") speed_only = true;
+    else if (a == "--tuning") validation = false;
+    else if (a == "--validation") tuning = false;
+    else if (a.starts_with("--try=coverage_spacing=")) tried.coverage_spacing = std::stod(a.substr(a.rfind('=') + 1));
+    else {
+      std::fprintf(stderr, "usage: bench_simplify [--quick] [--speed | --tuning | --validation] [--try=KNOB=VALUE]\n"
+                           "  knobs: coverage_spacing (the default mode's, changed)\n");
+      return 2;
+    }
+  }
   omp_set_num_threads(2);
   auto sampled = [](const char* mesh, std::size_t n) { return sample_mesh(read_mesh(bench::data_file(mesh)), {n, 1, 0.0}); };
-  std::vector<Cloud> clouds{{"fandisk", "CAD", sampled("meshes/fandisk.off", 103570)},
-                            {"couplingdown", "CAD", sampled("meshes/couplingdown.off", 200000)},
-                            {"bunny", "organic", sampled("meshes/bunny00.off", 34834)},
-                            {"dragon", "organic", sampled("meshes/ChineseDragon-10kv.off", quick ? 100000 : 435545)}};
+  const std::size_t dragon_n = quick ? 100000 : 435545;
+  std::vector<Cloud> clouds;
+  if (tuning || speed_only) {
+    clouds.push_back({"fandisk", "CAD", "tuning", sampled("meshes/fandisk.off", 103570)});
+    clouds.push_back({"couplingdown", "CAD", "tuning", sampled("meshes/couplingdown.off", 200000)});
+    clouds.push_back({"bunny", "organic", "tuning", sampled("meshes/bunny00.off", 34834)});
+    clouds.push_back({"dragon", "organic", "tuning", sampled("meshes/ChineseDragon-10kv.off", dragon_n)});
+  }
+  if (validation && !speed_only) {
+    // No default was chosen on these (docs/simplification.md, "Tuning and validation").
+    const std::size_t n = quick ? 60000 : 150000;
+    clouds.push_back({"anchor", "CAD", "validation", sampled("meshes/anchor_dense.off", n)});
+    clouds.push_back({"blade", "CAD", "validation", sampled("meshes/blade.off", n)});
+    clouds.push_back({"pinion", "CAD", "validation", sampled("meshes/pinion.off", n)});
+    clouds.push_back({"mech-shark", "CAD", "validation", sampled("meshes/mech-holes-shark.off", n)});
+    clouds.push_back({"armadillo", "organic", "validation", sampled("meshes/armadillo.off", n)});
+    clouds.push_back({"camel", "organic", "validation", sampled("meshes/camel.off", n)});
+  }
   const double nt = 0.3;
   json out = json::array();
-  std::printf("Equal-count comparison (k-means searched to the target within 1%%, the others within 2%%), NT = %.2f, 2 threads\n", nt);
-  for (const auto& cl : clouds) {
-    if (speed_only) break;
-    for (double share : {0.10, 0.03}) {
-      const std::size_t target = static_cast<std::size_t>(std::lround(share * static_cast<double>(cl.points.size())));
-      std::printf("\n%s (%s), %zu points -> %zu (%.0f%%)\n", cl.name.c_str(), cl.kind.c_str(), cl.points.size(), target, share * 100);
-      std::printf("  %-24s %7s %9s %11s %11s %9s %8s\n", "method", "kept", "seconds", "Delta_avg/d", "Delta_max/d", "sigma/mean", "holes%");
-      std::map<std::string, SimplificationError> errs;
-      for (const auto& m : methods(nt)) {
-        double param = 0;
-        std::vector<std::uint32_t> kept;
-        try {
-          kept = m.to_count(cl.points, target, param);
-        } catch (const Error& e) {
-          std::printf("  %-24s missed the target: %s\n", m.name.c_str(), e.what());
-          continue;
-        }
-        const double secs = bench::median_seconds(3, [&] { m.run(cl.points, param); });
-        const auto e = simplification_error(cl.points, select(cl.points, kept));
-        errs[m.name] = e;
-        std::printf("  %-24s %7zu %9.4f %11.3e %11.3e %9.3f %8.3f\n", m.name.c_str(), kept.size(), secs, e.relative(e.delta_avg),
-                    e.relative(e.delta_max), e.sigma / e.edge_mean, 100 * e.hole_share);
-        out.push_back({{"cloud", cl.name}, {"kind", cl.kind}, {"points", cl.points.size()}, {"share", share}, {"method", m.name},
-                       {"kept", kept.size()}, {"seconds", secs}, {"delta_avg_rel", e.relative(e.delta_avg)},
-                       {"delta_max_rel", e.relative(e.delta_max)}, {"sigma_over_mean", e.sigma / e.edge_mean}, {"holes", e.hole_share}});
-      }
-      auto get = [&](const char* n) { return errs.count(n) ? &errs[n] : nullptr; };
-      const auto *def = get("k-means default"), *pap = get("k-means paper"), *vox = get("voxel grid"), *cg = get("CGAL grid_simplify"),
-                 *ch = get("CGAL hierarchy_simplify");
-      if (def && vox && cg && ch) {
-        const double best_uniform = std::min(vox->delta_avg, cg->delta_avg);
-        std::printf("  ratios (default mode): Delta_avg / best uniform %.2f (paper mode %.2f), Delta_max / voxel %.2f (paper %.2f), "
-                    "sigma/mean vs CGAL hierarchy %.2f (paper %.2f)\n",
-                    def->delta_avg / best_uniform, pap ? pap->delta_avg / best_uniform : 0.0, def->delta_max / vox->delta_max,
-                    pap ? pap->delta_max / vox->delta_max : 0.0, (def->sigma / def->edge_mean) / (ch->sigma / ch->edge_mean),
-                    pap ? (pap->sigma / pap->edge_mean) / (ch->sigma / ch->edge_mean) : 0.0);
-      }
-    }
+  std::vector<std::string> summary;
+  if (!speed_only) {
+    std::printf("Equal-count comparison (k-means searched to the target within 1%%, the others within 2%%), NT = %.2f, 2 threads\n", nt);
+    for (const auto& cl : clouds)
+      for (double share : {0.10, 0.03}) compare(cl, share, nt, tried, out, summary);
+    std::printf("\nDefault mode (paper mode) ratios: Delta_avg / best uniform | Delta_max / voxel grid | sigma/mean / Lee 3D grid | "
+                "sigma/mean / CGAL hierarchy adaptive | target search / one run\n");
+    for (const auto& l : summary) std::printf("  %s\n", l.c_str());
   }
 
   // Table 2 columns and speed, at about 10% kept, on the dragon-like cloud and a 2M cloud.
-  std::vector<Cloud> speed{{"dragon", "organic", clouds[3].points},
-                           {"fandisk 2M", "CAD", sampled("meshes/fandisk.off", quick ? 400000 : 2000000)}};
+  if (!speed_only && !(tuning && validation)) return write_report(out);  // one set: its quality only
+  std::vector<Cloud> speed{{"dragon", "organic", "tuning", clouds[3].points},
+                           {"fandisk 2M", "CAD", "tuning", sampled("meshes/fandisk.off", quick ? 400000 : 2000000)}};
   std::printf("\nTable 2 columns (seconds, 2 threads; normals excluded), about 10%% kept\n");
   std::printf("  %-12s %-8s %9s %9s %9s %9s %9s %10s %8s %10s %10s %9s\n", "cloud", "mode", "points", "init", "boundary", "subdiv",
               "refine", "kept", "Mpts/s", "vs CGAL-h", "vs voxel", "search x");
   for (const auto& cl : speed) {
     const std::size_t target = cl.points.size() / 10;
-    double vparam = 0, hparam = 0;
-    auto ms = methods(nt);
+    double vparam = 0;
+    auto ms = methods(nt, tried);
     ms[2].to_count(cl.points, target, vparam);
-    try {
-      ms[5].to_count(cl.points, target, hparam);
-    } catch (const Error& e) {  // CGAL's integer cluster size may not reach the count: time it near
-      hparam = std::max(1.0, std::round(static_cast<double>(cl.points.size()) / static_cast<double>(target)));
-      std::printf("  (CGAL hierarchy on %s timed at size %.0f: %s)\n", cl.name.c_str(), hparam, e.what());
+    // CGAL's hierarchy at the target count when its search reaches it; else (and at 2M,
+    // where the search costs minutes) at its default variation and the size n / target.
+    double hparam = std::max(1.0, std::round(static_cast<double>(cl.points.size()) / static_cast<double>(target)));
+    if (cl.points.size() <= 500000) {
+      try {
+        ms[5].to_count(cl.points, target, hparam);
+      } catch (const Error&) {
+      }
     }
+    std::printf("  (CGAL hierarchy on %s: parameter %.3f keeps %zu)\n", cl.name.c_str(), hparam, ms[5].run(cl.points, hparam).size());
     const double t_voxel = bench::median_seconds(3, [&] { voxel_grid(cl.points, vparam); });
     const double t_cgal_h = bench::median_seconds(3, [&] { ms[5].run(cl.points, hparam); });
     for (bool paper : {false, true}) {
       TargetSearch s;
-      const auto opt = paper ? paper_options(0, nt) : default_options(0, nt);
+      SimplifyOptions opt = paper ? paper_options(0, nt) : tried;
+      opt.normal_tolerance = nt;
       const double t_search = bench::median_seconds(1, [&] { simplify_kmeans_to_count(cl.points, opt, target, 0.01, &s); });
       SimplifyResult r;
-      const auto o = paper ? paper_options(s.space_interval, nt) : default_options(s.space_interval, nt);
+      SimplifyOptions o = opt;
+      o.space_interval = s.space_interval;
       const double t = bench::median_seconds(3, [&] { r = simplify_kmeans(cl.points, o); });
       const auto& st = r.stats;
       std::printf("  %-12s %-8s %9zu %9.4f %9.4f %9.4f %9.4f %10zu %8.2f %10.2f %10.2f %9.2f\n", cl.name.c_str(), paper ? "paper" : "default",
@@ -229,8 +329,5 @@ int main(int argc, char** argv) {
     }
   }
   std::printf("  vs CGAL-h / vs voxel: their time / ours (>1: we are faster); search x: target-count time / one run\n");
-  const std::string text = out.dump(2) + "\n";
-  detail::write_file_atomically("bench_simplify.json", [&](std::FILE* f) { detail::write_all(f, text.data(), text.size(), "bench_simplify.json"); });
-  std::printf("\nwrote bench_simplify.json\n");
-  return 0;
+  return write_report(out);
 }

@@ -39,7 +39,7 @@ archive=/usr/share/doc/libcgal-demo/data.tar.gz
 wanted=(
   data/meshes/fandisk.off data/meshes/bunny00.off data/meshes/armadillo.off data/meshes/ChineseDragon-10kv.off
   data/meshes/anchor_dense.off data/meshes/couplingdown.off data/meshes/blade.off data/meshes/cube.off
-  data/meshes/pinion.off data/meshes/sphere.ply data/meshes/cheese.off
+  data/meshes/pinion.off data/meshes/sphere.ply data/meshes/cheese.off data/meshes/mech-holes-shark.off data/meshes/camel.off
   data/points_3
 )
 mkdir -p data
