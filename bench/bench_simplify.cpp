@@ -12,6 +12,7 @@
 
 #include <cstdio>
 #include <functional>
+#include <limits>
 #include <map>
 #include <omp.h>
 
@@ -175,7 +176,10 @@ struct Ratios {
 Ratios ratios(const std::map<std::string, Scores>& s, const std::string& mode, bool afsr) {
   auto avg = [&](const char* n) { return afsr ? s.at(n).afsr.delta_avg : s.at(n).own.delta_avg; };
   auto max = [&](const char* n) { return afsr ? s.at(n).afsr.delta_max : s.at(n).own.delta_max; };
-  auto som = [&](const std::string& n) { return afsr ? s.at(n).afsr.sigma_over_mean : s.at(n).own.sigma / s.at(n).own.edge_mean; };
+  auto som = [&](const std::string& n) {  // NaN when the method missed the count
+    if (!s.count(n)) return std::numeric_limits<double>::quiet_NaN();
+    return afsr ? s.at(n).afsr.sigma_over_mean : s.at(n).own.sigma / s.at(n).own.edge_mean;
+  };
   const std::string m = "k-means " + mode;
   const double mean_avg = afsr ? s.at(m).afsr.delta_avg : s.at(m).own.delta_avg;
   const double mean_max = afsr ? s.at(m).afsr.delta_max : s.at(m).own.delta_max;
@@ -216,7 +220,7 @@ void compare(const Cloud& cl, double share, double nt, const SimplifyOptions& tr
                    {"afsr_delta_avg_rel", sc.afsr.delta_avg}, {"afsr_delta_max_rel", sc.afsr.delta_max},
                    {"afsr_sigma_over_mean", sc.afsr.sigma_over_mean}, {"afsr_triangles", sc.afsr.triangles}, {"search_seconds", search_secs}});
   }
-  for (const char* n : {"k-means default", "k-means paper", "voxel grid", "CGAL grid_simplify", "3D grid (Lee 2001)", "CGAL hierarchy adaptive"})
+  for (const char* n : {"k-means default", "k-means paper", "voxel grid", "CGAL grid_simplify"})
     if (!scores.count(n)) return;
   char line[512];
   for (bool afsr : {false, true}) {
