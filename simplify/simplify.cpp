@@ -295,6 +295,21 @@ Clusters assign(std::span<const Eigen::Vector3d> pts, std::vector<std::uint32_t>
   return clusters_of(pts, std::move(centroids), label);
 }
 
+// The occupied cubes among the 3 x 3 x 3 around cube k (itself included): per (x, y) row,
+// the cubes z - 1 .. z + 1 are adjacent keys, so one search a row.
+void neighbour_cubes(const GridCells& g, std::size_t k, std::vector<std::uint32_t>& near) {
+  const CubeGrid& grid = g.grid;
+  const auto [ix, iy, iz] = grid.cell(g.key[k]);
+  near.clear();
+  const std::uint64_t z0 = iz ? iz - 1 : 0, z1 = std::min(iz + 1, grid.nz - 1);
+  for (std::uint64_t x = ix ? ix - 1 : 0; x <= std::min(ix + 1, grid.nx - 1); ++x)
+    for (std::uint64_t y = iy ? iy - 1 : 0; y <= std::min(iy + 1, grid.ny - 1); ++y) {
+      const std::uint64_t last = grid.key(x, y, z1);
+      for (auto it = std::lower_bound(g.key.begin(), g.key.end(), grid.key(x, y, z0)); it != g.key.end() && *it <= last; ++it)
+        near.push_back(static_cast<std::uint32_t>(it - g.key.begin()));
+    }
+}
+
 // The same step for the grid start, without a k-d tree: each cube's centroid lies inside
 // it, so a point's own cube's centroid is within sqrt(3) DT, and every centroid nearer than
 // the point's distance to the outside of the 3 x 3 x 3 cubes around it is among those
@@ -323,15 +338,7 @@ Clusters assign_grid(std::span<const Eigen::Vector3d> pts, const GridCells& g) {
     for (long kc = 0; kc < nc; ++kc) {
       const std::size_t k = static_cast<std::size_t>(kc);
       const auto [ix, iy, iz] = grid.cell(g.key[k]);
-      near.clear();
-      // The 3 x 3 x 3 cubes around: per (x, y) row, the cubes z - 1 .. z + 1 are adjacent keys.
-      const std::uint64_t z0 = iz ? iz - 1 : 0, z1 = std::min(iz + 1, grid.nz - 1);
-      for (std::uint64_t x = ix ? ix - 1 : 0; x <= std::min(ix + 1, grid.nx - 1); ++x)
-        for (std::uint64_t y = iy ? iy - 1 : 0; y <= std::min(iy + 1, grid.ny - 1); ++y) {
-          const std::uint64_t last = grid.key(x, y, z1);
-          for (auto it = std::lower_bound(g.key.begin(), g.key.end(), grid.key(x, y, z0)); it != g.key.end() && *it <= last; ++it)
-            near.push_back(static_cast<std::uint32_t>(it - g.key.begin()));
-        }
+      neighbour_cubes(g, k, near);
       const Eigen::Array3d lo = grid.origin.array() + grid.side * (Eigen::Array3d(double(ix), double(iy), double(iz)) - 1);
       const Eigen::Array3d hi = lo + 3 * grid.side;
       near_pos.clear();
