@@ -69,16 +69,19 @@ double length0(const PointCloud& c, std::size_t target) {
   return bounding_box(c.positions).diagonal() / std::sqrt(2.0 * static_cast<double>(target));
 }
 
-// `tried`: the default mode with one knob changed (bench_simplify --try KNOB=VALUE).
+// Paper mode, or `tried`: the default mode with one knob changed (bench_simplify --try
+// KNOB=VALUE); DT and NT as given.
+SimplifyOptions kmeans_options(bool paper, double dt, double nt, const SimplifyOptions& tried) {
+  SimplifyOptions o = paper ? paper_options(dt, nt) : tried;
+  o.space_interval = dt;
+  o.normal_tolerance = nt;
+  return o;
+}
+
 std::vector<Method> methods(double nt, const SimplifyOptions& tried) {
   std::vector<Method> m;
   auto kmeans = [nt, tried](const std::string& name, bool paper) {
-    auto options = [nt, tried, paper](double dt) {
-      SimplifyOptions o = paper ? paper_options(dt, nt) : tried;
-      o.space_interval = dt;
-      o.normal_tolerance = nt;
-      return o;
-    };
+    auto options = [nt, tried, paper](double dt) { return kmeans_options(paper, dt, nt, tried); };
     return Method{name,
                   [options](const PointCloud& c, std::size_t target, double& p) {
                     TargetSearch s;
@@ -174,16 +177,14 @@ struct Ratios {
   double avg, max, sigma_lee, sigma_hier;
 };
 Ratios ratios(const std::map<std::string, Scores>& s, const std::string& mode, bool afsr) {
-  auto avg = [&](const char* n) { return afsr ? s.at(n).afsr.delta_avg : s.at(n).own.delta_avg; };
-  auto max = [&](const char* n) { return afsr ? s.at(n).afsr.delta_max : s.at(n).own.delta_max; };
+  auto avg = [&](const std::string& n) { return afsr ? s.at(n).afsr.delta_avg : s.at(n).own.delta_avg; };
+  auto max = [&](const std::string& n) { return afsr ? s.at(n).afsr.delta_max : s.at(n).own.delta_max; };
   auto som = [&](const std::string& n) {  // NaN when the method missed the count
     if (!s.count(n)) return std::numeric_limits<double>::quiet_NaN();
     return afsr ? s.at(n).afsr.sigma_over_mean : s.at(n).own.sigma / s.at(n).own.edge_mean;
   };
   const std::string m = "k-means " + mode;
-  const double mean_avg = afsr ? s.at(m).afsr.delta_avg : s.at(m).own.delta_avg;
-  const double mean_max = afsr ? s.at(m).afsr.delta_max : s.at(m).own.delta_max;
-  return {mean_avg / std::min(avg("voxel grid"), avg("CGAL grid_simplify")), mean_max / max("voxel grid"), som(m) / som("3D grid (Lee 2001)"),
+  return {avg(m) / std::min(avg("voxel grid"), avg("CGAL grid_simplify")), max(m) / max("voxel grid"), som(m) / som("3D grid (Lee 2001)"),
           som(m) / som("CGAL hierarchy adaptive")};
 }
 
@@ -315,12 +316,10 @@ int main(int argc, char** argv) {
     const double t_cgal_h = bench::median_seconds(3, [&] { ms[5].run(cl.points, hparam); });
     for (bool paper : {false, true}) {
       TargetSearch s;
-      SimplifyOptions opt = paper ? paper_options(0, nt) : tried;
-      opt.normal_tolerance = nt;
+      const SimplifyOptions opt = kmeans_options(paper, 0, nt, tried);
       const double t_search = bench::median_seconds(1, [&] { simplify_kmeans_to_count(cl.points, opt, target, 0.01, &s); });
       SimplifyResult r;
-      SimplifyOptions o = opt;
-      o.space_interval = s.space_interval;
+      const SimplifyOptions o = kmeans_options(paper, s.space_interval, nt, tried);
       const double t = bench::median_seconds(3, [&] { r = simplify_kmeans(cl.points, o); });
       const auto& st = r.stats;
       std::printf("  %-12s %-8s %9zu %9.4f %9.4f %9.4f %9.4f %10zu %8.2f %10.2f %10.2f %9.2f\n", cl.name.c_str(), paper ? "paper" : "default",

@@ -7,10 +7,10 @@
 #include <algorithm>
 #include <array>
 #include <bit>
-#include <utility>
 #include <chrono>
 #include <cmath>
 #include <numeric>
+#include <utility>
 
 #include <fmt/format.h>
 
@@ -295,11 +295,11 @@ Clusters assign(std::span<const Eigen::Vector3d> pts, std::vector<std::uint32_t>
   return clusters_of(pts, std::move(centroids), label);
 }
 
-// The occupied cubes among the 3 x 3 x 3 around cube k (itself included): per (x, y) row,
-// the cubes z - 1 .. z + 1 are adjacent keys, so one search a row.
-void neighbour_cubes(const GridCells& g, std::size_t k, std::vector<std::uint32_t>& near) {
+// The occupied cubes among the 3 x 3 x 3 around the cube at `cell` (itself included): per
+// (x, y) row, the cubes z - 1 .. z + 1 are adjacent keys, so one search a row.
+void neighbour_cubes(const GridCells& g, const std::array<std::uint64_t, 3>& cell, std::vector<std::uint32_t>& near) {
   const CubeGrid& grid = g.grid;
-  const auto [ix, iy, iz] = grid.cell(g.key[k]);
+  const auto [ix, iy, iz] = cell;
   near.clear();
   const std::uint64_t z0 = iz ? iz - 1 : 0, z1 = std::min(iz + 1, grid.nz - 1);
   for (std::uint64_t x = ix ? ix - 1 : 0; x <= std::min(ix + 1, grid.nx - 1); ++x)
@@ -337,8 +337,9 @@ Clusters assign_grid(std::span<const Eigen::Vector3d> pts, const GridCells& g) {
 #pragma omp for schedule(dynamic, 64)
     for (long kc = 0; kc < nc; ++kc) {
       const std::size_t k = static_cast<std::size_t>(kc);
-      const auto [ix, iy, iz] = grid.cell(g.key[k]);
-      neighbour_cubes(g, k, near);
+      const auto cell = grid.cell(g.key[k]);
+      neighbour_cubes(g, cell, near);
+      const auto [ix, iy, iz] = cell;
       const Eigen::Array3d lo = grid.origin.array() + grid.side * (Eigen::Array3d(double(ix), double(iy), double(iz)) - 1);
       const Eigen::Array3d hi = lo + 3 * grid.side;
       near_pos.clear();
