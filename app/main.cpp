@@ -17,6 +17,7 @@
 #include "app/terminal.hpp"
 #include "core/config.hpp"
 #include "core/error.hpp"
+#include "core/memory.hpp"
 #include "core/outputs.hpp"
 
 namespace {
@@ -93,6 +94,7 @@ void apply_config(CLI::App& app, const std::string& path) {
 int main(int argc, char** argv) {
   // Before any thread exists, so every thread inherits the blocked signals.
   scanpipe::install_interrupt_cleanup();
+  scanpipe::keep_freed_memory();
   using namespace scanpipe::app;
   CLI::App app{"scanpipe: structured-light scans to simplified point clouds (Shi, Liang & Liu 2011 k-means simplification)."};
   app.require_subcommand(1);

@@ -20,6 +20,7 @@
 #include "acquire/recorder.hpp"
 #include "acquire/sequencer.hpp"
 #include "bench_common.hpp"
+#include "core/memory.hpp"
 #include "core/recording.hpp"
 #include "sim/camera.hpp"
 #include "sim/record.hpp"
@@ -147,6 +148,7 @@ void frame_format_costs(const sim::Renderer& ren) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  scanpipe::keep_freed_memory();  // as the scanpipe command does
   const int frames = argc > 1 ? std::atoi(argv[1]) : 240;
   sim::Rig rig = sim::load_rig(sim::default_rig_path());
   rig.camera.width = 1280;

@@ -13,6 +13,7 @@
 #include <opencv2/structured_light.hpp>
 
 #include "bench_common.hpp"
+#include "core/memory.hpp"
 #include "reconstruct/reconstruct.hpp"
 #include "sim/record.hpp"
 #include "sim/render.hpp"
@@ -57,6 +58,7 @@ Score score(const sim::ViewGeometry& g, const std::vector<float>& column, const 
 }  // namespace
 
 int main() {
+  scanpipe::keep_freed_memory();  // as the scanpipe command does
   sim::Rig rig;  // 1280 x 1024 camera, 1280 x 800 projector
   rig.camera.fx = rig.camera.fy = 3000;
   rig.projector.fx = rig.projector.fy = 2200;

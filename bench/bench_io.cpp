@@ -6,11 +6,13 @@
 #include "bench_common.hpp"
 #include "core/io.hpp"
 #include "core/io_detail.hpp"
+#include "core/memory.hpp"
 #include "core/sampling.hpp"
 
 using namespace scanpipe;
 
 int main(int argc, char** argv) {
+  scanpipe::keep_freed_memory();  // as the scanpipe command does
   const std::size_t n = argc > 1 ? std::stoul(argv[1]) : 2000000;
   const std::string dir = std::filesystem::temp_directory_path() / "scanpipe-bench-io";
   std::filesystem::create_directories(dir);

@@ -12,6 +12,7 @@
 #include "bench_common.hpp"
 #include "core/io.hpp"
 #include "core/kdtree.hpp"
+#include "core/memory.hpp"
 #include "core/normals.hpp"
 #include "core/sampling.hpp"
 
@@ -49,6 +50,7 @@ std::vector<Eigen::Vector3d> cgal_normals(const PointCloud& c, double& seconds) 
 }  // namespace
 
 int main(int argc, char** argv) {
+  scanpipe::keep_freed_memory();  // as the scanpipe command does
   const std::size_t n = argc > 1 ? std::stoul(argv[1]) : 1000000;
   const std::string mesh = argc > 2 ? argv[2] : bench::data_file("meshes/bunny00.off");
   const PointCloud c = sample_mesh(read_mesh(mesh), {n, 1, 0.0});

@@ -26,6 +26,7 @@
 #include "bench_common.hpp"
 #include "core/error.hpp"
 #include "core/io.hpp"
+#include "core/memory.hpp"
 #include "core/normals.hpp"
 #include "core/recording.hpp"
 #include "reconstruct/reconstruct.hpp"
@@ -119,6 +120,7 @@ void no_prior(const std::vector<PointCloud>& views, const std::vector<Eigen::Iso
 }  // namespace
 
 int main(int argc, char** argv) {
+  scanpipe::keep_freed_memory();  // as the scanpipe command does
   // SCANPIPE_NO_PRIOR_ONLY: only the no-prior part (no Open3D multiway run).
   const bool only_no_prior = std::getenv("SCANPIPE_NO_PRIOR_ONLY") != nullptr;
   const int n = argc > 1 ? std::atoi(argv[1]) : 8;

@@ -12,11 +12,13 @@
 
 #include "bench_common.hpp"
 #include "core/io.hpp"
+#include "core/memory.hpp"
 #include "sim/render.hpp"
 
 using namespace scanpipe;
 
 int main() {
+  scanpipe::keep_freed_memory();  // as the scanpipe command does
   omp_set_num_threads(1);
   sim::Rig rig;  // defaults: 1280 x 1024 camera, 1280 x 800 projector
   rig.projector.camera_from_projector.translation() = Eigen::Vector3d(150, 0, 0);

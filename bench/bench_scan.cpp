@@ -19,6 +19,7 @@
 #include <vector>
 
 #include "bench_common.hpp"
+#include "core/memory.hpp"
 #include "core/recording.hpp"
 #include "pipeline/scan.hpp"
 #include "reconstruct/reconstruct.hpp"
@@ -53,6 +54,7 @@ double read_and_decode(const std::string& dir, const Manifest& m) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  scanpipe::keep_freed_memory();  // as the scanpipe command does
   std::vector<std::string> scenes;
   for (int i = 1; i < argc; ++i) scenes.emplace_back(argv[i]);
   if (scenes.empty()) scenes = {"builtin:part", "meshes/fandisk.off", "meshes/bunny00.off"};
