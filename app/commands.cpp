@@ -144,7 +144,7 @@ void reject_conflicts(const CLI::App& sub, const std::string& method) {
   const std::pair<const char*, const char*> owner[] = {
       {"--normal-std", "grid3d"}, {"--max-size", "hierarchy"}, {"--max-variation", "hierarchy"}, {"--seed", "random"},
       {"--mode", "kmeans"}, {"--init", "kmeans"}, {"--boundary", "kmeans"}, {"--refine", "kmeans"},
-      {"--coverage-spacing", "kmeans"}, {"--repeat-split", "kmeans"}, {"--normal-tol", "kmeans"}};
+      {"--coverage-spacing", "kmeans"}, {"--repeat-split", "kmeans"}, {"--normal-tol", "kmeans"}, {"--count-fill", "kmeans"}};
   for (const auto& [name, m] : owner)
     if (given(name) && method != m) throw CLI::ValidationError(name, fmt::format("applies to --method {} only (this run: {})", m, method));
   if (given("--interval") && (method == "hierarchy" || method == "random"))
@@ -161,6 +161,7 @@ struct SimplifyArgs {
   std::size_t target = 0;
   bool repeat_split = false;
   double coverage_spacing = 0.7;
+  double count_fill = -1;  // unset: the mode's
   std::size_t k = 16;
   std::string method = "kmeans";
   double normal_std = 0.4, max_variation = 0.1;
@@ -357,6 +358,12 @@ void add_simplify(CLI::App& app, Context& ctx) {
   sub->add_option("--coverage-spacing", a->coverage_spacing, "Coverage refinement: kept leaves at least this times DT apart")
       ->check(number_in(0.01, 1.99))->capture_default_str();
   sub->add_flag("--repeat-split", a->repeat_split, "Repeat the boundary split while Eq. 13 holds (paper: once)");
+  sub->add_option("--count-fill", a->count_fill,
+                  fmt::format("With --target or --ratio: accept a run that keeps down to (1 - this) times the target and add the "
+                              "missing points, each the member farthest from its cluster's kept points; 0: DT alone sets the count "
+                              "(default mode {:g}, paper mode 0)",
+                              SimplifyOptions{}.count_fill))
+      ->check(number_in(0, 0.99));
   sub->add_option("--k", a->k, "Neighbours for normal estimation when the input has none")->check(number_in(3, 1000))->capture_default_str();
   sub->add_option("--method", a->method,
                   "kmeans (the paper's method) or a baseline: voxel (--interval = voxel side), grid3d (Lee 2001; "
@@ -379,6 +386,8 @@ void add_simplify(CLI::App& app, Context& ctx) {
     ctx.check = [a, sub] {
       reject_conflicts(*sub, a->method);
       const bool count = a->target > 0 || a->ratio > 0;
+      if (sub->count("--count-fill") > 0 && !count)
+        throw CLI::ValidationError("--count-fill", "applies to a target search: add --target N or --ratio SHARE");
       if (a->method == "random" && !count) throw CLI::ValidationError("--target", "the random method needs --target or --ratio");
       if ((a->method == "kmeans" || a->method == "voxel" || a->method == "grid3d") && !count && a->interval == 0)
         throw CLI::ValidationError("--interval", "give the space interval DT (--interval), a point count (--target) or a share (--ratio)");
@@ -431,6 +440,7 @@ void add_simplify(CLI::App& app, Context& ctx) {
       if (a->refine == "coverage") o.refine = RefineMode::Coverage;
       o.repeat_boundary_split = a->repeat_split;
       o.coverage_spacing = a->coverage_spacing;
+      if (a->count_fill >= 0) o.count_fill = a->count_fill;
       TargetSearch search;
       const SimplifyResult r = about(a->in, [&] {
         return a->target > 0 ? simplify_kmeans_to_count(c, o, a->target, 0.01, &search, ctx.progress) : simplify_kmeans(c, o, ctx.progress);
@@ -453,7 +463,8 @@ void add_simplify(CLI::App& app, Context& ctx) {
                {"min_neighbours", o.min_neighbours},
                {"alpha", o.alpha},
                {"delta", o.delta},
-               {"coverage_spacing", o.coverage_spacing}}},
+               {"coverage_spacing", o.coverage_spacing},
+               {"count_fill", o.count_fill}}},
              {"table1",
               {{"input_points", s.input_points},
                {"initial_centroids", s.initial_centroids},
@@ -462,7 +473,8 @@ void add_simplify(CLI::App& app, Context& ctx) {
                {"clusters_after_boundary", s.clusters},
                {"leaves_after_subdivision", s.leaves},
                {"refined_clusters", s.refined_clusters},
-               {"kept_after_refinement", s.kept},
+               {"kept_after_refinement", s.kept - s.filled},
+               {"added_by_count_fill", s.filled},
                {"max_depth", s.max_depth}}},
              {"table2_seconds",
               {{"normals", normal_seconds},
@@ -472,18 +484,18 @@ void add_simplify(CLI::App& app, Context& ctx) {
                {"refinement", s.seconds_refinement},
                {"total", s.seconds_total()}}},
              {"points_per_second", s.seconds_total() > 0 ? static_cast<double>(s.input_points) / s.seconds_total() : 0.0}};
-      if (a->target > 0) j["target"] = {{"points", a->target}, {"evaluations", search.evaluations}};
+      if (a->target > 0) j["target"] = {{"points", a->target}, {"evaluations", search.evaluations}, {"filled", s.filled}};
       if (!pre.empty()) j["preprocessing"] = pre;
       WriteOptions wo = a->format.options();
       wo.comments = {"scanpipe simplify of " + a->in + " (" + a->mode + " mode)", "parameters " + j["options"].dump()};
       write_cloud(out, select(c, r.kept), wo);
       j["summary"] = fmt::format(
           "{} -> {} points ({:.1f}%) with DT = {:.6g}, NT = {:.3g} ({} mode)\n"
-          "  initial centroids {}, boundary clusters {} (split {}), leaves after subdivision {}, kept {}\n"
+          "  initial centroids {}, boundary clusters {} (split {}), leaves after subdivision {}, kept {}{}\n"
           "  time: initialization {:.3f} s, boundary {:.3f} s, subdivision {:.3f} s, refinement {:.3f} s{}",
           s.input_points, s.kept, 100.0 * static_cast<double>(s.kept) / static_cast<double>(s.input_points),
           o.space_interval, o.normal_tolerance, a->mode, s.initial_centroids, s.boundary_clusters, s.boundary_splits,
-          s.leaves, s.kept, s.seconds_initialization, s.seconds_boundary, s.seconds_subdivision, s.seconds_refinement,
+          s.leaves, s.kept, s.filled > 0 ? fmt::format(" ({} of them by the count fill)", s.filled) : "", s.seconds_initialization, s.seconds_boundary, s.seconds_subdivision, s.seconds_refinement,
           normal_seconds > 0 ? fmt::format(" (+ normals {:.3f} s)", normal_seconds) : "");
       write_report(report_path, j);
       outs.commit();

@@ -23,6 +23,7 @@
 #include "core/error.hpp"
 #include "core/io.hpp"
 #include "core/io_detail.hpp"
+#include "core/memory.hpp"
 #include "core/sampling.hpp"
 #include "simplify/baselines.hpp"
 #include "simplify/metrics.hpp"
@@ -243,6 +244,7 @@ int write_report(const json& out) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  scanpipe::keep_freed_memory();  // as the scanpipe command does
   bool quick = false, speed_only = false, tuning = true, validation = true;
   SimplifyOptions tried;
   for (int i = 1; i < argc; ++i) {
@@ -252,9 +254,10 @@ int main(int argc, char** argv) {
     else if (a == "--tuning") validation = false;
     else if (a == "--validation") tuning = false;
     else if (a.starts_with("--try=coverage_spacing=")) tried.coverage_spacing = std::stod(a.substr(a.rfind('=') + 1));
+    else if (a.starts_with("--try=count_fill=")) tried.count_fill = std::stod(a.substr(a.rfind('=') + 1));
     else {
       std::fprintf(stderr, "usage: bench_simplify [--quick] [--speed | --tuning | --validation] [--try=KNOB=VALUE]\n"
-                           "  knobs: coverage_spacing (the default mode's, changed)\n");
+                           "  knobs: coverage_spacing, count_fill (the default mode's, changed)\n");
       return 2;
     }
   }
@@ -320,7 +323,9 @@ int main(int argc, char** argv) {
       const double t_search = bench::median_seconds(1, [&] { simplify_kmeans_to_count(cl.points, opt, target, 0.01, &s); });
       SimplifyResult r;
       const SimplifyOptions o = kmeans_options(paper, s.space_interval, nt, tried);
-      const double t = bench::median_seconds(3, [&] { r = simplify_kmeans(cl.points, o); });
+      // One run at the DT found, and the default mode's count fill up to the target: the
+      // count the peers are timed at.
+      const double t = bench::median_seconds(3, [&] { r = o.count_fill > 0 ? simplify_kmeans_filled(cl.points, o, target) : simplify_kmeans(cl.points, o); });
       const auto& st = r.stats;
       std::printf("  %-12s %-8s %9zu %9.4f %9.4f %9.4f %9.4f %10zu %8.2f %10.2f %10.2f %9.2f\n", cl.name.c_str(), paper ? "paper" : "default",
                   cl.points.size(), st.seconds_initialization, st.seconds_boundary, st.seconds_subdivision, st.seconds_refinement, st.kept,
@@ -331,6 +336,7 @@ int main(int argc, char** argv) {
                      {"voxel_seconds", t_voxel}, {"search_seconds", t_search}, {"search_evaluations", s.evaluations}});
     }
   }
-  std::printf("  vs CGAL-h / vs voxel: their time / ours (>1: we are faster); search x: target-count time / one run\n");
+  std::printf("  seconds: one run at the DT found (default mode: and its count fill to the target); vs CGAL-h / vs voxel: their time /\n"
+              "  ours (>1: we are faster); search x: target-count time / one run\n");
   return write_report(out);
 }

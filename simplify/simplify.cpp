@@ -10,6 +10,7 @@
 #include <chrono>
 #include <cmath>
 #include <numeric>
+#include <queue>
 #include <utility>
 
 #include <fmt/format.h>
@@ -28,6 +29,7 @@ SimplifyOptions paper_options(double dt, double nt) {
   o.boundary = BoundaryMode::Paper;
   o.refine = RefineMode::Paper;
   o.exact_deviation_limit = 16384;
+  o.count_fill = 0;
   return o;
 }
 
@@ -57,6 +59,7 @@ void validate(const SimplifyOptions& o) {
   if (o.refine_min_depth < 1) throw Error("", "refine_min_depth", "must be at least 1");
   if (!(o.seed_tie_tolerance >= 0 && o.seed_tie_tolerance < 2)) throw Error("", "seed_tie_tolerance", "must lie in [0, 2)");
   if (o.max_boundary_splits < 1) throw Error("", "max_boundary_splits", "must be at least 1");
+  if (!(o.count_fill >= 0 && o.count_fill < 1)) throw Error("", "count_fill", "must lie in [0, 1)");
 }
 
 std::uint32_t boundary_split_member(std::span<const Eigen::Vector3d> pts, const Eigen::Vector3d& centre,
@@ -687,7 +690,7 @@ void check_normals(const PointCloud& cloud) {
 // away (negative dot product) from most of its nearest neighbours'. Consistent normals
 // disagree only right at edges sharper than a right angle; unoriented ones (a plain PCA's,
 // each flipped at random) at about half the points. The neighbours come from a strided
-// subset of at most 20,000 points (5,000 of them checked), which keeps the check to a few
+// subset of at most 20,000 points (2,000 of them checked), which keeps the check to a few
 // milliseconds.
 void check_orientation(const PointCloud& cloud) {
   const std::size_t n = cloud.size();
@@ -701,7 +704,7 @@ void check_orientation(const PointCloud& cloud) {
   }
   const KdTree tree(sub_pos);
   constexpr std::size_t k = 9;  // the query point itself and 8 neighbours
-  const std::size_t samples = std::min<std::size_t>(5000, sub_pos.size()), step = sub_pos.size() / samples;
+  const std::size_t samples = std::min<std::size_t>(2000, sub_pos.size()), step = sub_pos.size() / samples;
   std::size_t disagree = 0;
 #pragma omp parallel for reduction(+ : disagree) schedule(static)
   for (std::size_t s = 0; s < samples; ++s) {
@@ -726,12 +729,20 @@ void check_orientation(const PointCloud& cloud) {
 }
 }  // namespace
 
-SimplifyResult simplify_kmeans(const PointCloud& cloud, const SimplifyOptions& o, const Progress& progress) {
-  validate(o);
+namespace {
+
+// What every run needs of its input; the target search checks once for all its runs.
+void check_input(const PointCloud& cloud) {
   if (cloud.empty()) throw Error("", "input", "the cloud is empty");
   check_coordinates(cloud.positions);
   check_normals(cloud);
   check_orientation(cloud);
+}
+
+// One run of the method on a checked cloud; `init` receives the initial clusters (the
+// target search's count fill reads their members).
+SimplifyResult run_kmeans(const PointCloud& cloud, const SimplifyOptions& o, const Progress& progress, Clusters& init_out) {
+  validate(o);
   const auto& pts = cloud.positions;
   const auto& nrm = cloud.normals;
   SimplifyResult res;
@@ -832,32 +843,57 @@ SimplifyResult simplify_kmeans(const PointCloud& cloud, const SimplifyOptions& o
   st.kept = res.kept.size();
   st.seconds_refinement = seconds_since(t0);
   report(progress, "refinement", 1.0);
+  init_out = std::move(init);
   return res;
+}
+
+}  // namespace
+
+SimplifyResult simplify_kmeans(const PointCloud& cloud, const SimplifyOptions& o, const Progress& progress) {
+  validate(o);
+  check_input(cloud);
+  Clusters init;
+  return run_kmeans(cloud, o, progress, init);
 }
 
 namespace {
 
-// Occupied cubes of side x over the cloud: the grid start's initial clusters, without
-// running anything else (a key per point, then the distinct keys).
-std::size_t occupied_cubes(std::span<const Eigen::Vector3d> pts, const BoundingBox& box, double x) {
-  const CubeGrid grid = cube_grid(box, x);
-  std::vector<std::uint64_t> key;
-  cube_keys(pts, grid, key);
-  radix_sort(key, 0, grid.key_bits());
-  return static_cast<std::size_t>(std::unique(key.begin(), key.end()) - key.begin());
-}
+// Occupied cubes of side x over a cloud: the grid start's initial clusters, without
+// running anything else. A grid of up to 2^27 cubes is counted on a bitmap (16 MB at
+// most) that the counter keeps zeroed between counts; a larger one by sorting the keys.
+struct CubeCounter {
+  std::vector<std::uint64_t> key, bits;
+  std::size_t count(std::span<const Eigen::Vector3d> pts, const BoundingBox& box, double x) {
+    const CubeGrid grid = cube_grid(box, x);
+    cube_keys(pts, grid, key);
+    if (grid.key_bits() > 27) {
+      radix_sort(key, 0, grid.key_bits());
+      return static_cast<std::size_t>(std::unique(key.begin(), key.end()) - key.begin());
+    }
+    bits.resize(std::max(bits.size(), (std::size_t{1} << grid.key_bits()) / 64 + 1), 0);
+    std::size_t n = 0;
+    for (const auto k : key) {
+      const std::uint64_t bit = std::uint64_t{1} << (k & 63);
+      n += (bits[k >> 6] & bit) == 0;
+      bits[k >> 6] |= bit;
+    }
+    for (const auto k : key) bits[k >> 6] = 0;
+    return n;
+  }
+};
 
 // The DT whose cube count times `rho` is the target: secant steps in log-log space over
-// the cheap count (about DT^-2 on a surface), stopping within 0.2% or after 8 counts.
+// the cheap count (about DT^-2 on a surface), stopping within `precision` (relative) or
+// after 8 counts.
 double predicted_interval(std::span<const Eigen::Vector3d> pts, const BoundingBox& box, double rho, std::size_t target, double x,
-                          double x_min, double x_max) {
+                          double x_min, double x_max, double precision, CubeCounter& counter) {
   const double goal = std::max(1.0, static_cast<double>(target) / rho);
   double prev_x = 0, prev_c = 0, best_x = x, best_err = std::numeric_limits<double>::infinity();
   for (int k = 0; k < 8; ++k) {
-    const double c = static_cast<double>(std::max<std::size_t>(1, occupied_cubes(pts, box, x)));
+    const double c = static_cast<double>(std::max<std::size_t>(1, counter.count(pts, box, x)));
     const double err = std::abs(c - goal) / goal;
     if (err < best_err) best_err = err, best_x = x;
-    if (err <= 0.002) break;
+    if (err <= precision) break;
     double slope = -2;
     if (prev_x > 0 && x != prev_x && c != prev_c) slope = std::clamp(std::log(c / prev_c) / std::log(x / prev_x), -3.0, -1.0);
     prev_x = x;
@@ -867,13 +903,74 @@ double predicted_interval(std::span<const Eigen::Vector3d> pts, const BoundingBo
   return best_x;
 }
 
+// The count fill of the target search: adds `extra` points to a run's result, one at a
+// time, each the member farthest from the kept points of its own initial cluster, taken
+// from the cluster that covers its members worst (farthest-point insertion per cluster).
+// The run's adaptive density stays; the points close the gap where coverage is thinnest.
+void fill_to_count(std::span<const Eigen::Vector3d> pts, const Clusters& init, SimplifyResult& res, std::size_t extra) {
+  const std::size_t nc = init.size();
+  std::vector<std::vector<std::uint32_t>> kept(nc);
+  for (std::size_t i = 0; i < res.kept.size(); ++i) kept[res.diagnostics.cluster_of_kept[i]].push_back(res.kept[i]);
+  struct Farthest {
+    double d2;
+    std::uint32_t cluster, slot;  // slot: the member's place in init.members
+    bool operator<(const Farthest& o) const { return d2 != o.d2 ? d2 < o.d2 : cluster > o.cluster; }
+  };
+  std::vector<double> d2(init.members.size(), std::numeric_limits<double>::infinity());
+  const auto farthest = [&](std::uint32_t c) {
+    Farthest f{-1, c, init.offsets[c]};
+    for (std::uint32_t j = init.offsets[c]; j < init.offsets[c + 1]; ++j)
+      if (d2[j] > f.d2) f = {d2[j], c, j};
+    return f;
+  };
+  std::vector<Farthest> start(nc);
+  const long n = static_cast<long>(nc);
+#pragma omp parallel for schedule(dynamic, 64)
+  for (long ci = 0; ci < n; ++ci) {
+    const auto c = static_cast<std::uint32_t>(ci);
+    for (std::uint32_t j = init.offsets[c]; j < init.offsets[c + 1]; ++j)
+      for (const auto k : kept[c]) d2[j] = std::min(d2[j], (pts[init.members[j]] - pts[k]).squaredNorm());
+    start[c] = farthest(c);
+  }
+  std::priority_queue<Farthest> queue(std::less<Farthest>{}, std::move(start));
+  std::vector<std::pair<std::uint32_t, std::uint32_t>> added;  // (point, initial cluster)
+  while (added.size() < extra && !queue.empty() && queue.top().d2 > 0) {
+    const Farthest f = queue.top();
+    queue.pop();
+    const std::uint32_t p = init.members[f.slot];
+    added.emplace_back(p, f.cluster);
+    for (std::uint32_t j = init.offsets[f.cluster]; j < init.offsets[f.cluster + 1]; ++j)
+      d2[j] = std::min(d2[j], (pts[init.members[j]] - pts[p]).squaredNorm());
+    queue.push(farthest(f.cluster));
+  }
+  std::vector<std::pair<std::uint32_t, std::uint32_t>> all(added);
+  for (std::size_t i = 0; i < res.kept.size(); ++i) all.emplace_back(res.kept[i], res.diagnostics.cluster_of_kept[i]);
+  std::sort(all.begin(), all.end());
+  res.kept.clear();
+  res.diagnostics.cluster_of_kept.clear();
+  for (const auto& [p, c] : all) {
+    res.kept.push_back(p);
+    res.diagnostics.cluster_of_kept.push_back(c);
+  }
+  res.stats.filled = added.size();
+  res.stats.kept = res.kept.size();
+}
+
 }  // namespace
+
+SimplifyResult simplify_kmeans_filled(const PointCloud& cloud, const SimplifyOptions& o, std::size_t count, const Progress& progress) {
+  validate(o);
+  check_input(cloud);
+  Clusters init;
+  SimplifyResult r = run_kmeans(cloud, o, progress, init);
+  if (r.kept.size() < count) fill_to_count(cloud.positions, init, r, count - r.kept.size());
+  return r;
+}
 
 SimplifyResult simplify_kmeans_to_count(const PointCloud& cloud, SimplifyOptions o, std::size_t target, double tol,
                                         TargetSearch* search, const Progress& progress) {
   if (target == 0) throw Error("", "target", "must be at least 1 point");
-  if (cloud.empty()) throw Error("", "input", "the cloud is empty");
-  check_coordinates(cloud.positions);
+  check_input(cloud);
   if (target > cloud.size())
     throw Error("", "target", fmt::format("{} points asked of a cloud of {}", target, cloud.size()));
   const BoundingBox box = bounding_box(cloud.positions);
@@ -881,59 +978,73 @@ SimplifyResult simplify_kmeans_to_count(const PointCloud& cloud, SimplifyOptions
   const double x_min = diag * 1e-6, x_max = diag / 8;
   int evals = 0;
   SimplifyResult last;
+  Clusters init;
   const auto run = [&](const PointCloud& c, double x) {
     o.space_interval = x;
     // Each run names its steps, so a long run (millions of points) shows where it is.
     const std::string label = fmt::format("target search, run {} ({} points)", evals + 1, c.size());
-    SimplifyResult r = simplify_kmeans(c, o, [&](std::string_view step, double f) {
+    SimplifyResult r = run_kmeans(c, o, [&](std::string_view step, double f) {
       report(progress, fmt::format("{}: {}", label, step), std::min(1.0, (evals + f) / 4.0));
-    });
+    }, init);
     report(progress, "target search", std::min(1.0, ++evals / 4.0));
     return r;
   };
-  const auto within = [&](std::size_t kept) {
-    return std::abs(static_cast<double>(kept) - static_cast<double>(target)) <= tol * static_cast<double>(target);
+  // With the count fill, runs aim a third of the fill below the target, and any full run
+  // that keeps between (1 - count_fill) and (1 + tol) times the target is accepted: the
+  // fill brings it up to the target. Without it, a run must land within tol.
+  const double t = static_cast<double>(target);
+  const std::size_t aim = std::max<std::size_t>(1, static_cast<std::size_t>(std::lround(t * (1 - o.count_fill / 3))));
+  const auto accepted = [&](std::size_t kept) {
+    const double k = static_cast<double>(kept);
+    return std::abs(k - t) <= tol * t || (o.count_fill > 0 && k < t && k >= (1 - o.count_fill) * t);
+  };
+  const auto finish = [&](double x) {
+    if (o.count_fill > 0 && last.kept.size() < target) fill_to_count(cloud.positions, init, last, target - last.kept.size());
+    if (search) *search = {x, evals};
+    report(progress, "target search", 1.0);
+    return std::move(last);
   };
   // Kept points per occupied cube (rho) changes slowly with DT, and the cube count is cheap:
   // rho from a run on every 4th point at the predicted DT (a quarter of the work, nearly
   // the same clusters), then full runs at the DT the cube counts predict, rho corrected
-  // by each, until the count is within tolerance.
-  double x = o.space_interval > 0 ? o.space_interval : diag / std::sqrt(static_cast<double>(target));
+  // by each, until the count is accepted.
+  double x = o.space_interval > 0 ? o.space_interval : diag / std::sqrt(t);
   double rho = 1.5;
+  CubeCounter counter;
+  // The fill absorbs a count a few percent off: the prediction need not be finer than that.
+  const double precision = o.count_fill > 0 ? o.count_fill / 8 : 0.002;
   if (cloud.size() >= 8 * target) {  // at least 2 sample points per kept point
     PointCloud sample;
     for (std::size_t i = 0; i < cloud.size(); i += 4) {
       sample.positions.push_back(cloud.positions[i]);
       sample.normals.push_back(cloud.normals[i]);
     }
-    x = predicted_interval(cloud.positions, box, rho, target, x, x_min, x_max);
+    // Any DT near the aim will do for the sample: rho is what it measures.
+    x = predicted_interval(sample.positions, box, rho, aim, x, x_min, x_max, 0.02, counter);
     const SimplifyResult r = run(sample, x);
-    rho = static_cast<double>(r.kept.size()) / static_cast<double>(occupied_cubes(sample.positions, box, x));
+    rho = static_cast<double>(r.kept.size()) / static_cast<double>(counter.count(sample.positions, box, x));
+    x *= std::sqrt(static_cast<double>(r.kept.size()) / static_cast<double>(aim));  // counts go about as DT^-2
   }
   for (int attempt = 0; attempt < 3; ++attempt) {
-    x = predicted_interval(cloud.positions, box, rho, target, x, x_min, x_max);
+    x = predicted_interval(cloud.positions, box, rho, aim, x, x_min, x_max, precision, counter);
     last = run(cloud, x);
-    if (within(last.kept.size())) {
-      if (search) *search = {x, evals};
-      report(progress, "target search", 1.0);
-      return last;
-    }
+    if (accepted(last.kept.size())) return finish(x);
     // With the grid start the run's initial clusters are these cubes: no need to count them.
-    const std::size_t cubes = o.init == InitMode::Grid ? last.stats.initial_centroids : occupied_cubes(cloud.positions, box, x);
+    const std::size_t cubes = o.init == InitMode::Grid ? last.stats.initial_centroids : counter.count(cloud.positions, box, x);
     rho = static_cast<double>(last.kept.size()) / static_cast<double>(cubes);
   }
-  // The model did not settle (a count that jumps with DT): search on full runs from here.
+  // The model did not settle (a count that jumps with DT): search on full runs from here,
+  // for the aim within what the fill accepts (or the target within tol).
+  const double aim_tol = o.count_fill > 0 ? (o.count_fill / 3) / (1 - o.count_fill / 3) : tol;
   const double dt = search_parameter_for_count(
       [&](double xx) {
         if (xx != x) last = run(cloud, xx);  // the search starts where the model stopped: that run is done
         x = xx;
         return last.kept.size();
       },
-      target, tol, x, -2.0, nullptr, x_min, x_max);
+      o.count_fill > 0 ? aim : target, aim_tol, x, -2.0, nullptr, x_min, x_max);
   if (dt != x) last = run(cloud, dt);  // the result returned is the run at the DT returned
-  if (search) *search = {dt, evals};
-  report(progress, "target search", 1.0);
-  return last;
+  return finish(dt);
 }
 
 }  // namespace scanpipe

@@ -53,6 +53,11 @@ struct SimplifyOptions {
   double coverage_spacing = 0.7;                 // coverage refinement: kept leaves of a deep
                                                  // cluster at least this times DT apart
   int refine_min_depth = 3;                      // refine initial clusters of depth > 2
+
+  // Target search only (simplify_kmeans_to_count): a run that keeps at least
+  // (1 - count_fill) times the target is brought up to it by farthest-member insertion,
+  // instead of another run at another DT. 0 = DT alone decides the count (paper: 0).
+  double count_fill = 0.2;
 };
 
 // Paper mode: every step exactly as the paper and the spec describe it.
@@ -72,7 +77,8 @@ struct SimplifyStats {
   std::size_t clusters = 0;              // after the boundary step
   std::size_t leaves = 0;                // after recursive subdivision
   std::size_t refined_clusters = 0;      // initial clusters of depth > 2
-  std::size_t kept = 0;                  // after refinement
+  std::size_t kept = 0;                  // after refinement (and the count fill)
+  std::size_t filled = 0;                // added by the target search's count fill
   int max_depth = 0;
   double seconds_initialization = 0;     // Table 2 columns
   double seconds_boundary = 0;
@@ -98,10 +104,19 @@ struct SimplifyResult {
 };
 
 // Needs unit normals oriented consistently: throws Error when a normal is not unit length,
-// or when over 5% of the points checked (5,000, spread over the cloud) have a
+// or when over 5% of the points checked (2,000, spread over the cloud) have a
 // normal facing away from most of their nearest neighbours' (unoriented normals, as from
 // a plain PCA, flip about half of them).
 SimplifyResult simplify_kmeans(const PointCloud& cloud, const SimplifyOptions& options, const Progress& progress = {});
+
+// One run at options.space_interval, then the target search's count fill up to `count`
+// points: each added point is the member farthest from the kept points of its own
+// initial cluster, from the cluster whose farthest member is farthest (ties: the cluster
+// whose centroid comes first in the input, then the member first in position order, x
+// then y then z). Nothing is added when the run keeps `count`
+// or more; stats.filled says how many were.
+SimplifyResult simplify_kmeans_filled(const PointCloud& cloud, const SimplifyOptions& options, std::size_t count,
+                                      const Progress& progress = {});
 
 // Section 3.2's split test (Eqs. 11-13) for the members `part` of a boundary cluster
 // whose centroid is `centre`, with `neighbours` the centroids within sqrt(3) DT: D_C is
@@ -113,7 +128,10 @@ std::uint32_t boundary_split_member(std::span<const Eigen::Vector3d> points, con
                                     double alpha);
 
 // Target-count mode: searches DT so the result has `target` points within `tolerance`
-// (relative); NT and every other option stay as given. Throws Error when the target
+// (relative); NT and every other option stay as given. With options.count_fill > 0 the
+// search accepts a run that keeps a little less (down to 1 - count_fill times the target)
+// and adds the missing points, each the member farthest from its cluster's kept points:
+// one full run instead of two or three, most of the time. Throws Error when the target
 // cannot be reached (more than the input, or not within the search's range).
 struct TargetSearch {
   double space_interval = 0;

@@ -56,6 +56,22 @@ TEST(Cli, SimplifyToACountOrAShareWithTheDefaultNormalTolerance) {
     EXPECT_NEAR(static_cast<double>(read_cloud(s.path("r.ply")).size()), 0.1 * static_cast<double>(n), 0.001 * static_cast<double>(n) + 1)
         << ratio;
   }
+  // The report says how many points the count fill added, apart from the paper's Table 1;
+  // --count-fill 0 leaves the count to DT alone.
+  for (const char* fill : {"", " --count-fill 0"}) {
+    const RunResult r = run_scanpipe("--json simplify " + in + " -o " + s.path("f.ply") + " --target 2000" + fill);
+    ASSERT_EQ(r.exit_code, 0) << r.err;
+    const json j = json::parse(r.out);
+    const std::size_t filled = j["target"]["filled"].get<std::size_t>();
+    EXPECT_EQ(filled, j["table1"]["added_by_count_fill"].get<std::size_t>());
+    EXPECT_EQ(read_cloud(s.path("f.ply")).size(), j["table1"]["kept_after_refinement"].get<std::size_t>() + filled);
+    if (*fill) {
+      EXPECT_EQ(filled, 0u);
+      EXPECT_EQ(j["options"]["count_fill"].get<double>(), 0.0);
+    } else {
+      EXPECT_GT(j["options"]["count_fill"].get<double>(), 0.0);  // the default mode fills
+    }
+  }
 }
 
 TEST(Cli, BadFileExitsOneNamingTheFile) {

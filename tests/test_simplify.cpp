@@ -1,6 +1,8 @@
 // The k-means simplification: each test asserts a property the paper claims.
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <array>
 #include <cmath>
 #include <map>
 #include <numbers>
@@ -235,6 +237,61 @@ TEST(Simplify, TargetCountWithinOnePercent) {
     EXPECT_GT(s.space_interval, 0);
   }
   expect_error([&] { simplify_kmeans_to_count(c, default_options(0, 0.3), c.size() + 1); }, {"target"});
+}
+
+// The count fill on a known answer: an 11 x 11 grid on the unit square in one cube (DT 2),
+// so one cluster whose kept point is the centre. The members farthest from the kept set
+// are the corners, in position order, then the edge midpoints.
+TEST(Simplify, CountFillAddsTheMembersFarthestFromTheKeptPoints) {
+  PointCloud c;
+  for (int i = 0; i <= 10; ++i)
+    for (int j = 0; j <= 10; ++j) {
+      c.positions.emplace_back(i / 10.0, j / 10.0, 0);
+      c.normals.emplace_back(0, 0, 1);
+    }
+  SimplifyOptions o = default_options(2.0, 0.3);
+  o.boundary = BoundaryMode::None;
+  const auto kept_positions = [&](std::size_t count) {
+    const SimplifyResult r = simplify_kmeans_filled(c, o, count);
+    EXPECT_EQ(r.stats.filled, count - 1);
+    EXPECT_EQ(r.stats.kept, r.kept.size());
+    std::set<std::array<double, 2>> at;
+    for (auto i : r.kept) at.insert({c.positions[i].x(), c.positions[i].y()});
+    return at;
+  };
+  const SimplifyResult run = simplify_kmeans(c, o);
+  ASSERT_EQ(run.kept.size(), 1u);
+  EXPECT_EQ(c.positions[run.kept[0]], Eigen::Vector3d(0.5, 0.5, 0));
+  using At = std::set<std::array<double, 2>>;
+  EXPECT_EQ(kept_positions(2), (At{{0.5, 0.5}, {0, 0}}));
+  EXPECT_EQ(kept_positions(3), (At{{0.5, 0.5}, {0, 0}, {0, 1}}));
+  EXPECT_EQ(kept_positions(5), (At{{0.5, 0.5}, {0, 0}, {0, 1}, {1, 0}, {1, 1}}));
+  EXPECT_EQ(kept_positions(6), (At{{0.5, 0.5}, {0, 0}, {0, 1}, {1, 0}, {1, 1}, {0, 0.5}}));
+  // Asking for no more than the run keeps adds nothing.
+  EXPECT_EQ(simplify_kmeans_filled(c, o, 1).kept, run.kept);
+  EXPECT_EQ(simplify_kmeans_filled(c, o, 1).stats.filled, 0u);
+}
+
+// With the count fill the search accepts its first full run when it keeps a little less
+// than the target, and lands on the target exactly; paper mode (no fill) needs more runs.
+TEST(Simplify, CountFillLandsOnTheTargetAfterOneFullRun) {
+  const PointCloud& c = fandisk();
+  for (const std::size_t target : {10357u, 3107u}) {
+    SCOPED_TRACE(target);
+    TargetSearch s;
+    const SimplifyResult r = simplify_kmeans_to_count(c, default_options(0, 0.3), target, 0.01, &s);
+    EXPECT_EQ(s.evaluations, 2);  // the quarter sample, then one full run
+    EXPECT_LE(static_cast<double>(r.stats.filled), SimplifyOptions{}.count_fill * static_cast<double>(target));
+    if (r.stats.filled > 0) {
+      EXPECT_EQ(r.kept.size(), target);
+    }
+    EXPECT_NEAR(static_cast<double>(r.kept.size()), static_cast<double>(target), 0.01 * static_cast<double>(target));
+    EXPECT_TRUE(std::is_sorted(r.kept.begin(), r.kept.end()));
+    EXPECT_EQ(std::adjacent_find(r.kept.begin(), r.kept.end()), r.kept.end());  // no point twice
+  }
+  SimplifyOptions bad = default_options(0, 0.3);
+  bad.count_fill = 1;
+  expect_error([&] { simplify_kmeans_to_count(c, bad, 3107); }, {"count_fill", "[0, 1)"});
 }
 
 TEST(Simplify, TargetSearchNamesEachRunAndItsSteps) {
