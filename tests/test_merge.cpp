@@ -10,7 +10,6 @@
 #include <set>
 
 #include <fmt/format.h>
-#include <unistd.h>
 
 #include "core/io.hpp"
 #include "core/recording.hpp"
@@ -24,11 +23,11 @@ namespace fs = std::filesystem;
 
 namespace {
 // Eight views of the fandisk (scaled to a 145 mm diagonal) 45 degrees apart on the default
-// rig's tilted table, rendered once.
+// rig's tilted table, rendered once per test process and removed when it exits.
 const std::string& fandisk_run() {
+  static const Scratch scratch;
   static const std::string dir = [] {
-    const std::string d = (fs::temp_directory_path() / ("scanpipe-merge-" + std::to_string(::getpid()))).string();
-    fs::create_directories(d);
+    const std::string d = scratch.dir().string();
     write_text(d + "/rig.yaml",
                "camera: {width: 512, height: 400, fx: 1200, fy: 1200}\n"
                "projector: {width: 640, height: 400, fx: 1100, fy: 1100, pose: {translation: [120, 0, 0], rotation_deg: [0, -13.5, 0]}}\n"
