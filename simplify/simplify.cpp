@@ -967,84 +967,122 @@ SimplifyResult simplify_kmeans_filled(const PointCloud& cloud, const SimplifyOpt
   return r;
 }
 
-SimplifyResult simplify_kmeans_to_count(const PointCloud& cloud, SimplifyOptions o, std::size_t target, double tol,
-                                        TargetSearch* search, const Progress& progress) {
-  if (target == 0) throw Error("", "target", "must be at least 1 point");
-  check_input(cloud);
-  if (target > cloud.size())
-    throw Error("", "target", fmt::format("{} points asked of a cloud of {}", target, cloud.size()));
-  const BoundingBox box = bounding_box(cloud.positions);
-  const double diag = box.diagonal();
-  const double x_min = diag * 1e-6, x_max = diag / 8;
+namespace {
+
+// One target search: its runs, the last run and that run's initial clusters (the count
+// fill reads them).
+struct CountSearch {
+  const PointCloud& cloud;
+  SimplifyOptions o;
+  std::size_t target;
+  double tol;
+  const Progress& progress;
+  BoundingBox box = bounding_box(cloud.positions);
+  double x_min = box.diagonal() * 1e-6, x_max = box.diagonal() / 8;
   int evals = 0;
-  SimplifyResult last;
-  Clusters init;
-  const auto run = [&](const PointCloud& c, double x) {
+  SimplifyResult last{};
+  Clusters init{};
+  CubeCounter counter{};
+
+  // One run at DT x; each run names its steps, so a long one (millions of points) shows
+  // where it is.
+  SimplifyResult run(const PointCloud& c, double x) {
     o.space_interval = x;
-    // Each run names its steps, so a long run (millions of points) shows where it is.
     const std::string label = fmt::format("target search, run {} ({} points)", evals + 1, c.size());
     SimplifyResult r = run_kmeans(c, o, [&](std::string_view step, double f) {
       report(progress, fmt::format("{}: {}", label, step), std::min(1.0, (evals + f) / 4.0));
     }, init);
     report(progress, "target search", std::min(1.0, ++evals / 4.0));
     return r;
-  };
-  // With the count fill, runs aim a third of the fill below the target, and any full run
-  // that keeps between (1 - count_fill) and (1 + tol) times the target is accepted: the
-  // fill brings it up to the target. Without it, a run must land within tol.
-  const double t = static_cast<double>(target);
-  const std::size_t aim = std::max<std::size_t>(1, static_cast<std::size_t>(std::lround(t * (1 - o.count_fill / 3))));
-  const auto accepted = [&](std::size_t kept) {
-    const double k = static_cast<double>(kept);
+  }
+  // With the count fill, runs aim a third of the fill below the target, and any run that
+  // keeps between (1 - count_fill) and (1 + tol) times the target is accepted: the fill
+  // brings it up to the target. Without it, a run must land within tol.
+  std::size_t aim() const {
+    return std::max<std::size_t>(1, static_cast<std::size_t>(std::lround(static_cast<double>(target) * (1 - o.count_fill / 3))));
+  }
+  bool accepted(std::size_t kept) const {
+    const double k = static_cast<double>(kept), t = static_cast<double>(target);
     return std::abs(k - t) <= tol * t || (o.count_fill > 0 && k < t && k >= (1 - o.count_fill) * t);
-  };
-  const auto finish = [&](double x) {
-    if (o.count_fill > 0 && last.kept.size() < target) fill_to_count(cloud.positions, init, last, target - last.kept.size());
-    if (search) *search = {x, evals};
-    report(progress, "target search", 1.0);
-    return std::move(last);
-  };
-  // Kept points per occupied cube (rho) changes slowly with DT, and the cube count is cheap:
-  // rho from a run on every 4th point at the predicted DT (a quarter of the work, nearly
-  // the same clusters), then full runs at the DT the cube counts predict, rho corrected
-  // by each, until the count is accepted.
-  double x = o.space_interval > 0 ? o.space_interval : diag / std::sqrt(t);
-  double rho = 1.5;
-  CubeCounter counter;
-  // The fill absorbs a count a few percent off: the prediction need not be finer than that.
-  const double precision = o.count_fill > 0 ? o.count_fill / 8 : 0.002;
-  if (cloud.size() >= 8 * target) {  // at least 2 sample points per kept point
+  }
+  // The cube counts' DT for the aim, given rho; the fill absorbs a count a few percent off,
+  // so the prediction need not be finer than that.
+  double predicted(std::span<const Eigen::Vector3d> pts, double rho, double x, double precision) {
+    return predicted_interval(pts, box, rho, aim(), x, x_min, x_max, precision, counter);
+  }
+  double precision() const { return o.count_fill > 0 ? o.count_fill / 8 : 0.002; }
+  // rho from a run on every 4th point, at a DT near the aim (any will do: rho is what it
+  // measures); `x` becomes the full run's first guess.
+  double sample_rho(double& x) {
     PointCloud sample;
     for (std::size_t i = 0; i < cloud.size(); i += 4) {
       sample.positions.push_back(cloud.positions[i]);
       sample.normals.push_back(cloud.normals[i]);
     }
-    // Any DT near the aim will do for the sample: rho is what it measures.
-    x = predicted_interval(sample.positions, box, rho, aim, x, x_min, x_max, 0.02, counter);
+    x = predicted(sample.positions, 1.5, x, 0.02);
     const SimplifyResult r = run(sample, x);
-    rho = static_cast<double>(r.kept.size()) / static_cast<double>(counter.count(sample.positions, box, x));
-    x *= std::sqrt(static_cast<double>(r.kept.size()) / static_cast<double>(aim));  // counts go about as DT^-2
+    const double kept = static_cast<double>(r.kept.size());
+    const double rho = kept / static_cast<double>(counter.count(sample.positions, box, x));
+    x *= std::sqrt(kept / static_cast<double>(aim()));  // counts go about as DT^-2
+    return rho;
   }
+  // A secant search over full runs, from the run at x (`last`), for a count the search
+  // accepts; `last` becomes the run at the DT returned.
+  double full_search(double x) {
+    const double f = o.count_fill;
+    const double aim_tol = f > 0 ? (f / 3) / (1 - f / 3) : tol;  // within it, the fill accepts the run
+    try {
+      const double dt = search_parameter_for_count(
+          [&](double xx) {
+            if (xx != x) last = run(cloud, xx);  // the search starts where the model stopped: that run is done
+            x = xx;
+            return last.kept.size();
+          },
+          f > 0 ? aim() : target, aim_tol, x, -2.0, nullptr, x_min, x_max);
+      if (dt != x) last = run(cloud, dt);
+      return dt;
+    } catch (const Error& e) {
+      if (f == 0) throw;
+      throw Error("", "target", fmt::format("no space interval keeps between {:.0f} and {} points for the count fill ({:g}) to "
+                                            "complete: {}",
+                                            std::ceil((1 - f) * static_cast<double>(target)), target, f, e.problem()));
+    }
+  }
+  SimplifyResult finish(double x, TargetSearch* search) {
+    if (o.count_fill > 0 && last.kept.size() < target) fill_to_count(cloud.positions, init, last, target - last.kept.size());
+    if (search) *search = {x, evals};
+    report(progress, "target search", 1.0);
+    return std::move(last);
+  }
+};
+
+}  // namespace
+
+// Kept points per occupied cube (rho) changes slowly with DT, and the cube count is cheap:
+// rho from a run on a quarter of the points (a quarter of the work, nearly the same
+// clusters), then full runs at the DT the cube counts predict, rho corrected by each,
+// until a run is accepted; a count that jumps with DT falls back to a search over full
+// runs (docs/simplification.md, "Target counts").
+SimplifyResult simplify_kmeans_to_count(const PointCloud& cloud, SimplifyOptions o, std::size_t target, double tol,
+                                        TargetSearch* search, const Progress& progress) {
+  if (target == 0) throw Error("", "target", "must be at least 1 point");
+  check_input(cloud);
+  if (target > cloud.size())
+    throw Error("", "target", fmt::format("{} points asked of a cloud of {}", target, cloud.size()));
+  CountSearch s{cloud, o, target, tol, progress};
+  double x = o.space_interval > 0 ? o.space_interval : s.box.diagonal() / std::sqrt(static_cast<double>(target));
+  double rho = 1.5;
+  if (cloud.size() >= 8 * target) rho = s.sample_rho(x);  // at least 2 sample points per kept point
   for (int attempt = 0; attempt < 3; ++attempt) {
-    x = predicted_interval(cloud.positions, box, rho, aim, x, x_min, x_max, precision, counter);
-    last = run(cloud, x);
-    if (accepted(last.kept.size())) return finish(x);
+    x = s.predicted(cloud.positions, rho, x, s.precision());
+    s.last = s.run(cloud, x);
+    if (s.accepted(s.last.kept.size())) return s.finish(x, search);
     // With the grid start the run's initial clusters are these cubes: no need to count them.
-    const std::size_t cubes = o.init == InitMode::Grid ? last.stats.initial_centroids : counter.count(cloud.positions, box, x);
-    rho = static_cast<double>(last.kept.size()) / static_cast<double>(cubes);
+    const std::size_t cubes = o.init == InitMode::Grid ? s.last.stats.initial_centroids : s.counter.count(cloud.positions, s.box, x);
+    rho = static_cast<double>(s.last.kept.size()) / static_cast<double>(cubes);
   }
-  // The model did not settle (a count that jumps with DT): search on full runs from here,
-  // for the aim within what the fill accepts (or the target within tol).
-  const double aim_tol = o.count_fill > 0 ? (o.count_fill / 3) / (1 - o.count_fill / 3) : tol;
-  const double dt = search_parameter_for_count(
-      [&](double xx) {
-        if (xx != x) last = run(cloud, xx);  // the search starts where the model stopped: that run is done
-        x = xx;
-        return last.kept.size();
-      },
-      o.count_fill > 0 ? aim : target, aim_tol, x, -2.0, nullptr, x_min, x_max);
-  if (dt != x) last = run(cloud, dt);  // the result returned is the run at the DT returned
-  return finish(dt);
+  const double dt = s.full_search(x);
+  return s.finish(dt, search);
 }
 
 }  // namespace scanpipe
