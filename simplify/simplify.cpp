@@ -391,6 +391,17 @@ bool angle_gap_boundary(const Eigen::Vector3d& c, const Eigen::Vector3d& n, std:
                         std::span<const std::uint32_t> nbrs, double gap, std::vector<double>& angles) {
   const Eigen::Vector3d u = n.unitOrthogonal();
   const Eigen::Vector3d v = n.cross(u);
+  if (gap >= std::numbers::pi / 2) {
+    // A neighbour in each of the 8 octants of the tangent plane leaves no gap of 90 degrees
+    // or more, without an angle computed: most interior centroids stop here.
+    unsigned octants = 0;
+    for (auto j : nbrs) {
+      const Eigen::Vector3d d = cpos[j] - c;
+      const double x = d.dot(u), y = d.dot(v);
+      if (x * x + y * y > 0) octants |= 1u << ((x < 0) << 2 | (y < 0) << 1 | (std::abs(x) < std::abs(y)));
+    }
+    if (octants == 0xff) return false;
+  }
   angles.clear();
   for (auto j : nbrs) {
     const Eigen::Vector3d d = cpos[j] - c;
