@@ -742,6 +742,18 @@ void check_orientation(const PointCloud& cloud) {
 
 namespace {
 
+// A result's kept points, from (point, initial cluster) pairs: ascending by point, each
+// with its cluster.
+void store_kept(std::vector<std::pair<std::uint32_t, std::uint32_t>> kept_cluster, SimplifyResult& res) {
+  std::sort(kept_cluster.begin(), kept_cluster.end());
+  res.kept.clear();
+  res.diagnostics.cluster_of_kept.clear();
+  for (const auto& [p, c] : kept_cluster) {
+    res.kept.push_back(p);
+    res.diagnostics.cluster_of_kept.push_back(c);
+  }
+}
+
 // What every run needs of its input; the target search checks once for all its runs.
 void check_input(const PointCloud& cloud) {
   if (cloud.empty()) throw Error("", "input", "the cloud is empty");
@@ -842,12 +854,8 @@ SimplifyResult run_kmeans(const PointCloud& cloud, const SimplifyOptions& o, con
     st.max_depth = std::max(st.max_depth, depth[c]);
     for (auto p : kept[c]) kept_cluster.emplace_back(p, static_cast<std::uint32_t>(c));
   }
-  std::sort(kept_cluster.begin(), kept_cluster.end());
+  store_kept(std::move(kept_cluster), res);
   auto& dg = res.diagnostics;
-  for (const auto& [p, c] : kept_cluster) {
-    res.kept.push_back(p);
-    dg.cluster_of_kept.push_back(c);
-  }
   dg.initial_centroids = init.seed;
   dg.boundary = std::move(b.is_boundary);
   dg.depth = std::move(depth);
@@ -956,13 +964,7 @@ void fill_to_count(std::span<const Eigen::Vector3d> pts, const Clusters& init, S
   }
   std::vector<std::pair<std::uint32_t, std::uint32_t>> all(added);
   for (std::size_t i = 0; i < res.kept.size(); ++i) all.emplace_back(res.kept[i], res.diagnostics.cluster_of_kept[i]);
-  std::sort(all.begin(), all.end());
-  res.kept.clear();
-  res.diagnostics.cluster_of_kept.clear();
-  for (const auto& [p, c] : all) {
-    res.kept.push_back(p);
-    res.diagnostics.cluster_of_kept.push_back(c);
-  }
+  store_kept(std::move(all), res);
   res.stats.filled = added.size();
   res.stats.kept = res.kept.size();
 }
