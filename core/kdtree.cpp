@@ -3,6 +3,8 @@
 #include <nanoflann.hpp>
 
 #include <algorithm>
+#include <cmath>
+#include <limits>
 
 namespace scanpipe {
 
@@ -83,6 +85,34 @@ std::size_t KdTree::knn(const Eigen::Vector3d& q, std::size_t k, std::uint32_t* 
   const std::size_t found = index_->tree.knnSearch(q.data(), k, indices, sq);
   for (std::size_t j = 0; j < found; ++j) indices[j] = order_[indices[j]];
   return found;
+}
+
+namespace {
+// nanoflann's result-set interface for one neighbour whose worst distance starts at the
+// bound instead of infinity.
+struct NearestWithin {
+  double worst;
+  std::uint32_t index = 0;
+  bool found = false;
+  std::size_t size() const { return found ? 1 : 0; }
+  bool full() const { return true; }
+  bool addPoint(double d2, std::uint32_t i) {
+    if (d2 < worst) worst = d2, index = i, found = true;
+    return true;
+  }
+  double worstDist() const { return worst; }
+};
+}  // namespace
+
+bool KdTree::nearest_within(const Eigen::Vector3d& q, double max_distance, std::uint32_t& index, double& squared_distance) const {
+  if (points_.empty() || !(max_distance >= 0)) return false;
+  // Just above the bound's square: a point at exactly max_distance is within.
+  NearestWithin result{std::nextafter(max_distance * max_distance, std::numeric_limits<double>::infinity())};
+  index_->tree.findNeighbors(result, q.data(), nanoflann::SearchParams());
+  if (!result.found) return false;
+  index = order_[result.index];
+  squared_distance = result.worst;
+  return true;
 }
 
 void KdTree::radius(const Eigen::Vector3d& q, double r, std::vector<std::pair<std::uint32_t, double>>& out,

@@ -28,6 +28,11 @@ class KdTree {
   // The k nearest points to q, nearest first; returns how many were found (<= k).
   std::size_t knn(const Eigen::Vector3d& q, std::size_t k, std::uint32_t* indices, double* squared_distances) const;
 
+  // The nearest point to q if one lies within `max_distance` (false if none). The bound
+  // prunes the search from the start, so a query far from the cloud (a sample outside
+  // another view's overlap) costs little, where knn() would go on to find its far nearest.
+  bool nearest_within(const Eigen::Vector3d& q, double max_distance, std::uint32_t& index, double& squared_distance) const;
+
   // Every point strictly within `radius` of q as (index, squared distance), nearest first
   // when `sorted`.
   void radius(const Eigen::Vector3d& q, double radius, std::vector<std::pair<std::uint32_t, double>>& out,

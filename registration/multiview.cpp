@@ -14,7 +14,7 @@
 
 #include "core/error.hpp"
 #include "core/kdtree.hpp"
-#include "registration/so3.hpp"
+#include "registration/pair_form.hpp"
 
 namespace scanpipe {
 
@@ -59,59 +59,8 @@ struct Edge {
   std::size_t i, j;                  // samples of view i paired in view j
   std::vector<Eigen::Vector3d> p, np;  // samples and their normals
   std::vector<Pair> pairs;
-};
-
-// All of one edge's residuals in one block: a problem of a few dozen blocks instead of
-// tens of thousands, which Ceres prepares at each Solve in no time. The robust loss is
-// therefore applied as weights (Tukey's, iteratively reweighted): refresh() sets each
-// pair's weight from its residual when it finds the pair. Jacobians in closed form
-// (so3.hpp).
-//
-// Source sample p (normal n_p) of view i against its pair (q, n) in view j, both moved by
-// their views' corrections: d = T_i p - T_j q.
-// - point to plane: r = w (R_j n) . d, which is w (m . a - n . q) with m = R_j n and
-//   a = R_i p + t_i - t_j, since (R_j n) . (R_j q) = n . q;
-// - symmetric (Rusinkiewicz 2019): r = w (R_i n_p + R_j n) . d. Its zero set holds points
-//   on a common sphere, not only a common plane, so a tangential offset on a curved
-//   surface is measured where point to plane only sees it at the next refresh.
-class EdgeCost final : public ceres::CostFunction {
- public:
-  EdgeCost(const Edge& e, bool symmetric) : e_(e), symmetric_(symmetric) {
-    set_num_residuals(static_cast<int>(e.p.size()));
-    mutable_parameter_block_sizes()->assign({6, 6});
-  }
-  bool Evaluate(double const* const* x, double* r, double** J) const override {
-    const Eigen::Matrix3d Ri = so3::rotation(x[0]), Rj = so3::rotation(x[1]);
-    const Eigen::Matrix3d Ji = so3::right_jacobian(x[0]), Jj = so3::right_jacobian(x[1]);
-    const Eigen::Vector3d ti(x[0][3], x[0][4], x[0][5]), tj(x[1][3], x[1][4], x[1][5]);
-    for (std::size_t k = 0; k < e_.p.size(); ++k) {
-      const Pair& pr = e_.pairs[k];
-      const Eigen::Vector3d& p = e_.p[k];
-      const Eigen::Vector3d nj = Rj * pr.n, pi = Ri * p, qj = Rj * pr.q;
-      const Eigen::Vector3d ni = symmetric_ ? Eigen::Vector3d(Ri * e_.np[k]) : Eigen::Vector3d::Zero();
-      const Eigen::Vector3d m = ni + nj;
-      r[k] = pr.weight * m.dot(pi + ti - qj - tj);
-      Eigen::RowVector3d dwi = so3::dot_rotated_jacobian(nj, Ri, Ji, p);
-      Eigen::RowVector3d dwj = so3::dot_rotated_jacobian(pi + ti - tj, Rj, Jj, pr.n);
-      if (symmetric_) {
-        dwi += so3::dot_rotated_jacobian(ti - tj - qj, Ri, Ji, e_.np[k]);
-        dwj += so3::dot_rotated_jacobian(-ni, Rj, Jj, pr.q);
-      }
-      if (J && J[0]) {
-        Eigen::Map<Eigen::Matrix<double, 1, 6>> row(J[0] + 6 * k);
-        row << pr.weight * dwi, pr.weight * m.transpose();
-      }
-      if (J && J[1]) {
-        Eigen::Map<Eigen::Matrix<double, 1, 6>> row(J[1] + 6 * k);
-        row << pr.weight * dwj, -pr.weight * m.transpose();
-      }
-    }
-    return true;
-  }
-
- private:
-  const Edge& e_;
-  bool symmetric_;
+  pair_form::Matrix16 A = pair_form::Matrix16::Zero();  // the pairs' cost as a form (pair_form.hpp),
+  pair_form::Matrix16 F = pair_form::Matrix16::Zero();  // ... and its square root, which Ceres reads
 };
 
 double overlap_share(const View& a, const View& b, double reach) {
@@ -233,7 +182,8 @@ std::vector<Pose6> spanning_tree(const std::vector<PairReport>& pairs, const std
   return x;
 }
 
-std::size_t refresh(Edge& e, const std::vector<View>& views, const std::vector<Pose6>& x, double reach, double tukey_c) {
+// The nearest pair of every sample within reach, its Tukey weight, then the edge's form.
+std::size_t refresh(Edge& e, const std::vector<View>& views, const std::vector<Pose6>& x, double reach, double tukey_c, bool symmetric) {
   const Eigen::Isometry3d Ti = isometry(x[e.i]), Tj = isometry(x[e.j]), Tj_inv = Tj.inverse();
   const View& target = views[e.j];
   std::size_t found = 0;
@@ -244,7 +194,7 @@ std::size_t refresh(Edge& e, const std::vector<View>& views, const std::vector<P
     const Eigen::Vector3d in_j = Tj_inv * (Ti * e.p[k]);
     std::uint32_t m;
     double d2;
-    if (target.tree->knn(in_j, 1, &m, &d2) == 0 || d2 > reach * reach) continue;
+    if (!target.tree->nearest_within(in_j, reach, m, d2)) continue;
     pr.q = target.cloud.positions[m];
     pr.n = target.cloud.normals[m];
     // Tukey's biweight, w = (1 - (r/c)^2)^2 for |r| < c, as the square root on the residual.
@@ -253,6 +203,13 @@ std::size_t refresh(Edge& e, const std::vector<View>& views, const std::vector<P
     pr.weight = 1 - u2;
     ++found;
   }
+  e.A = pair_form::sum_of_outer_products(e.p.size(), [&](std::size_t k, pair_form::Vector16& a) {
+    const Pair& pr = e.pairs[k];
+    if (pr.weight == 0) return false;
+    a = pair_form::coefficients(e.p[k], e.np[k], pr.q, pr.n, pr.weight, symmetric);
+    return true;
+  });
+  e.F = pair_form::square_root(e.A);
   return found;
 }
 
@@ -270,24 +227,22 @@ double edge_rms(const Edge& e, const std::vector<Pose6>& x) {
 }
 
 // 1-sigma pose uncertainty from the joint problem's information J^T J (each edge's 6+6
-// columns, the fixed view left out), scaled by the residual variance.
-void covariances(const std::vector<Edge>& edges, const std::vector<Pose6>& x, std::size_t fixed, double residual_variance, bool symmetric,
+// columns, dz^T A dz by its form; the fixed view left out), scaled by the residual variance.
+void covariances(const std::vector<Edge>& edges, const std::vector<Pose6>& x, std::size_t fixed, double residual_variance,
                  std::vector<ViewPose>& poses) {
   const auto slot = [&](std::size_t v) { return v < fixed ? v : v - 1; };
   const Eigen::Index n = 6 * static_cast<Eigen::Index>(x.size() - 1);
   Eigen::MatrixXd H = Eigen::MatrixXd::Zero(n, n);
   for (const Edge& e : edges) {
-    const EdgeCost cost(e, symmetric);
-    Eigen::Matrix<double, Eigen::Dynamic, 6, Eigen::RowMajor> Ji(e.p.size(), 6), Jj(e.p.size(), 6);
-    std::vector<double> r(e.p.size());
-    const double* params[2] = {x[e.i].data(), x[e.j].data()};
-    double* jac[2] = {Ji.data(), Jj.data()};
-    cost.Evaluate(params, r.data(), jac);
-    const std::array<std::pair<std::size_t, const decltype(Ji)*>, 2> blocks{{{e.i, &Ji}, {e.j, &Jj}}};
-    for (const auto& [a, Ja] : blocks)
-      for (const auto& [b, Jb] : blocks)
-        if (a != fixed && b != fixed)
-          H.block<6, 6>(6 * static_cast<Eigen::Index>(slot(a)), 6 * static_cast<Eigen::Index>(slot(b))) += Ja->transpose() * *Jb;
+    pair_form::Vector16 z;
+    Eigen::Matrix<double, 16, 12> dz;
+    pair_form::motion_features(x[e.i].data(), x[e.j].data(), z, &dz);
+    const Eigen::Matrix<double, 12, 12> He = dz.transpose() * e.A * dz;
+    const std::array<std::size_t, 2> view{e.i, e.j};
+    for (int a = 0; a < 2; ++a)
+      for (int b = 0; b < 2; ++b)
+        if (view[a] != fixed && view[b] != fixed)
+          H.block<6, 6>(6 * static_cast<Eigen::Index>(slot(view[a])), 6 * static_cast<Eigen::Index>(slot(view[b]))) += He.block<6, 6>(6 * a, 6 * b);
   }
   const Eigen::LDLT<Eigen::MatrixXd> ldlt(H);
   if (ldlt.info() != Eigen::Success || !ldlt.isPositive()) return;
@@ -337,12 +292,11 @@ void joint_refinement(const std::vector<View>& views, std::vector<PairReport>& p
     }
   }
   ceres::Problem problem;
-  for (Edge& e : edges) problem.AddResidualBlock(new EdgeCost(e, o.symmetric), nullptr, x[e.i].data(), x[e.j].data());
+  for (Edge& e : edges) problem.AddResidualBlock(new pair_form::FormCost(e.F), nullptr, x[e.i].data(), x[e.j].data());
   problem.SetParameterBlockConstant(x[o.fixed_view].data());
   ceres::Solver::Options so;
-  // Each residual touches two of the views: a dense Jacobian would be mostly zeros that
-  // Ceres clears and multiplies at every step (most of the joint time when it was dense).
-  so.linear_solver_type = ceres::SPARSE_NORMAL_CHOLESKY;
+  // 16 residuals per edge over 6 (n - 1) free parameters: a small dense system.
+  so.linear_solver_type = ceres::DENSE_NORMAL_CHOLESKY;
   so.max_num_iterations = 5;
   so.num_threads = 2;
   // Corrections are a few degrees and millimetres about the part's centre: the default
@@ -351,7 +305,7 @@ void joint_refinement(const std::vector<View>& views, std::vector<PairReport>& p
   so.parameter_tolerance = 1e-12;
   ceres::Solver::Summary summary;
   for (int it = 0; it < o.global_iterations; ++it) {
-    for (Edge& e : edges) refresh(e, views, x, reach, 0.5 * reach);
+    for (Edge& e : edges) refresh(e, views, x, reach, 0.5 * reach, o.symmetric);
     const std::vector<Pose6> before = x;
     ceres::Solve(so, &problem, &summary);
     report(progress, "register", 0.5 + 0.5 * (it + 1) / o.global_iterations);
@@ -371,7 +325,7 @@ void joint_refinement(const std::vector<View>& views, std::vector<PairReport>& p
     for (const auto& pr : edges[k].pairs) active += pr.weight > 0;
   }
   const double variance = active > 6 * x.size() ? 2 * summary.final_cost / static_cast<double>(active - 6 * (x.size() - 1)) : 0;
-  covariances(edges, x, o.fixed_view, variance, o.symmetric, poses);
+  covariances(edges, x, o.fixed_view, variance, poses);
 }
 
 }  // namespace

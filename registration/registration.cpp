@@ -13,6 +13,7 @@
 
 #include "core/error.hpp"
 #include "core/kdtree.hpp"
+#include "registration/pair_form.hpp"
 #include "registration/so3.hpp"
 
 namespace scanpipe {
@@ -71,42 +72,10 @@ struct Pair {
   double weight = 0;  // 0: no pair this iteration (the block contributes nothing)
 };
 
-// Every sample's residual r = w n . (R(x) p + t - q) in one block, p centred on the
-// source's centroid (so the rotation turns about the part, not about the camera 500 mm
-// away: the step sizes stay comparable). One block because Ceres prepares a problem of one
-// block at each Solve in no time, where thousands of blocks cost more than the solve; the
-// robust loss is applied as Tukey weights that refresh_pairs() sets (iteratively
-// reweighted). The Jacobian is in closed form (so3.hpp).
-class SamplesCost final : public ceres::CostFunction {
- public:
-  SamplesCost(const std::vector<Eigen::Vector3d>& p, const std::vector<Pair>& pairs) : p_(p), pairs_(pairs) {
-    set_num_residuals(static_cast<int>(p.size()));
-    mutable_parameter_block_sizes()->assign({6});
-  }
-  bool Evaluate(double const* const* x, double* r, double** J) const override {
-    const Eigen::Matrix3d R = so3::rotation(x[0]), Jr = so3::right_jacobian(x[0]);
-    const Eigen::Vector3d t(x[0][3], x[0][4], x[0][5]);
-    const bool jacobian = J && J[0];
-#pragma omp parallel for schedule(static)
-    for (std::size_t k = 0; k < p_.size(); ++k) {
-      const Pair& pr = pairs_[k];
-      r[k] = pr.weight * pr.n.dot(R * p_[k] + t - pr.q);
-      if (!jacobian) continue;
-      Eigen::Map<Eigen::Matrix<double, 1, 6>> row(J[0] + 6 * k);
-      row.head<3>() = pr.weight * so3::dot_rotated_jacobian(pr.n, R, Jr, p_[k]);
-      row.tail<3>() = pr.weight * pr.n.transpose();
-    }
-    return true;
-  }
-
- private:
-  const std::vector<Eigen::Vector3d>& p_;
-  const std::vector<Pair>& pairs_;
-};
-
 struct Level {
   std::vector<Eigen::Vector3d> p, n;  // source samples, centred
   std::vector<Pair> pairs;
+  pair_form::Matrix16 F = pair_form::Matrix16::Zero();  // the pairs' cost as a form (pair_form.hpp)
 };
 
 Level source_samples(const PointCloud& reduced, const Eigen::Vector3d& centroid, std::size_t max_points) {
@@ -133,7 +102,7 @@ std::size_t refresh_pairs(Level& L, const KdTree& tree, const PointCloud& target
     const Eigen::Vector3d moved = R * L.p[i] + t + centroid;
     std::uint32_t j;
     double d2;
-    if (tree.knn(moved, 1, &j, &d2) == 0 || d2 > max_d * max_d) continue;
+    if (!tree.nearest_within(moved, max_d, j, d2)) continue;
     if ((R * L.n[i]).dot(target.normals[j]) < cos_agree) continue;
     pr.q = target.positions[j] - centroid;
     pr.n = target.normals[j];
@@ -143,6 +112,13 @@ std::size_t refresh_pairs(Level& L, const KdTree& tree, const PointCloud& target
     pr.weight = 1 - u2;
     ++found;
   }
+  // Point to plane against a target held still: r = w n . (R p + t - q) (pair_form.hpp).
+  L.F = pair_form::square_root(pair_form::sum_of_outer_products(L.p.size(), [&](std::size_t i, pair_form::Vector16& a) {
+    const Pair& pr = L.pairs[i];
+    if (pr.weight == 0) return false;
+    a = pair_form::coefficients(L.p[i], L.n[i], pr.q, pr.n, pr.weight, false);
+    return true;
+  }));
   return found;
 }
 
@@ -201,9 +177,12 @@ IcpResult icp_point_to_plane(const IcpPyramid& source, const IcpPyramid& target,
     const PointCloud& tg = target.clouds[level];
     const KdTree& tree = *target.trees[level];
     L = source_samples(source.clouds[level], c, o.max_points);
-    // The problem is built once per level: its block reads L.pairs, refreshed below.
+    // The problem is built once per level: its block reads the pairs' form, refreshed
+    // below. The target's pose is a constant block at the identity.
     ceres::Problem problem;
-    problem.AddResidualBlock(new SamplesCost(L.p, L.pairs), nullptr, x);
+    double held[6] = {0, 0, 0, 0, 0, 0};
+    problem.AddResidualBlock(new pair_form::FormCost(L.F), nullptr, x, held);
+    problem.SetParameterBlockConstant(held);
     ceres::Solver::Options so;
     so.linear_solver_type = ceres::DENSE_NORMAL_CHOLESKY;
     so.max_num_iterations = 2;  // the pairs move with the motion: refresh them rather than polish

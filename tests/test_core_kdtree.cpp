@@ -2,6 +2,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cmath>
 #include <random>
 
 #include "core/kdtree.hpp"
@@ -35,6 +36,40 @@ TEST(KdTree, KnnMatchesBruteForce) {
       EXPECT_DOUBLE_EQ((pts[idx[j]] - q).squaredNorm(), all[j]);
     }
   }
+}
+
+// The bounded nearest: the same point as knn() when it lies within the bound (at the
+// bound exactly included), and none beyond it.
+TEST(KdTree, NearestWithinIsTheNearestOrNone) {
+  const auto pts = random_points(3000, 7);
+  const KdTree tree(pts);
+  std::size_t found = 0, none = 0;
+  for (const auto& q : random_points(400, 8)) {
+    const Eigen::Vector3d far = 1.3 * q;  // some queries outside the cube
+    for (const Eigen::Vector3d& x : {q, far}) {
+      std::uint32_t nearest;
+      double d2;
+      ASSERT_EQ(tree.knn(x, 1, &nearest, &d2), 1u);
+      for (const double bound : {0.02, 0.05, 0.1, std::sqrt(d2)}) {
+        std::uint32_t i = 12345;
+        double e2 = -1;
+        const bool within = tree.nearest_within(x, bound, i, e2);
+        EXPECT_EQ(within, d2 <= bound * bound) << "bound " << bound << ", nearest at " << std::sqrt(d2);
+        if (within) {
+          EXPECT_EQ(i, nearest);
+          EXPECT_DOUBLE_EQ(e2, d2);
+          ++found;
+        } else {
+          ++none;
+        }
+      }
+    }
+  }
+  EXPECT_GT(found, 400u);
+  EXPECT_GT(none, 400u);
+  std::uint32_t i;
+  double d2;
+  EXPECT_FALSE(KdTree(std::vector<Eigen::Vector3d>{}).nearest_within({0, 0, 0}, 1, i, d2));
 }
 
 TEST(KdTree, RadiusMatchesBruteForce) {

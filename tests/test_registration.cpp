@@ -12,6 +12,7 @@
 #include "registration/coarse.hpp"
 #include "registration/multiview.hpp"
 #include "registration/registration.hpp"
+#include "registration/pair_form.hpp"
 #include "registration/so3.hpp"
 #include "support.hpp"
 
@@ -33,6 +34,59 @@ TEST(Registration, TheRotationJacobianMatchesFiniteDifferences) {
       const double numeric = (m.dot(so3::rotation(a.data()) * p) - m.dot(so3::rotation(b.data()) * p)) / (2 * h);
       EXPECT_NEAR(J[k], numeric, 1e-5 * p.norm()) << "angle " << angle << ", component " << k;
     }
+  }
+}
+
+// The pairs' cost as a 16 x 16 form (pair_form.hpp): at poses far from the identity, the
+// form's residuals have the same sum of squares as the residuals summed pair by pair (for
+// the symmetric and the point-to-plane residual), and its Jacobian matches central
+// differences.
+TEST(Registration, ThePairFormIsTheSumOfTheSquaredResiduals) {
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<double> u(-1, 1);
+  const auto vec = [&](double s) { return Eigen::Vector3d(s * u(rng), s * u(rng), s * u(rng)); };
+  struct P {
+    Eigen::Vector3d p, np, q, n;
+    double w;
+  };
+  std::vector<P> pairs(300);
+  for (auto& x : pairs) x = {vec(60), vec(1).normalized(), vec(60), vec(1).normalized(), 0.5 + 0.5 * u(rng)};
+  const std::array<double, 6> xi{0.3, -0.2, 0.5, 4, -7, 2}, xj{-0.6, 0.1, 0.2, -3, 5, 9};
+  for (const bool symmetric : {true, false}) {
+    const pair_form::Matrix16 A = pair_form::sum_of_outer_products(pairs.size(), [&](std::size_t k, pair_form::Vector16& a) {
+      a = pair_form::coefficients(pairs[k].p, pairs[k].np, pairs[k].q, pairs[k].n, pairs[k].w, symmetric);
+      return k % 7 != 0;  // skipped pairs count for nothing
+    });
+    const Eigen::Matrix3d Ri = so3::rotation(xi.data()), Rj = so3::rotation(xj.data());
+    const Eigen::Vector3d ti(xi[3], xi[4], xi[5]), tj(xj[3], xj[4], xj[5]);
+    double direct = 0;
+    for (std::size_t k = 0; k < pairs.size(); ++k) {
+      if (k % 7 == 0) continue;
+      const P& x = pairs[k];
+      const Eigen::Vector3d m = (symmetric ? Eigen::Vector3d(Ri * x.np) : Eigen::Vector3d::Zero()) + Rj * x.n;
+      const double r = x.w * m.dot(Ri * x.p + ti - Rj * x.q - tj);
+      direct += r * r;
+    }
+    const pair_form::Matrix16 F = pair_form::square_root(A);
+    const pair_form::FormCost cost(F);
+    const double* params[2] = {xi.data(), xj.data()};
+    double r[16], Ja[96], Jb[96];
+    double* jac[2] = {Ja, Jb};
+    ASSERT_TRUE(cost.Evaluate(params, r, jac));
+    EXPECT_NEAR(Eigen::Map<pair_form::Vector16>(r).squaredNorm(), direct, 1e-9 * direct) << (symmetric ? "symmetric" : "point to plane");
+    for (int b = 0; b < 2; ++b)
+      for (int c = 0; c < 6; ++c) {
+        std::array<double, 6> up = b ? xj : xi, down = up;
+        up[static_cast<std::size_t>(c)] += 1e-6;
+        down[static_cast<std::size_t>(c)] -= 1e-6;
+        double ru[16], rd[16];
+        const double* pu[2] = {b ? xi.data() : up.data(), b ? up.data() : xj.data()};
+        const double* pd[2] = {b ? xi.data() : down.data(), b ? down.data() : xj.data()};
+        cost.Evaluate(pu, ru, nullptr);
+        cost.Evaluate(pd, rd, nullptr);
+        for (int k = 0; k < 16; ++k)
+          EXPECT_NEAR(jac[b][6 * k + c], (ru[k] - rd[k]) / 2e-6, 1e-5 * F.norm()) << "block " << b << ", column " << c << ", residual " << k;
+      }
   }
 }
 
