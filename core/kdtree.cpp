@@ -87,32 +87,35 @@ std::size_t KdTree::knn(const Eigen::Vector3d& q, std::size_t k, std::uint32_t* 
   return found;
 }
 
-namespace {
-// nanoflann's result-set interface for one neighbour whose worst distance starts at the
-// bound instead of infinity.
-struct NearestWithin {
-  double worst;
-  std::uint32_t index = 0;
-  bool found = false;
-  std::size_t size() const { return found ? 1 : 0; }
-  bool full() const { return true; }
-  bool addPoint(double d2, std::uint32_t i) {
-    if (d2 < worst) worst = d2, index = i, found = true;
-    return true;
-  }
-  double worstDist() const { return worst; }
-};
-}  // namespace
-
-bool KdTree::nearest_within(const Eigen::Vector3d& q, double max_distance, std::uint32_t& index, double& squared_distance) const {
-  if (points_.empty() || !(max_distance >= 0)) return false;
-  // Just above the bound's square: a point at exactly max_distance is within.
-  NearestWithin result{std::nextafter(max_distance * max_distance, std::numeric_limits<double>::infinity())};
+std::size_t KdTree::knn_within(const Eigen::Vector3d& q, std::size_t k, double max_distance, std::uint32_t* indices, double* sq) const {
+  if (points_.empty() || k == 0 || !(max_distance >= 0)) return 0;
+  nanoflann::KNNResultSet<double, std::uint32_t, std::size_t> result(k);
+  result.init(indices, sq);
+  // The worst distance starts at the bound instead of infinity (just above its square: a
+  // point at exactly max_distance is within).
+  sq[k - 1] = std::nextafter(max_distance * max_distance, std::numeric_limits<double>::infinity());
   index_->tree.findNeighbors(result, q.data(), nanoflann::SearchParams());
-  if (!result.found) return false;
-  index = order_[result.index];
-  squared_distance = result.worst;
-  return true;
+  const std::size_t found = result.size();
+  for (std::size_t j = 0; j < found; ++j) indices[j] = order_[indices[j]];
+  return found;
+}
+
+bool nearest_within(const KdTree& tree, const Eigen::Vector3d& q, double max_distance, double bound, TrackedNearest& t, std::uint32_t& index) {
+  const double moved = (q - t.searched_at).norm();  // NaN before the first search: the tests below fail
+  const bool same = t.distance == std::numeric_limits<double>::infinity() ? t.second - moved > max_distance
+                                                                         : t.distance + moved < t.second - moved;
+  if (!same) {
+    std::uint32_t found[2] = {0, 0};
+    double d2[2];
+    const std::size_t n = tree.knn_within(q, 2, bound, found, d2);
+    t.searched_at = q;
+    t.index = found[0];
+    t.distance = n > 0 ? std::sqrt(d2[0]) : std::numeric_limits<double>::infinity();
+    t.second = n > 1 ? std::sqrt(d2[1]) : bound;
+  }
+  if (t.distance == std::numeric_limits<double>::infinity()) return false;
+  index = t.index;
+  return (tree.points()[index] - q).squaredNorm() <= max_distance * max_distance;
 }
 
 void KdTree::radius(const Eigen::Vector3d& q, double r, std::vector<std::pair<std::uint32_t, double>>& out,

@@ -3,6 +3,7 @@
 // batch queries that run in parallel. Queries are const and thread-safe.
 #include <Eigen/Core>
 #include <cstdint>
+#include <limits>
 #include <memory>
 #include <span>
 #include <utility>
@@ -28,10 +29,16 @@ class KdTree {
   // The k nearest points to q, nearest first; returns how many were found (<= k).
   std::size_t knn(const Eigen::Vector3d& q, std::size_t k, std::uint32_t* indices, double* squared_distances) const;
 
-  // The nearest point to q if one lies within `max_distance` (false if none). The bound
-  // prunes the search from the start, so a query far from the cloud (a sample outside
-  // another view's overlap) costs little, where knn() would go on to find its far nearest.
-  bool nearest_within(const Eigen::Vector3d& q, double max_distance, std::uint32_t& index, double& squared_distance) const;
+  // The k nearest points to q within `max_distance` (at it included), nearest first;
+  // returns how many there are (<= k). The bound prunes the search from the start, so a
+  // query far from the cloud (a sample outside another view's overlap) costs little,
+  // where knn() would go on to find its far nearest.
+  std::size_t knn_within(const Eigen::Vector3d& q, std::size_t k, double max_distance, std::uint32_t* indices,
+                         double* squared_distances) const;
+  // knn_within for one point: whether there is one, and which.
+  bool nearest_within(const Eigen::Vector3d& q, double max_distance, std::uint32_t& index, double& squared_distance) const {
+    return knn_within(q, 1, max_distance, &index, &squared_distance) == 1;
+  }
 
   // Every point strictly within `radius` of q as (index, squared distance), nearest first
   // when `sorted`.
@@ -44,6 +51,24 @@ class KdTree {
   std::vector<std::uint32_t> order_;  // local slot -> input index
   std::unique_ptr<Index> index_;
 };
+
+// The nearest point to a query that moves a little between calls (an ICP sample as the
+// motion converges), searched again only when it may have changed: the last search's
+// position, the nearest it found within its bound and the distance to the second nearest.
+// While the query stays within half the gap between those two of where it was searched,
+// no other point can have come nearer (the triangle inequality), so the answer is exact.
+struct TrackedNearest {
+  Eigen::Vector3d searched_at = Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN());  // never
+  std::uint32_t index = 0;
+  double distance = std::numeric_limits<double>::infinity();  // to the nearest (infinity: none within the bound)
+  double second = 0;  // to the second nearest, or the bound when there is none
+};
+
+// The nearest point to q within `max_distance` (false if none), through `tracked`; a search,
+// when one is needed, looks within `bound` (>= max_distance: the larger, the longer its
+// answer lasts, the more it costs).
+bool nearest_within(const KdTree& tree, const Eigen::Vector3d& q, double max_distance, double bound, TrackedNearest& tracked,
+                    std::uint32_t& index);
 
 // The k nearest neighbours of many queries, one row of k per query (rows of clouds with
 // fewer than k points are padded with the last neighbour found).

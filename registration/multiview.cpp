@@ -44,58 +44,90 @@ Pose6 pose6(const Eigen::Isometry3d& T) {
 
 // A view in the centred world frame of the priors: prior * p - centre.
 struct View {
-  PointCloud cloud;
-  PointCloud coarse;  // for the overlap test
-  IcpPyramid pyramid; // for pairwise ICP, built once for all the view's pairs
-  std::unique_ptr<KdTree> tree, coarse_tree;
+  IcpPyramid pyramid;  // for pairwise ICP, built once for all the view's pairs
+  PointCloud own_full;  // the full cloud and its tree, unless the pyramid's last level is it
+  std::unique_ptr<KdTree> own_full_tree;
+  PointCloud own_coarse;  // for the overlap test, unless a pyramid level is it
+  std::unique_ptr<KdTree> own_coarse_tree;
+  std::size_t coarse_level = 0;
+  bool coarse_in_pyramid = false;
+  const PointCloud& full() const { return own_full_tree ? own_full : pyramid.clouds.back(); }
+  const KdTree& full_tree() const { return own_full_tree ? *own_full_tree : *pyramid.trees.back(); }
+  const PointCloud& coarse() const { return coarse_in_pyramid ? pyramid.clouds[coarse_level] : own_coarse; }
+  const KdTree& coarse_tree() const { return coarse_in_pyramid ? *pyramid.trees[coarse_level] : *own_coarse_tree; }
 };
 
 struct Pair {
-  Eigen::Vector3d q = Eigen::Vector3d::Zero(), n = Eigen::Vector3d::Zero();
-  double weight = 0;
+  std::uint32_t target = 0;  // the point of view j
+  double weight = 0;         // 0: no pair this refresh
 };
 
+// Samples of view i paired in view j. Indices, not copies: tens of edges of thousands of
+// samples are written once each, and fresh pages cost more here than the arithmetic.
 struct Edge {
-  std::size_t i, j;                  // samples of view i paired in view j
-  std::vector<Eigen::Vector3d> p, np;  // samples and their normals
-  std::vector<Pair> pairs;
+  std::size_t i = 0, j = 0;
+  std::size_t stride = 1;    // sample k is point k * stride of view i
+  std::vector<Pair> pairs;   // per sample
+  std::vector<TrackedNearest> nearest;  // each sample's last search
   pair_form::Matrix16 A = pair_form::Matrix16::Zero();  // the pairs' cost as a form (pair_form.hpp),
   pair_form::Matrix16 F = pair_form::Matrix16::Zero();  // ... and its square root, which Ceres reads
 };
 
 double overlap_share(const View& a, const View& b, double reach) {
   std::size_t near = 0;
-  for (const auto& p : a.coarse.positions) {
+  for (const auto& p : a.coarse().positions) {
     std::uint32_t j;
     double d2;
-    if (b.coarse_tree->knn(p, 1, &j, &d2) && d2 <= reach * reach) ++near;
+    if (b.coarse_tree().nearest_within(p, reach, j, d2)) ++near;
   }
-  return a.coarse.empty() ? 0 : static_cast<double>(near) / static_cast<double>(a.coarse.size());
+  return a.coarse().empty() ? 0 : static_cast<double>(near) / static_cast<double>(a.coarse().size());
 }
 
-std::vector<View> centred_views(const std::vector<PointCloud>& views, const std::vector<Eigen::Isometry3d>& priors, Eigen::Vector3d& centre,
-                                double& diagonal) {
-  std::vector<Eigen::Vector3d> all;
-  for (std::size_t v = 0; v < views.size(); ++v)
-    for (const auto& p : views[v].positions) all.push_back(priors[v] * p);
+// The views moved by their priors into one frame centred on the part, each with its ICP
+// pyramid (and the full cloud and the coarse one for the overlap test, shared with the
+// pyramid's levels when they are the same reduction).
+std::vector<View> centred_views(const std::vector<PointCloud>& views, const std::vector<Eigen::Isometry3d>& priors, const IcpOptions& icp,
+                                Eigen::Vector3d& centre, double& diagonal) {
   centre.setZero();
-  for (const auto& w : all) centre += w;
-  centre /= static_cast<double>(all.size());
+  std::size_t count = 0;
+  for (std::size_t v = 0; v < views.size(); ++v) {
+    Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+    for (const auto& p : views[v].positions) sum += p;
+    centre += priors[v].linear() * sum + static_cast<double>(views[v].size()) * priors[v].translation();
+    count += views[v].size();
+  }
+  centre /= static_cast<double>(count);
   // The scale of everything (voxels, reaches) is the largest view's own extent, from the
   // 1st to the 99th percentile on each axis: a few stray points must not set it, nor a
   // view whose prior is far off.
-  diagonal = 0;
-  for (const auto& v : views) diagonal = std::max(diagonal, robust_diagonal(v.positions));
+  std::vector<double> extent(views.size());
+#pragma omp parallel for schedule(dynamic)
+  for (std::size_t v = 0; v < views.size(); ++v) extent[v] = robust_diagonal(views[v].positions);
+  diagonal = *std::max_element(extent.begin(), extent.end());
+  const std::vector<IcpLevel> levels = icp.levels.empty() ? default_levels(diagonal) : icp.levels;
+  const double coarse_voxel = 0.013 * diagonal;
   std::vector<View> out(views.size());
+#pragma omp parallel for schedule(dynamic)
   for (std::size_t v = 0; v < views.size(); ++v) {
-    PointCloud& c = out[v].cloud;
+    PointCloud c;
+    c.positions.reserve(views[v].size());
+    c.normals.reserve(views[v].size());
     for (std::size_t i = 0; i < views[v].size(); ++i) {
       c.positions.push_back(priors[v] * views[v].positions[i] - centre);
       c.normals.push_back(priors[v].linear() * views[v].normals[i]);
     }
-    out[v].coarse = voxel_reduce(c, 0.013 * diagonal);
-    out[v].tree = std::make_unique<KdTree>(c.positions);
-    out[v].coarse_tree = std::make_unique<KdTree>(out[v].coarse.positions);
+    View& w = out[v];
+    w.pyramid = icp_pyramid(c, levels);
+    if (levels.back().voxel != 0) {
+      w.own_full = std::move(c);
+      w.own_full_tree = std::make_unique<KdTree>(w.own_full.positions);
+    }
+    for (std::size_t l = 0; l < levels.size(); ++l)
+      if (levels[l].voxel == coarse_voxel) w.coarse_in_pyramid = true, w.coarse_level = l;
+    if (!w.coarse_in_pyramid) {
+      w.own_coarse = voxel_reduce(w.full(), coarse_voxel);
+      w.own_coarse_tree = std::make_unique<KdTree>(w.own_coarse.positions);
+    }
   }
   return out;
 }
@@ -182,44 +214,47 @@ std::vector<Pose6> spanning_tree(const std::vector<PairReport>& pairs, const std
   return x;
 }
 
-// The nearest pair of every sample within reach, its Tukey weight, then the edge's form.
+// The nearest pair of every sample within reach, its Tukey weight, then the edge's form
+// (one edge on one thread: the edges are refreshed in parallel). The samples' searches are
+// tracked (kdtree.hpp): as the poses converge, most samples have not moved far enough to
+// change their nearest point, and are not searched again.
+constexpr double search_bound = 1.5;  // times the reach: searches made, then skipped, measured 1.25-2 alike
 std::size_t refresh(Edge& e, const std::vector<View>& views, const std::vector<Pose6>& x, double reach, double tukey_c, bool symmetric) {
   const Eigen::Isometry3d Ti = isometry(x[e.i]), Tj = isometry(x[e.j]), Tj_inv = Tj.inverse();
-  const View& target = views[e.j];
+  const PointCloud &source = views[e.i].full(), &target = views[e.j].full();
   std::size_t found = 0;
-#pragma omp parallel for schedule(static) reduction(+ : found)
-  for (std::size_t k = 0; k < e.p.size(); ++k) {
+  for (std::size_t k = 0; k < e.pairs.size(); ++k) {
     Pair& pr = e.pairs[k];
     pr.weight = 0;
-    const Eigen::Vector3d in_j = Tj_inv * (Ti * e.p[k]);
-    std::uint32_t m;
-    double d2;
-    if (!target.tree->nearest_within(in_j, reach, m, d2)) continue;
-    pr.q = target.cloud.positions[m];
-    pr.n = target.cloud.normals[m];
+    const Eigen::Vector3d p = Ti * source.positions[k * e.stride];
+    if (!nearest_within(views[e.j].full_tree(), Tj_inv * p, reach, search_bound * reach, e.nearest[k], pr.target)) continue;
     // Tukey's biweight, w = (1 - (r/c)^2)^2 for |r| < c, as the square root on the residual.
-    const double res = (Tj.linear() * pr.n).dot(Ti * e.p[k] - Tj * pr.q), u2 = (res / tukey_c) * (res / tukey_c);
+    const double res = (Tj.linear() * target.normals[pr.target]).dot(p - Tj * target.positions[pr.target]);
+    const double u2 = (res / tukey_c) * (res / tukey_c);
     if (u2 >= 1) continue;
     pr.weight = 1 - u2;
     ++found;
   }
-  e.A = pair_form::sum_of_outer_products(e.p.size(), [&](std::size_t k, pair_form::Vector16& a) {
+  e.A = pair_form::sum_of_outer_products(e.pairs.size(), [&](std::size_t k, pair_form::Vector16& a) {
     const Pair& pr = e.pairs[k];
     if (pr.weight == 0) return false;
-    a = pair_form::coefficients(e.p[k], e.np[k], pr.q, pr.n, pr.weight, symmetric);
+    a = pair_form::coefficients(source.positions[k * e.stride], source.normals[k * e.stride], target.positions[pr.target],
+                                target.normals[pr.target], pr.weight, symmetric);
     return true;
   });
   e.F = pair_form::square_root(e.A);
   return found;
 }
 
-double edge_rms(const Edge& e, const std::vector<Pose6>& x) {
+double edge_rms(const Edge& e, const std::vector<View>& views, const std::vector<Pose6>& x) {
   const Eigen::Isometry3d Ti = isometry(x[e.i]), Tj = isometry(x[e.j]);
+  const PointCloud &source = views[e.i].full(), &target = views[e.j].full();
   double s = 0;
   std::size_t n = 0;
-  for (std::size_t k = 0; k < e.p.size(); ++k) {
-    if (e.pairs[k].weight == 0) continue;
-    const double r = (Tj.linear() * e.pairs[k].n).dot(Ti * e.p[k] - Tj * e.pairs[k].q);
+  for (std::size_t k = 0; k < e.pairs.size(); ++k) {
+    const Pair& pr = e.pairs[k];
+    if (pr.weight == 0) continue;
+    const double r = (Tj.linear() * target.normals[pr.target]).dot(Ti * source.positions[k * e.stride] - Tj * target.positions[pr.target]);
     s += r * r;
     ++n;
   }
@@ -260,20 +295,85 @@ void covariances(const std::vector<Edge>& edges, const std::vector<Pose6>& x, st
 // outside the overlap find no pair and add nothing; an edge's weight therefore goes with
 // its overlap. (Keeping only the samples paired at the start, or spreading a fixed count
 // over the overlap, both measured worse on the CAD parts: docs/registration.md.)
-Edge edge_samples(const PointCloud& c, std::size_t i, std::size_t j, std::size_t samples) {
-  Edge e{i, j, {}, {}, {}};
-  const std::size_t stride = std::max<std::size_t>(1, c.size() / std::max<std::size_t>(1, samples));
-  for (std::size_t s = 0; s < c.size(); s += stride) {
-    e.p.push_back(c.positions[s]);
-    e.np.push_back(c.normals[s]);
-  }
-  e.pairs.resize(e.p.size());
+Edge edge_samples(std::size_t size, std::size_t i, std::size_t j, std::size_t samples) {
+  Edge e;
+  e.i = i;
+  e.j = j;
+  e.stride = std::max<std::size_t>(1, size / std::max<std::size_t>(1, samples));
+  e.pairs.resize((size + e.stride - 1) / e.stride);
+  e.nearest.resize(e.pairs.size());
   return e;
 }
 
-// All accepted pairs, both directions, refined together; the fixed view held.
-void joint_refinement(const std::vector<View>& views, std::vector<PairReport>& pairs, std::vector<Pose6>& x, const MultiviewOptions& o,
-                      double diagonal, std::vector<ViewPose>& poses, const Progress& progress) {
+// Every accepted pair as two edges (both directions), each with `samples` samples.
+std::vector<Edge> joint_edges(const std::vector<View>& views, const std::vector<PairReport>& pairs, std::size_t samples,
+                              std::vector<std::size_t>& edge_pair) {
+  std::vector<std::array<std::size_t, 2>> ends;
+  edge_pair.clear();
+  for (std::size_t k = 0; k < pairs.size(); ++k) {
+    if (!pairs[k].accepted) continue;
+    ends.push_back({pairs[k].source, pairs[k].target});
+    ends.push_back({pairs[k].target, pairs[k].source});
+    edge_pair.insert(edge_pair.end(), 2, k);
+  }
+  std::vector<Edge> edges(ends.size());
+#pragma omp parallel for schedule(dynamic)
+  for (std::size_t k = 0; k < ends.size(); ++k) edges[k] = edge_samples(views[ends[k][0]].full().size(), ends[k][0], ends[k][1], samples);
+  return edges;
+}
+
+struct JointPass {
+  double reach = 0;
+  bool symmetric = true;
+  std::size_t fixed_view = 0;
+  int max_refreshes = 0;
+  double convergence = 0;  // radians + diagonals
+  double diagonal = 0;
+};
+
+// One Ceres problem over every view's correction, the fixed view held; the pairs refreshed
+// and the problem solved until no view moves more than the convergence. Returns the
+// refreshes; `cost` is the final cost.
+int refine_jointly(std::vector<Edge>& edges, const std::vector<View>& views, std::vector<Pose6>& x, const JointPass& pass, double& cost,
+                   const Progress& progress) {
+  ceres::Problem problem;
+  for (Edge& e : edges) problem.AddResidualBlock(new pair_form::FormCost(e.F), nullptr, x[e.i].data(), x[e.j].data());
+  problem.SetParameterBlockConstant(x[pass.fixed_view].data());
+  ceres::Solver::Options so;
+  // 16 residuals per edge over 6 (n - 1) free parameters: a small dense system.
+  so.linear_solver_type = ceres::DENSE_NORMAL_CHOLESKY;
+  so.max_num_iterations = 5;
+  so.num_threads = 1;  // a few dozen 16-row blocks: nothing to share
+  // Corrections are a few degrees and millimetres about the part's centre: the default
+  // stop tests (relative to the parameters' size) are not fooled by 500 mm camera offsets.
+  so.function_tolerance = 1e-12;
+  so.parameter_tolerance = 1e-12;
+  ceres::Solver::Summary summary;
+  int refreshes = 0;
+  while (refreshes < pass.max_refreshes) {
+    ++refreshes;
+#pragma omp parallel for schedule(dynamic)
+    for (std::size_t k = 0; k < edges.size(); ++k) refresh(edges[k], views, x, pass.reach, 0.5 * pass.reach, pass.symmetric);
+    const std::vector<Pose6> before = x;
+    ceres::Solve(so, &problem, &summary);
+    report(progress, "register", 0.5 + 0.5 * refreshes / pass.max_refreshes);
+    double moved = 0;
+    for (std::size_t v = 0; v < x.size(); ++v) {
+      double dw = 0, dt = 0;
+      for (int k = 0; k < 3; ++k)
+        dw += std::pow(x[v][k] - before[v][k], 2), dt += std::pow(x[v][3 + k] - before[v][3 + k], 2);
+      moved = std::max(moved, std::sqrt(dw) + std::sqrt(dt) / pass.diagonal);
+    }
+    if (moved < pass.convergence) break;
+  }
+  cost = summary.final_cost;
+  return refreshes;
+}
+
+// All accepted pairs, both directions, refined together; the fixed view held. Returns how
+// many times the pairs were refreshed.
+int joint_refinement(const std::vector<View>& views, std::vector<PairReport>& pairs, std::vector<Pose6>& x, const MultiviewOptions& o,
+                     double diagonal, std::vector<ViewPose>& poses, const Progress& progress) {
   // The reach follows the noise: at least global_distance, and at least global_reach_rms
   // times the median accepted pair's rms, so that on noisy views the Tukey loss (c = half the
   // reach) does not cut into the true residuals' spread and bias the poses.
@@ -281,51 +381,25 @@ void joint_refinement(const std::vector<View>& views, std::vector<PairReport>& p
   for (const auto& p : pairs)
     if (p.accepted) rms.push_back(p.rms);
   std::nth_element(rms.begin(), rms.begin() + static_cast<std::ptrdiff_t>(rms.size() / 2), rms.end());
-  const double reach = std::max(o.global_distance * diagonal, rms.empty() ? 0.0 : o.global_reach_rms * rms[rms.size() / 2]);
-  std::vector<Edge> edges;
+  JointPass pass;
+  pass.reach = std::max(o.global_distance * diagonal, rms.empty() ? 0.0 : o.global_reach_rms * rms[rms.size() / 2]);
+  pass.symmetric = o.symmetric;
+  pass.fixed_view = o.fixed_view;
+  pass.diagonal = diagonal;
   std::vector<std::size_t> edge_pair;
-  for (std::size_t k = 0; k < pairs.size(); ++k) {
-    if (!pairs[k].accepted) continue;
-    for (const auto& [i, j] : {std::pair{pairs[k].source, pairs[k].target}, std::pair{pairs[k].target, pairs[k].source}}) {
-      edges.push_back(edge_samples(views[i].cloud, i, j, o.global_samples));
-      edge_pair.push_back(k);
-    }
-  }
-  ceres::Problem problem;
-  for (Edge& e : edges) problem.AddResidualBlock(new pair_form::FormCost(e.F), nullptr, x[e.i].data(), x[e.j].data());
-  problem.SetParameterBlockConstant(x[o.fixed_view].data());
-  ceres::Solver::Options so;
-  // 16 residuals per edge over 6 (n - 1) free parameters: a small dense system.
-  so.linear_solver_type = ceres::DENSE_NORMAL_CHOLESKY;
-  so.max_num_iterations = 5;
-  so.num_threads = 2;
-  // Corrections are a few degrees and millimetres about the part's centre: the default
-  // stop tests (relative to the parameters' size) are not fooled by 500 mm camera offsets.
-  so.function_tolerance = 1e-12;
-  so.parameter_tolerance = 1e-12;
-  ceres::Solver::Summary summary;
-  for (int it = 0; it < o.global_iterations; ++it) {
-    for (Edge& e : edges) refresh(e, views, x, reach, 0.5 * reach, o.symmetric);
-    const std::vector<Pose6> before = x;
-    ceres::Solve(so, &problem, &summary);
-    report(progress, "register", 0.5 + 0.5 * (it + 1) / o.global_iterations);
-    // Stop when no view moved more than the pairwise ICP's convergence step.
-    double moved = 0;
-    for (std::size_t v = 0; v < x.size(); ++v) {
-      double dw = 0, dt = 0;
-      for (int k = 0; k < 3; ++k)
-        dw += std::pow(x[v][k] - before[v][k], 2), dt += std::pow(x[v][3 + k] - before[v][3 + k], 2);
-      moved = std::max(moved, std::sqrt(dw) + std::sqrt(dt) / diagonal);
-    }
-    if (moved < o.global_convergence) break;
-  }
+  double cost = 0;
+  std::vector<Edge> edges = joint_edges(views, pairs, o.global_samples, edge_pair);
+  pass.max_refreshes = o.global_iterations;
+  pass.convergence = o.global_convergence;
+  const int refreshes = refine_jointly(edges, views, x, pass, cost, progress);
   std::size_t active = 0;
   for (std::size_t k = 0; k < edges.size(); ++k) {
-    pairs[edge_pair[k]].final_rms = std::max(pairs[edge_pair[k]].final_rms, edge_rms(edges[k], x));
+    pairs[edge_pair[k]].final_rms = std::max(pairs[edge_pair[k]].final_rms, edge_rms(edges[k], views, x));
     for (const auto& pr : edges[k].pairs) active += pr.weight > 0;
   }
-  const double variance = active > 6 * x.size() ? 2 * summary.final_cost / static_cast<double>(active - 6 * (x.size() - 1)) : 0;
+  const double variance = active > 6 * x.size() ? 2 * cost / static_cast<double>(active - 6 * (x.size() - 1)) : 0;
   covariances(edges, x, o.fixed_view, variance, poses);
+  return refreshes;
 }
 
 }  // namespace
@@ -342,10 +416,7 @@ MultiviewResult register_views(const std::vector<PointCloud>& input, const std::
   }
   MultiviewResult out;
   Eigen::Vector3d centre;
-  std::vector<View> views = centred_views(input, priors, centre, out.diagonal);
-  const std::vector<IcpLevel> levels = o.pairwise.levels.empty() ? default_levels(out.diagonal) : o.pairwise.levels;
-#pragma omp parallel for schedule(dynamic)
-  for (std::size_t v = 0; v < views.size(); ++v) views[v].pyramid = icp_pyramid(views[v].cloud, levels);
+  std::vector<View> views = centred_views(input, priors, o.pairwise, centre, out.diagonal);
   // Within reach of a prior off by 5 degrees and 2% of the diagonal (the turntable's
   // typical error) at the part's rim: candidates only, ICP and its checks decide.
   const double reach = 0.08 * out.diagonal;
@@ -356,7 +427,7 @@ MultiviewResult register_views(const std::vector<PointCloud>& input, const std::
       // (a sliver seen whole by a wide view overlaps it fully, however little of the wide
       // one it covers).
       PairReport r;
-      const bool j_smaller = views[j].cloud.size() <= views[i].cloud.size();
+      const bool j_smaller = views[j].full().size() <= views[i].full().size();
       r.source = j_smaller ? j : i;
       r.target = j_smaller ? i : j;
       r.prior_overlap = overlap_share(views[r.source], views[r.target], reach);
@@ -364,15 +435,20 @@ MultiviewResult register_views(const std::vector<PointCloud>& input, const std::
       out.pairs.push_back(r);
     }
   out.pairs = best_pairs_per_view(std::move(out.pairs), views.size(), o.max_pairs_per_view);
+  // The pairs in parallel, each on one thread (its ICP's own loops then run serially).
+  motion.resize(out.pairs.size());
+  std::size_t done = 0;
+#pragma omp parallel for schedule(dynamic)
   for (std::size_t k = 0; k < out.pairs.size(); ++k) {
-    motion.push_back(align_pair(out.pairs[k], views, o, out.diagonal));
-    report(progress, "register", 0.5 * static_cast<double>(k + 1) / static_cast<double>(out.pairs.size()));
+    motion[k] = align_pair(out.pairs[k], views, o, out.diagonal);
+#pragma omp critical(scanpipe_register_progress)
+    report(progress, "register", 0.5 * static_cast<double>(++done) / static_cast<double>(out.pairs.size()));
   }
   const auto t1 = std::chrono::steady_clock::now();
   out.pairwise_seconds = std::chrono::duration<double>(t1 - t0).count();
   std::vector<Pose6> x = spanning_tree(out.pairs, motion, views.size(), o.fixed_view);
   out.poses.resize(views.size());
-  joint_refinement(views, out.pairs, x, o, out.diagonal, out.poses, progress);
+  out.joint_refreshes = joint_refinement(views, out.pairs, x, o, out.diagonal, out.poses, progress);
   out.joint_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t1).count();
   Eigen::Isometry3d to_centre = Eigen::Isometry3d::Identity(), from_centre = Eigen::Isometry3d::Identity();
   to_centre.translation() = -centre;

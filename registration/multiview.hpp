@@ -54,6 +54,7 @@ struct MultiviewResult {
   double diagonal = 0;
   double seconds = 0;
   double pairwise_seconds = 0, joint_seconds = 0;  // of which: the pairs' ICP, the joint refinement
+  int joint_refreshes = 0;  // correspondence refreshes of the joint refinement
 };
 
 // `views` are clouds with normals in their own (camera) frames; `priors` their

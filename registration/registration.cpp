@@ -75,6 +75,7 @@ struct Pair {
 struct Level {
   std::vector<Eigen::Vector3d> p, n;  // source samples, centred
   std::vector<Pair> pairs;
+  std::vector<TrackedNearest> nearest;  // each sample's last search (kdtree.hpp): searched again only when it may have changed
   pair_form::Matrix16 F = pair_form::Matrix16::Zero();  // the pairs' cost as a form (pair_form.hpp)
 };
 
@@ -86,6 +87,7 @@ Level source_samples(const PointCloud& reduced, const Eigen::Vector3d& centroid,
     L.n.push_back(reduced.normals[i]);
   }
   L.pairs.resize(L.p.size());
+  L.nearest.resize(L.p.size());
   return L;
 }
 
@@ -101,8 +103,7 @@ std::size_t refresh_pairs(Level& L, const KdTree& tree, const PointCloud& target
     pr.weight = 0;
     const Eigen::Vector3d moved = R * L.p[i] + t + centroid;
     std::uint32_t j;
-    double d2;
-    if (!tree.nearest_within(moved, max_d, j, d2)) continue;
+    if (!nearest_within(tree, moved, max_d, 1.5 * max_d, L.nearest[i], j)) continue;
     if ((R * L.n[i]).dot(target.normals[j]) < cos_agree) continue;
     pr.q = target.positions[j] - centroid;
     pr.n = target.normals[j];
@@ -186,7 +187,7 @@ IcpResult icp_point_to_plane(const IcpPyramid& source, const IcpPyramid& target,
     ceres::Solver::Options so;
     so.linear_solver_type = ceres::DENSE_NORMAL_CHOLESKY;
     so.max_num_iterations = 2;  // the pairs move with the motion: refresh them rather than polish
-    so.num_threads = 2;
+    so.num_threads = 1;  // 16 residuals (the pairs' form)
     for (int it = 0; it < lv.iterations; ++it) {
       res.pairs = refresh_pairs(L, tree, tg, x, c, lv.max_distance, cos_agree, o.tukey_factor * lv.max_distance);
       if (res.pairs < o.min_pairs)

@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <cmath>
 #include <random>
+#include <cstdint>
 
 #include "core/kdtree.hpp"
 
@@ -70,6 +71,59 @@ TEST(KdTree, NearestWithinIsTheNearestOrNone) {
   std::uint32_t i;
   double d2;
   EXPECT_FALSE(KdTree(std::vector<Eigen::Vector3d>{}).nearest_within({0, 0, 0}, 1, i, d2));
+}
+
+// k nearest within a bound: knn()'s first k, cut at the bound.
+TEST(KdTree, KnnWithinIsKnnCutAtTheBound) {
+  const auto pts = random_points(2000, 9);
+  const KdTree tree(pts);
+  for (const auto& q : random_points(200, 10)) {
+    std::uint32_t all[3], within[3];
+    double d_all[3], d_within[3];
+    ASSERT_EQ(tree.knn(q, 3, all, d_all), 3u);
+    const double bound = 0.08;
+    const std::size_t n = tree.knn_within(q, 3, bound, within, d_within);
+    std::size_t expected = 0;
+    while (expected < 3 && d_all[expected] <= bound * bound) ++expected;
+    ASSERT_EQ(n, expected);
+    for (std::size_t j = 0; j < n; ++j) {
+      EXPECT_EQ(within[j], all[j]);
+      EXPECT_DOUBLE_EQ(d_within[j], d_all[j]);
+    }
+  }
+}
+
+// A tracked nearest (a query moving by small steps, searched again only when its nearest
+// may have changed) gives the brute-force nearest within the distance at every step, and
+// skips most searches.
+TEST(KdTree, TrackedNearestIsExactAndSkipsSearches) {
+  const auto pts = random_points(4000, 11);
+  const KdTree tree(pts);
+  std::mt19937 rng(12);
+  std::normal_distribution<double> step(0, 0.002);
+  std::size_t agree = 0, steps = 0, searches = 0;
+  for (const auto& start : random_points(50, 13)) {
+    TrackedNearest t;
+    Eigen::Vector3d q = start;
+    for (int s = 0; s < 60; ++s, ++steps) {
+      q += Eigen::Vector3d(step(rng), step(rng), step(rng));
+      const Eigen::Vector3d before = t.searched_at;
+      std::uint32_t got = 0;
+      const bool found = nearest_within(tree, q, 0.1, 0.15, t, got);
+      searches += !(t.searched_at == before);
+      std::size_t best = 0;
+      for (std::size_t i = 1; i < pts.size(); ++i)
+        if ((pts[i] - q).squaredNorm() < (pts[best] - q).squaredNorm()) best = i;
+      const bool within = (pts[best] - q).norm() <= 0.1;
+      EXPECT_EQ(found, within);
+      if (found && within) {
+        EXPECT_EQ(got, best);
+      }
+      agree += found == within && (!found || got == best);
+    }
+  }
+  EXPECT_EQ(agree, steps);
+  EXPECT_LT(searches, steps / 2) << "most steps should reuse the last search";
 }
 
 TEST(KdTree, RadiusMatchesBruteForce) {
