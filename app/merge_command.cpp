@@ -21,11 +21,6 @@ json coarse_report(const CoarsePairReport& p) {
           {"icp_overlap", p.icp_overlap}, {"icp_rms", p.icp_rms}};
 }
 
-json pair_report(const PairReport& p) {
-  return {{"source", p.source}, {"target", p.target}, {"prior_overlap", p.prior_overlap}, {"accepted", p.accepted}, {"why", p.why},
-          {"overlap", p.overlap}, {"rms", p.rms}, {"final_rms", p.final_rms}, {"correction_deg", p.correction_deg}, {"correction", p.correction}};
-}
-
 }  // namespace
 
 std::string beside(const std::string& out, const std::string& suffix) {
@@ -112,12 +107,9 @@ void add_merge(CLI::App& app, Context& ctx) {
                          "parameters " + parameters.dump()};
       write_cloud(out, r.reduced, header);
       write_poses(poses_out, r.registration);
-      json pairs = json::array();
-      for (const auto& p : r.registration.pairs) pairs.push_back(pair_report(p));
-      json poses = json::array();
-      for (const auto& p : r.registration.poses) poses.push_back({{"rotation_sigma_deg", p.rotation_sigma_deg}, {"translation_sigma", p.translation_sigma}});
-      json j{{"output", a->out}, {"parameters", parameters}, {"views", r.registration.poses.size()}, {"merged_points", r.merged.size()}, {"kept", r.reduced.size()},
-             {"space_interval", r.space_interval}, {"registration_seconds", r.registration.seconds}, {"pairs", pairs}, {"poses", poses}};
+      json j{{"output", a->out},        {"parameters", parameters},           {"views", r.registration.poses.size()},
+             {"merged_points", r.merged.size()}, {"kept", r.reduced.size()}, {"space_interval", r.space_interval},
+             {"registration", registration_report(r.registration)}};
       if (a->opt.without_prior) {
         json coarse = json::array();
         for (const auto& p : r.coarse.pairs) coarse.push_back(coarse_report(p));

@@ -144,4 +144,15 @@ std::vector<Eigen::Isometry3d> read_poses(const std::string& path, std::size_t e
   return out;
 }
 
+nlohmann::json registration_report(const MultiviewResult& r) {
+  nlohmann::json pairs = nlohmann::json::array(), poses = nlohmann::json::array();
+  for (const auto& p : r.pairs)
+    pairs.push_back({{"source", p.source}, {"target", p.target}, {"prior_overlap", p.prior_overlap}, {"accepted", p.accepted}, {"why", p.why},
+                     {"overlap", p.overlap}, {"rms", p.rms}, {"final_rms", p.final_rms}, {"correction_deg", p.correction_deg},
+                     {"correction", p.correction}});
+  for (const auto& p : r.poses) poses.push_back({{"rotation_sigma_deg", p.rotation_sigma_deg}, {"translation_sigma", p.translation_sigma}});
+  return {{"seconds", r.seconds}, {"pairwise_seconds", r.pairwise_seconds}, {"joint_seconds", r.joint_seconds},
+          {"joint_refreshes", r.joint_refreshes}, {"pairs", pairs}, {"poses", poses}};
+}
+
 }  // namespace scanpipe

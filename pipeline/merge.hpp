@@ -7,6 +7,8 @@
 #include <string>
 #include <vector>
 
+#include <nlohmann/json.hpp>
+
 #include "core/progress.hpp"
 #include "core/recording.hpp"
 #include "registration/coarse.hpp"
@@ -53,5 +55,10 @@ std::vector<Eigen::Isometry3d> turntable_priors(const std::string& recording, co
 // view's uncertainty when registered. Errors name the file, the view and the key.
 void write_poses(const std::string& path, const MultiviewResult& r);
 std::vector<Eigen::Isometry3d> read_poses(const std::string& path, std::size_t expected_views);
+
+// The registration's part of a report: its seconds (in all, the pairs' ICP, the joint
+// refinement), the joint problem's refreshes, every candidate pair's numbers, and each
+// pose's uncertainty.
+nlohmann::json registration_report(const MultiviewResult& r);
 
 }  // namespace scanpipe

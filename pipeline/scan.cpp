@@ -285,13 +285,6 @@ nlohmann::json scan_report(const ScanResult& r, const ScanOptions& o) {
                      {"decode_seconds", v.decode_seconds}, {"triangulate_seconds", v.triangulate_seconds}, {"normals_seconds", v.normals_seconds},
                      {"denoise_seconds", v.denoise_seconds}, {"ready_after_last_frame", v.ready_after_last_frame}, {"pixels", reasons}});
   }
-  json pairs = json::array();
-  for (const auto& p : r.merge.registration.pairs)
-    pairs.push_back({{"source", p.source}, {"target", p.target}, {"accepted", p.accepted}, {"why", p.why}, {"overlap", p.overlap}, {"rms", p.rms},
-                     {"final_rms", p.final_rms}, {"correction_deg", p.correction_deg}});
-  json poses = json::array();
-  for (const auto& p : r.merge.registration.poses)
-    poses.push_back({{"rotation_sigma_deg", p.rotation_sigma_deg}, {"translation_sigma", p.translation_sigma}});
   const SimplifyStats& s = r.merge.simplify;
   json j{{"parameters",
           {{"denoise", o.denoise}, {"normal_tolerance", o.merge.normal_tolerance}, {"ratio", o.merge.ratio}, {"target", o.merge.target},
@@ -301,7 +294,7 @@ nlohmann::json scan_report(const ScanResult& r, const ScanOptions& o) {
          {"max_frames_queued", r.max_frames_queued},
          {"seconds", {{"total", r.seconds}, {"capture", r.capture_seconds}, {"after_last_frame", r.final_seconds},
                       {"register", r.register_seconds}, {"merge_and_simplify", r.merge_simplify_seconds}}},
-         {"registration", {{"pairs", pairs}, {"poses", poses}}},
+         {"registration", registration_report(r.merge.registration)},
          {"merged_points", r.merge.merged.size()},
          {"kept", r.merge.reduced.size()},
          // The paper's Table 1 for the final simplification.

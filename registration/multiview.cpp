@@ -117,11 +117,11 @@ std::vector<View> centred_views(const std::vector<PointCloud>& views, const std:
       c.normals.push_back(priors[v].linear() * views[v].normals[i]);
     }
     View& w = out[v];
-    w.pyramid = icp_pyramid(c, levels);
     if (levels.back().voxel != 0) {
-      w.own_full = std::move(c);
+      w.own_full = c;
       w.own_full_tree = std::make_unique<KdTree>(w.own_full.positions);
     }
+    w.pyramid = icp_pyramid(std::move(c), levels);
     for (std::size_t l = 0; l < levels.size(); ++l)
       if (levels[l].voxel == coarse_voxel) w.coarse_in_pyramid = true, w.coarse_level = l;
     if (!w.coarse_in_pyramid) {

@@ -52,11 +52,11 @@ Matrix16 sum_of_outer_products(std::size_t count, const Coefficient& coefficient
   for (std::size_t c = 0; c < chunks; ++c) {
     Vector16 a;
     for (std::size_t k = c * chunk; k < std::min(count, (c + 1) * chunk); ++k)
-      if (coefficient(k, a)) partial[c].selfadjointView<Eigen::Lower>().rankUpdate(a);
+      if (coefficient(k, a)) partial[c].noalias() += a * a.transpose();  // fixed size: unrolled, vectorized
   }
   Matrix16 A = Matrix16::Zero();
   for (const Matrix16& P : partial) A += P;
-  return A.selfadjointView<Eigen::Lower>();
+  return A;
 }
 
 // The 16 residuals F z(x_i, x_j) of one set of pairs between two views; F is read at each

@@ -40,25 +40,29 @@ double robust_diagonal(const std::vector<Eigen::Vector3d>& p) {
 
 PointCloud voxel_reduce(const PointCloud& c, double voxel) {
   if (voxel <= 0) return c;
-  using Cell = std::array<std::int64_t, 3>;
-  std::vector<Cell> cell(c.size());
-  for (std::size_t i = 0; i < c.size(); ++i)
-    for (int a = 0; a < 3; ++a) cell[i][static_cast<std::size_t>(a)] = static_cast<std::int64_t>(std::floor(c.positions[i][a] / voxel));
-  std::vector<std::uint32_t> order(c.size());
-  std::iota(order.begin(), order.end(), 0u);
-  std::sort(order.begin(), order.end(), [&](std::uint32_t a, std::uint32_t b) { return cell[a] < cell[b]; });
+  // Sorted by cell, the keys beside the indices (no indirection in the comparisons).
+  struct Entry {
+    std::array<std::int64_t, 3> cell;
+    std::uint32_t index;
+  };
+  std::vector<Entry> entries(c.size());
+  for (std::size_t i = 0; i < c.size(); ++i) {
+    for (int a = 0; a < 3; ++a) entries[i].cell[static_cast<std::size_t>(a)] = static_cast<std::int64_t>(std::floor(c.positions[i][a] / voxel));
+    entries[i].index = static_cast<std::uint32_t>(i);
+  }
+  std::sort(entries.begin(), entries.end(), [](const Entry& a, const Entry& b) { return a.cell < b.cell || (a.cell == b.cell && a.index < b.index); });
   PointCloud out;
   const bool normals = c.has_normals();
-  for (std::size_t s = 0; s < order.size();) {
+  for (std::size_t s = 0; s < entries.size();) {
     std::size_t e = s;
     Eigen::Vector3d p = Eigen::Vector3d::Zero(), n = Eigen::Vector3d::Zero();
-    while (e < order.size() && cell[order[e]] == cell[order[s]]) {
-      p += c.positions[order[e]];
-      if (normals) n += c.normals[order[e]];
+    while (e < entries.size() && entries[e].cell == entries[s].cell) {
+      p += c.positions[entries[e].index];
+      if (normals) n += c.normals[entries[e].index];
       ++e;
     }
     out.positions.push_back(p / static_cast<double>(e - s));
-    if (normals) out.normals.push_back(n.norm() > 0 ? Eigen::Vector3d(n.normalized()) : c.normals[order[s]]);
+    if (normals) out.normals.push_back(n.norm() > 0 ? Eigen::Vector3d(n.normalized()) : c.normals[entries[s].index]);
     s = e;
   }
   return out;
@@ -131,20 +135,22 @@ void check_levels(const std::vector<IcpLevel>& levels) {
 
 }  // namespace
 
-IcpPyramid icp_pyramid(const PointCloud& cloud, const std::vector<IcpLevel>& levels) {
+IcpPyramid icp_pyramid(PointCloud cloud, const std::vector<IcpLevel>& levels) {
   if (cloud.empty()) throw Error("", "icp", "both clouds need points");
   if (!cloud.has_normals()) throw Error("", "icp", "both clouds need normals for point-to-plane distances and normal agreement");
   check_levels(levels);
   IcpPyramid p;
   p.levels = levels;
-  p.clouds.reserve(levels.size());  // the trees keep views of these clouds' points
-  for (const IcpLevel& lv : levels) {
-    p.clouds.push_back(voxel_reduce(cloud, lv.voxel));
-    p.trees.push_back(std::make_unique<KdTree>(p.clouds.back().positions));
-  }
   for (const auto& q : cloud.positions) p.centroid += q;
   p.centroid /= static_cast<double>(cloud.size());
   p.diagonal = bounding_box(cloud.positions).diagonal();
+  p.clouds.reserve(levels.size());  // the trees keep views of these clouds' points
+  for (std::size_t l = 0; l < levels.size(); ++l) {
+    // A full-resolution last level is the cloud itself, not a copy of it.
+    const bool last_full = l + 1 == levels.size() && levels[l].voxel <= 0;
+    p.clouds.push_back(last_full ? std::move(cloud) : voxel_reduce(cloud, levels[l].voxel));
+    p.trees.push_back(std::make_unique<KdTree>(p.clouds.back().positions));
+  }
   return p;
 }
 

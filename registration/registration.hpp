@@ -58,7 +58,7 @@ struct IcpPyramid {
   double diagonal = 0;                           // of the whole cloud's bounding box
 };
 // Throws Error when the cloud is empty or has no normals, or a level is out of its domain.
-IcpPyramid icp_pyramid(const PointCloud& cloud, const std::vector<IcpLevel>& levels);
+IcpPyramid icp_pyramid(PointCloud cloud, const std::vector<IcpLevel>& levels);
 
 // The same alignment over pyramids built with the same levels (options.levels is ignored).
 IcpResult icp_point_to_plane(const IcpPyramid& source, const IcpPyramid& target, const IcpOptions& options = {},

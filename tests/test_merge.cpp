@@ -79,8 +79,14 @@ TEST(Merge, ATurntableRunFromAnOffPriorIsRegisteredAndReduced) {
   double worst = 0;
   for (std::size_t v = 1; v < 8; ++v) worst = std::max(worst, rotation_between_deg(truth[v], est[v]));
   std::printf("fandisk, 8 rendered views, priors 2-5 deg off: worst view %.4f deg from the truth, %.1f s registering\n", worst,
-              j["registration_seconds"].get<double>());
+              j["registration"]["seconds"].get<double>());
   EXPECT_LT(worst, 0.15);
+  // The report's registration: every candidate pair (a turntable of 8 has at least its ring
+  // of 8), each pose's uncertainty, the joint refinement's refreshes.
+  EXPECT_GE(j["registration"]["pairs"].size(), 8u);
+  EXPECT_EQ(j["registration"]["poses"].size(), 8u);
+  EXPECT_GT(j["registration"]["joint_refreshes"].get<int>(), 0);
+  EXPECT_GT(j["registration"]["joint_seconds"].get<double>(), 0);
   EXPECT_TRUE(fs::exists(s.path("part.report.json")));
   const PointCloud reduced = read_cloud(s.path("part.ply"));
   EXPECT_NEAR(static_cast<double>(reduced.size()), 0.1 * j["merged_points"].get<double>(), 0.05 * 0.1 * j["merged_points"].get<double>());
