@@ -7,6 +7,7 @@
 #include <chrono>
 #include <cmath>
 #include <deque>
+#include <limits>
 #include <memory>
 #include <numbers>
 
@@ -219,13 +220,17 @@ std::vector<Pose6> spanning_tree(const std::vector<PairReport>& pairs, const std
 // tracked (kdtree.hpp): as the poses converge, most samples have not moved far enough to
 // change their nearest point, and are not searched again.
 constexpr double search_bound = 1.5;  // times the reach: searches made, then skipped, measured 1.25-2 alike
-std::size_t refresh(Edge& e, const std::vector<View>& views, const std::vector<Pose6>& x, double reach, double tukey_c, bool symmetric) {
+double refresh(Edge& e, const std::vector<View>& views, const std::vector<Pose6>& x, double reach, double tukey_c, bool symmetric) {
   const Eigen::Isometry3d Ti = isometry(x[e.i]), Tj = isometry(x[e.j]), Tj_inv = Tj.inverse();
   const PointCloud &source = views[e.i].full(), &target = views[e.j].full();
-  std::size_t found = 0;
+  // Tukey's loss, rho = c^2/6 (1 - (1 - u^2)^3) for u = r/c < 1 and c^2/6 beyond (a sample
+  // with no pair counts as beyond): the energy the acceleration below is checked with.
+  const double saturated = tukey_c * tukey_c / 6;
+  double energy = 0;
   for (std::size_t k = 0; k < e.pairs.size(); ++k) {
     Pair& pr = e.pairs[k];
     pr.weight = 0;
+    energy += saturated;
     const Eigen::Vector3d p = Ti * source.positions[k * e.stride];
     if (!nearest_within(views[e.j].full_tree(), Tj_inv * p, reach, search_bound * reach, e.nearest[k], pr.target)) continue;
     // Tukey's biweight, w = (1 - (r/c)^2)^2 for |r| < c, as the square root on the residual.
@@ -233,7 +238,7 @@ std::size_t refresh(Edge& e, const std::vector<View>& views, const std::vector<P
     const double u2 = (res / tukey_c) * (res / tukey_c);
     if (u2 >= 1) continue;
     pr.weight = 1 - u2;
-    ++found;
+    energy -= saturated * std::pow(1 - u2, 3);
   }
   e.A = pair_form::sum_of_outer_products(e.pairs.size(), [&](std::size_t k, pair_form::Vector16& a) {
     const Pair& pr = e.pairs[k];
@@ -243,7 +248,7 @@ std::size_t refresh(Edge& e, const std::vector<View>& views, const std::vector<P
     return true;
   });
   e.F = pair_form::square_root(e.A);
-  return found;
+  return energy;
 }
 
 double edge_rms(const Edge& e, const std::vector<View>& views, const std::vector<Pose6>& x) {
@@ -322,7 +327,61 @@ std::vector<Edge> joint_edges(const std::vector<View>& views, const std::vector<
   return edges;
 }
 
+// Anderson acceleration of a fixed-point iteration x <- G(x) (here: refresh the pairs,
+// solve): the next point is the combination of the last few G(x) whose residuals G(x) - x
+// combine to the least (Walker & Ni 2011's type II, as in Pavlov et al.'s AA-ICP, 2018).
+// ICP's steps shrink slowly where a part slides on itself (a plate, noisy views); the
+// combination takes the longer step they point to. Translations are scaled by the
+// diagonal to weigh like the angles. `depth` 0: the plain iteration.
+struct Anderson {
+  std::size_t depth;
+  double diagonal;
+  std::deque<Eigen::VectorXd> dF, dG;
+  Eigen::VectorXd last_f, last_g;
+  bool extrapolated = false;  // the last next() was not the plain step
+  Anderson(std::size_t d, double diag) : depth(d), diagonal(diag) {}
+  void reset() {
+    dF.clear();
+    dG.clear();
+    last_f.resize(0);
+    extrapolated = false;
+  }
+  Eigen::VectorXd flat(const std::vector<Pose6>& x) const {
+    Eigen::VectorXd v(6 * static_cast<Eigen::Index>(x.size()));
+    for (std::size_t i = 0; i < x.size(); ++i)
+      for (int k = 0; k < 6; ++k) v[6 * static_cast<Eigen::Index>(i) + k] = k < 3 ? x[i][static_cast<std::size_t>(k)] : x[i][static_cast<std::size_t>(k)] / diagonal;
+    return v;
+  }
+  std::vector<Pose6> poses(const Eigen::VectorXd& v) const {
+    std::vector<Pose6> x(static_cast<std::size_t>(v.size() / 6));
+    for (std::size_t i = 0; i < x.size(); ++i)
+      for (int k = 0; k < 6; ++k) x[i][static_cast<std::size_t>(k)] = k < 3 ? v[6 * static_cast<Eigen::Index>(i) + k] : v[6 * static_cast<Eigen::Index>(i) + k] * diagonal;
+    return x;
+  }
+  // From the point `at` the step reached `g`: the next point to refresh at.
+  std::vector<Pose6> next(const std::vector<Pose6>& at, const std::vector<Pose6>& g_poses) {
+    extrapolated = false;
+    if (depth == 0) return g_poses;
+    const Eigen::VectorXd g = flat(g_poses), f = g - flat(at);
+    if (last_f.size() == f.size()) {
+      dF.push_back(f - last_f);
+      dG.push_back(g - last_g);
+      if (dF.size() > depth) dF.pop_front(), dG.pop_front();
+    }
+    last_f = f;
+    last_g = g;
+    if (dF.empty()) return g_poses;
+    Eigen::MatrixXd F(f.size(), static_cast<Eigen::Index>(dF.size())), G(f.size(), static_cast<Eigen::Index>(dG.size()));
+    for (std::size_t k = 0; k < dF.size(); ++k) F.col(static_cast<Eigen::Index>(k)) = dF[k], G.col(static_cast<Eigen::Index>(k)) = dG[k];
+    const Eigen::VectorXd gamma = F.colPivHouseholderQr().solve(f);
+    if (!gamma.allFinite()) return g_poses;
+    extrapolated = true;
+    return poses(g - G * gamma);
+  }
+};
+
 struct JointPass {
+  std::size_t acceleration = 0;  // Anderson's depth (0: none)
   double reach = 0;
   bool symmetric = true;
   std::size_t fixed_view = 0;
@@ -349,11 +408,29 @@ int refine_jointly(std::vector<Edge>& edges, const std::vector<View>& views, std
   so.function_tolerance = 1e-12;
   so.parameter_tolerance = 1e-12;
   ceres::Solver::Summary summary;
+  const auto refresh_all = [&] {
+    double energy = 0;
+#pragma omp parallel for schedule(dynamic) reduction(+ : energy)
+    for (std::size_t k = 0; k < edges.size(); ++k) energy += refresh(edges[k], views, x, pass.reach, 0.5 * pass.reach, pass.symmetric);
+    return energy;
+  };
+  Anderson anderson(pass.acceleration, pass.diagonal);
   int refreshes = 0;
+  double accepted_energy = std::numeric_limits<double>::infinity();
+  std::vector<Pose6> plain;  // the last unaccelerated step's result
   while (refreshes < pass.max_refreshes) {
     ++refreshes;
-#pragma omp parallel for schedule(dynamic)
-    for (std::size_t k = 0; k < edges.size(); ++k) refresh(edges[k], views, x, pass.reach, 0.5 * pass.reach, pass.symmetric);
+    double energy = refresh_all();
+    // An accelerated point that does worse than the last accepted one is dropped for the
+    // plain step it came from (Zhang, Yao & Deng 2021 guard their Anderson-accelerated ICP
+    // the same way).
+    if (anderson.extrapolated && energy > accepted_energy && refreshes < pass.max_refreshes) {
+      std::copy(plain.begin(), plain.end(), x.begin());
+      anderson.reset();
+      ++refreshes;
+      energy = refresh_all();
+    }
+    accepted_energy = energy;
     const std::vector<Pose6> before = x;
     ceres::Solve(so, &problem, &summary);
     report(progress, "register", 0.5 + 0.5 * refreshes / pass.max_refreshes);
@@ -365,6 +442,9 @@ int refine_jointly(std::vector<Edge>& edges, const std::vector<View>& views, std
       moved = std::max(moved, std::sqrt(dw) + std::sqrt(dt) / pass.diagonal);
     }
     if (moved < pass.convergence) break;
+    plain = x;
+    const std::vector<Pose6> next = anderson.next(before, x);
+    std::copy(next.begin(), next.end(), x.begin());  // in place: Ceres holds pointers into x
   }
   cost = summary.final_cost;
   return refreshes;
@@ -391,6 +471,7 @@ int joint_refinement(const std::vector<View>& views, std::vector<PairReport>& pa
   std::vector<Edge> edges = joint_edges(views, pairs, o.global_samples, edge_pair);
   pass.max_refreshes = o.global_iterations;
   pass.convergence = o.global_convergence;
+  pass.acceleration = o.global_acceleration;
   const int refreshes = refine_jointly(edges, views, x, pass, cost, progress);
   std::size_t active = 0;
   for (std::size_t k = 0; k < edges.size(); ++k) {

@@ -23,8 +23,9 @@ struct MultiviewOptions {
   double max_prior_rotation_deg = 10; // a pair's correction beyond this disagrees with the priors
   double max_prior_translation = 0.05;  // ... or beyond this share of the diagonal
   double max_rms = 0.004;             // a pair's point-to-plane rms beyond this share of the diagonal is not trusted
-  int global_iterations = 24;         // at most this many correspondence refreshes of the joint problem,
+  int global_iterations = 10;         // at most this many correspondence refreshes of the joint problem,
   double global_convergence = 1e-5;   // ... ending when no view moves more (radians + diagonals)
+  std::size_t global_acceleration = 3;  // Anderson acceleration of the refreshes: this many past steps (0: none)
   bool symmetric = true;              // joint residuals: symmetric (both normals), or point to plane
   std::size_t global_samples = 6000;  // per view and direction of each pair
   double global_distance = 0.004;     // pairs within this share of the diagonal in the joint problem,

@@ -206,6 +206,28 @@ TEST(Multiview, EightViewsOfTheFandiskFromAnOffPrior) {
   EXPECT_GE(accepted, 8u) << "the ring at least (with the loop closure)";
 }
 
+// Anderson acceleration of the joint refreshes: on noisy views (0.2% of the diagonal, where
+// the plain refreshes creep) it ends in fewer refreshes at poses as good as the plain
+// iteration's 24.
+TEST(Multiview, AcceleratedRefreshesEndSoonerAtPosesAsGood) {
+  const Mesh m = read_mesh(data_file("meshes/fandisk.off"));
+  const Turntable t = turntable(m, 8, 0.002, 7);
+  const auto priors = perturbed(t, 8);
+  MultiviewOptions plain;
+  plain.global_acceleration = 0;
+  plain.global_iterations = 24;
+  const MultiviewResult a = register_views(t.views, priors, plain), b = register_views(t.views, priors);
+  const auto mean_error = [&](const MultiviewResult& r) {
+    double mean = 0;
+    for (std::size_t v = 1; v < 8; ++v) mean += rotation_between_deg(t.truth[v], r.poses[v].world_from_view) / 7;
+    return mean;
+  };
+  std::printf("fandisk, 8 views, 0.2%% noise: plain %d refreshes, mean %.4f deg; accelerated %d refreshes, mean %.4f deg\n", a.joint_refreshes,
+              mean_error(a), b.joint_refreshes, mean_error(b));
+  EXPECT_LT(b.joint_refreshes, a.joint_refreshes);
+  EXPECT_LT(mean_error(b), 1.25 * mean_error(a) + 0.002);
+}
+
 TEST(Multiview, AViewThatCannotBePlacedIsNamedWithItsPairs) {
   const Mesh m = read_mesh(data_file("meshes/fandisk.off"));
   Turntable t = turntable(m, 4, 0.0005, 4);
