@@ -441,7 +441,9 @@ int refine_jointly(std::vector<Edge>& edges, const std::vector<View>& views, std
         dw += std::pow(x[v][k] - before[v][k], 2), dt += std::pow(x[v][3 + k] - before[v][3 + k], 2);
       moved = std::max(moved, std::sqrt(dw) + std::sqrt(dt) / pass.diagonal);
     }
-    if (moved < pass.convergence) break;
+    // The last refresh's result is final: an extrapolated point is only ever a place to
+    // refresh at, never an answer.
+    if (moved < pass.convergence || refreshes >= pass.max_refreshes) break;
     plain = x;
     const std::vector<Pose6> next = anderson.next(before, x);
     std::copy(next.begin(), next.end(), x.begin());  // in place: Ceres holds pointers into x
