@@ -380,24 +380,14 @@ struct Anderson {
   }
 };
 
-struct JointPass {
-  std::size_t acceleration = 0;  // Anderson's depth (0: none)
-  double reach = 0;
-  bool symmetric = true;
-  std::size_t fixed_view = 0;
-  int max_refreshes = 0;
-  double convergence = 0;  // radians + diagonals
-  double diagonal = 0;
-};
-
 // One Ceres problem over every view's correction, the fixed view held; the pairs refreshed
 // and the problem solved until no view moves more than the convergence. Returns the
 // refreshes; `cost` is the final cost.
-int refine_jointly(std::vector<Edge>& edges, const std::vector<View>& views, std::vector<Pose6>& x, const JointPass& pass, double& cost,
-                   const Progress& progress) {
+int refine_jointly(std::vector<Edge>& edges, const std::vector<View>& views, std::vector<Pose6>& x, const MultiviewOptions& o, double reach,
+                   double diagonal, double& cost, const Progress& progress) {
   ceres::Problem problem;
   for (Edge& e : edges) problem.AddResidualBlock(new pair_form::FormCost(e.F), nullptr, x[e.i].data(), x[e.j].data());
-  problem.SetParameterBlockConstant(x[pass.fixed_view].data());
+  problem.SetParameterBlockConstant(x[o.fixed_view].data());
   ceres::Solver::Options so;
   // 16 residuals per edge over 6 (n - 1) free parameters: a small dense system.
   so.linear_solver_type = ceres::DENSE_NORMAL_CHOLESKY;
@@ -411,20 +401,20 @@ int refine_jointly(std::vector<Edge>& edges, const std::vector<View>& views, std
   const auto refresh_all = [&] {
     double energy = 0;
 #pragma omp parallel for schedule(dynamic) reduction(+ : energy)
-    for (std::size_t k = 0; k < edges.size(); ++k) energy += refresh(edges[k], views, x, pass.reach, 0.5 * pass.reach, pass.symmetric);
+    for (std::size_t k = 0; k < edges.size(); ++k) energy += refresh(edges[k], views, x, reach, 0.5 * reach, o.symmetric);
     return energy;
   };
-  Anderson anderson(pass.acceleration, pass.diagonal);
+  Anderson anderson(o.global_acceleration, diagonal);
   int refreshes = 0;
   double accepted_energy = std::numeric_limits<double>::infinity();
   std::vector<Pose6> plain;  // the last unaccelerated step's result
-  while (refreshes < pass.max_refreshes) {
+  while (refreshes < o.global_iterations) {
     ++refreshes;
     double energy = refresh_all();
     // An accelerated point that does worse than the last accepted one is dropped for the
     // plain step it came from (Zhang, Yao & Deng 2021 guard their Anderson-accelerated ICP
     // the same way).
-    if (anderson.extrapolated && energy > accepted_energy && refreshes < pass.max_refreshes) {
+    if (anderson.extrapolated && energy > accepted_energy && refreshes < o.global_iterations) {
       std::copy(plain.begin(), plain.end(), x.begin());
       anderson.reset();
       ++refreshes;
@@ -433,17 +423,17 @@ int refine_jointly(std::vector<Edge>& edges, const std::vector<View>& views, std
     accepted_energy = energy;
     const std::vector<Pose6> before = x;
     ceres::Solve(so, &problem, &summary);
-    report(progress, "register", 0.5 + 0.5 * refreshes / pass.max_refreshes);
+    report(progress, "register", 0.5 + 0.5 * refreshes / o.global_iterations);
     double moved = 0;
     for (std::size_t v = 0; v < x.size(); ++v) {
       double dw = 0, dt = 0;
       for (int k = 0; k < 3; ++k)
         dw += std::pow(x[v][k] - before[v][k], 2), dt += std::pow(x[v][3 + k] - before[v][3 + k], 2);
-      moved = std::max(moved, std::sqrt(dw) + std::sqrt(dt) / pass.diagonal);
+      moved = std::max(moved, std::sqrt(dw) + std::sqrt(dt) / diagonal);
     }
     // The last refresh's result is final: an extrapolated point is only ever a place to
     // refresh at, never an answer.
-    if (moved < pass.convergence || refreshes >= pass.max_refreshes) break;
+    if (moved < o.global_convergence || refreshes >= o.global_iterations) break;
     plain = x;
     const std::vector<Pose6> next = anderson.next(before, x);
     std::copy(next.begin(), next.end(), x.begin());  // in place: Ceres holds pointers into x
@@ -463,18 +453,11 @@ int joint_refinement(const std::vector<View>& views, std::vector<PairReport>& pa
   for (const auto& p : pairs)
     if (p.accepted) rms.push_back(p.rms);
   std::nth_element(rms.begin(), rms.begin() + static_cast<std::ptrdiff_t>(rms.size() / 2), rms.end());
-  JointPass pass;
-  pass.reach = std::max(o.global_distance * diagonal, rms.empty() ? 0.0 : o.global_reach_rms * rms[rms.size() / 2]);
-  pass.symmetric = o.symmetric;
-  pass.fixed_view = o.fixed_view;
-  pass.diagonal = diagonal;
+  const double reach = std::max(o.global_distance * diagonal, rms.empty() ? 0.0 : o.global_reach_rms * rms[rms.size() / 2]);
   std::vector<std::size_t> edge_pair;
-  double cost = 0;
   std::vector<Edge> edges = joint_edges(views, pairs, o.global_samples, edge_pair);
-  pass.max_refreshes = o.global_iterations;
-  pass.convergence = o.global_convergence;
-  pass.acceleration = o.global_acceleration;
-  const int refreshes = refine_jointly(edges, views, x, pass, cost, progress);
+  double cost = 0;
+  const int refreshes = refine_jointly(edges, views, x, o, reach, diagonal, cost, progress);
   std::size_t active = 0;
   for (std::size_t k = 0; k < edges.size(); ++k) {
     pairs[edge_pair[k]].final_rms = std::max(pairs[edge_pair[k]].final_rms, edge_rms(edges[k], views, x));
