@@ -1,6 +1,7 @@
 #include "simplify/metrics.hpp"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <limits>
 #include <numbers>
@@ -225,28 +226,97 @@ Eigen::Vector3d closest_on_triangle(const Eigen::Vector3d& p, const Eigen::Vecto
   const double denom = 1 / (va + vb + vc);
   return a + ab * (vb * denom) + ac * (vc * denom);
 }
+
+
+// A bounding-box tree over the triangles, for exact nearest-triangle queries: a mesh's
+// triangles can differ in size by orders of magnitude (a CAD part's flat faces are a few
+// long slivers beside finely cut fillets), so no count of nearest centroids is sure to hold
+// the nearest triangle. Boxes prune: a subtree is skipped when its box is farther than the
+// best distance found so far.
+struct TriangleTree {
+  struct Node {
+    Eigen::AlignedBox3d box;
+    std::uint32_t first = 0, count = 0;  // a leaf's triangles: order[first, first + count)
+    std::uint32_t left = 0, right = 0;   // an inner node's children (count == 0)
+  };
+  const Mesh& mesh;
+  std::vector<std::uint32_t> order;
+  std::vector<Node> nodes;
+
+  explicit TriangleTree(const Mesh& m) : mesh(m), order(m.triangles.size()) {
+    std::vector<Eigen::Vector3d> centroid(m.triangles.size());
+    for (std::size_t t = 0; t < m.triangles.size(); ++t) {
+      order[t] = static_cast<std::uint32_t>(t);
+      centroid[t] = (corner(t, 0) + corner(t, 1) + corner(t, 2)) / 3;
+    }
+    nodes.reserve(m.triangles.size() / 2 + 1);
+    build(0, static_cast<std::uint32_t>(order.size()), centroid);
+  }
+  const Eigen::Vector3d& corner(std::size_t t, int k) const { return mesh.vertices.positions[mesh.triangles[t][static_cast<std::size_t>(k)]]; }
+
+  // Median split of the centroids along their box's longest axis, down to 4 triangles.
+  std::uint32_t build(std::uint32_t first, std::uint32_t count, const std::vector<Eigen::Vector3d>& centroid) {
+    const auto id = static_cast<std::uint32_t>(nodes.size());
+    nodes.emplace_back();
+    Eigen::AlignedBox3d box, centres;
+    for (std::uint32_t k = first; k < first + count; ++k) {
+      for (int c = 0; c < 3; ++c) box.extend(corner(order[k], c));
+      centres.extend(centroid[order[k]]);
+    }
+    nodes[id].box = box;
+    if (count <= 4) {
+      nodes[id].first = first;
+      nodes[id].count = count;
+      return id;
+    }
+    Eigen::Index axis;
+    centres.sizes().maxCoeff(&axis);
+    const std::uint32_t half = count / 2;
+    std::nth_element(order.begin() + first, order.begin() + first + half, order.begin() + first + count,
+                     [&](std::uint32_t a, std::uint32_t b) { return centroid[a][axis] < centroid[b][axis]; });
+    const std::uint32_t left = build(first, half, centroid);
+    const std::uint32_t right = build(first + half, count - half, centroid);
+    nodes[id].left = left;
+    nodes[id].right = right;
+    return id;
+  }
+
+  // The squared distance from p to the nearest triangle, nearer child first.
+  double squared_distance(const Eigen::Vector3d& p) const {
+    double best = std::numeric_limits<double>::infinity();
+    // Depth-first: at most two entries per level of a tree of depth log2(triangles / 4).
+    std::array<std::uint32_t, 128> stack;
+    std::size_t top = 0;
+    stack[top++] = 0;
+    while (top > 0) {
+      const Node& n = nodes[stack[--top]];
+      if (n.box.squaredExteriorDistance(p) >= best) continue;
+      if (n.count > 0) {
+        for (std::uint32_t k = n.first; k < n.first + n.count; ++k) {
+          const std::size_t t = order[k];
+          best = std::min(best, (closest_on_triangle(p, corner(t, 0), corner(t, 1), corner(t, 2)) - p).squaredNorm());
+        }
+        continue;
+      }
+      const bool left_first = nodes[n.left].box.squaredExteriorDistance(p) <= nodes[n.right].box.squaredExteriorDistance(p);
+      stack[top++] = left_first ? n.right : n.left;
+      stack[top++] = left_first ? n.left : n.right;
+    }
+    return best;
+  }
+};
 }  // namespace
 
 MeshDistance distance_to_mesh(const PointCloud& cloud, const Mesh& mesh) {
   if (mesh.triangles.empty()) throw Error("", "mesh", "has no triangles to measure against");
-  const auto& v = mesh.vertices.positions;
-  std::vector<Eigen::Vector3d> centroid(mesh.triangles.size());
-  for (std::size_t t = 0; t < mesh.triangles.size(); ++t)
-    centroid[t] = (v[mesh.triangles[t][0]] + v[mesh.triangles[t][1]] + v[mesh.triangles[t][2]]) / 3;
-  const KdTree tree(centroid);
-  const Neighbours nb = knn_batch(tree, cloud.positions, std::min<std::size_t>(16, centroid.size()));
+  const TriangleTree tree(mesh);
   MeshDistance out;
-  out.diagonal = bounding_box(v).diagonal();
+  out.diagonal = bounding_box(mesh.vertices.positions).diagonal();
   out.points = cloud.size();
   double sum = 0, sum2 = 0, worst = 0;
-#pragma omp parallel for schedule(static) reduction(+ : sum, sum2) reduction(max : worst)
+#pragma omp parallel for schedule(dynamic, 1024) reduction(+ : sum, sum2) reduction(max : worst)
   for (std::size_t i = 0; i < cloud.size(); ++i) {
-    double best = std::numeric_limits<double>::max();
-    for (const std::uint32_t t : nb.of(i)) {
-      const auto& tri = mesh.triangles[t];
-      best = std::min(best, (closest_on_triangle(cloud.positions[i], v[tri[0]], v[tri[1]], v[tri[2]]) - cloud.positions[i]).squaredNorm());
-    }
-    const double d = std::sqrt(best);
+    const double d = std::sqrt(tree.squared_distance(cloud.positions[i]));
     sum += d;
     sum2 += d * d;
     worst = std::max(worst, d);

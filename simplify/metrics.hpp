@@ -47,10 +47,10 @@ struct SimplificationError {
 SimplificationError simplification_error(const PointCloud& original, const PointCloud& simplified,
                                          const TriangulationOptions& options = {}, const Progress& progress = {});
 
-// Accuracy against a known surface (the simulator's scene): each point's distance to the
-// nearest of the triangles whose centroids are among the 16 nearest to it (exact
-// point-triangle distances; meshes of even triangles need no more), as mean, rms and
-// maximum, and as shares of the mesh's bounding-box diagonal.
+// Accuracy against a known surface (the simulator's scene): each point's exact distance to
+// the nearest triangle (a bounding-box tree over the triangles, so that meshes of very
+// uneven triangles are measured as exactly as even ones), as mean, rms and maximum, and
+// as shares of the mesh's bounding-box diagonal.
 struct MeshDistance {
   double mean = 0, rms = 0, max = 0;
   double diagonal = 0;

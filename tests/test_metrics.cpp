@@ -132,3 +132,53 @@ TEST(Metrics, HolesAreCounted) {
   EXPECT_GT(e.hole_share, 0.02);
   EXPECT_GT(e.delta_max, 0.05);
 }
+
+// A mesh of very uneven triangles: a 100 x 100 square of two triangles at z = 0, and beside
+// it a finely cut 5 x 5 patch at z = 1. Over the patch's corner, every one of the nearest
+// triangle centroids belongs to the patch, yet the square is the nearest surface: the
+// distance must still be exact (against all triangles, one by one).
+TEST(Metrics, DistanceToAMeshOfUnevenTrianglesIsExact) {
+  Mesh m;
+  auto& v = m.vertices.positions;
+  v = {{-50, -50, 0}, {50, -50, 0}, {50, 50, 0}, {-50, 50, 0}};
+  m.triangles = {{0, 1, 2}, {0, 2, 3}};
+  const int cells = 50;
+  for (int j = 0; j <= cells; ++j)
+    for (int i = 0; i <= cells; ++i) v.emplace_back(0.1 * i, 0.1 * j, 1.0);
+  const auto at = [&](int i, int j) { return static_cast<std::uint32_t>(4 + j * (cells + 1) + i); };
+  for (int j = 0; j < cells; ++j)
+    for (int i = 0; i < cells; ++i) {
+      m.triangles.push_back({at(i, j), at(i + 1, j), at(i + 1, j + 1)});
+      m.triangles.push_back({at(i, j), at(i + 1, j + 1), at(i, j + 1)});
+    }
+  PointCloud one;
+  one.positions = {{5.5, 5.5, 0.3}};  // 0.3 above the square; the patch is 0.7 up and 0.5 across
+  EXPECT_NEAR(distance_to_mesh(one, m).mean, 0.3, 1e-12);
+
+  Random rng(5);
+  PointCloud probes;
+  for (int k = 0; k < 2000; ++k) probes.positions.emplace_back(-2 + 10 * rng.uniform(), -2 + 10 * rng.uniform(), -1 + 4 * rng.uniform());
+  double sum = 0, worst = 0;
+  for (const auto& p : probes.positions) {
+    double best = std::numeric_limits<double>::infinity();
+    for (const auto& t : m.triangles) {
+      // The squared distance to a triangle, by its plane and its three edges (brute force).
+      const Eigen::Vector3d a = v[t[0]], b = v[t[1]], c = v[t[2]], n = (b - a).cross(c - a).normalized();
+      const Eigen::Vector3d q = p - n.dot(p - a) * n;
+      const bool inside = (b - a).cross(q - a).dot(n) >= 0 && (c - b).cross(q - b).dot(n) >= 0 && (a - c).cross(q - c).dot(n) >= 0;
+      double d2 = inside ? (p - q).squaredNorm() : std::numeric_limits<double>::infinity();
+      for (const auto& [e0, e1] : {std::pair{a, b}, std::pair{b, c}, std::pair{c, a}}) {
+        const double s = std::clamp((p - e0).dot(e1 - e0) / (e1 - e0).squaredNorm(), 0.0, 1.0);
+        d2 = std::min(d2, (p - (e0 + s * (e1 - e0))).squaredNorm());
+      }
+      best = std::min(best, d2);
+    }
+    const double d = std::sqrt(best);
+    sum += d;
+    worst = std::max(worst, d);
+  }
+  const MeshDistance d = distance_to_mesh(probes, m);
+  EXPECT_NEAR(d.mean, sum / 2000, 1e-12);
+  EXPECT_NEAR(d.max, worst, 1e-12);
+  EXPECT_EQ(d.points, 2000u);
+}
