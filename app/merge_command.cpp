@@ -33,6 +33,8 @@ void add_reduce_options(CLI::App* sub, MergeOptions& o) {
   sub->add_option("--target", o.target, "Kept points (instead of --ratio)");
   sub->add_option("--interval", o.space_interval, "Space interval DT (instead of --ratio)")->check(positive_number());
   sub->add_option("--normal-tol", o.normal_tolerance, "Normal tolerance NT (radians)")->capture_default_str()->check(number_in(0, 3.14159));
+  sub->add_flag_callback("--no-fuse", [&o] { o.fuse_kept = false; },
+                "Keep the kept points as the views measured them, instead of projecting them onto the views' mean surface around them");
   sub->add_option("--min-overlap", o.registration.min_overlap, "A pair needs this share of its samples paired")
       ->capture_default_str()->check(number_in(0, 1));
 }
@@ -101,7 +103,8 @@ void add_merge(CLI::App& app, Context& ctx) {
       const MergeResult r = merge_views(std::move(views), priors, a->opt, ctx.progress);
       const json parameters{{"normal_tolerance", a->opt.normal_tolerance}, {"ratio", a->opt.ratio},      {"target", a->opt.target},
                             {"space_interval", r.space_interval},         {"register", a->opt.register_views},
-                            {"no_prior", a->opt.without_prior},            {"min_overlap", a->opt.registration.min_overlap}};
+                            {"no_prior", a->opt.without_prior},            {"min_overlap", a->opt.registration.min_overlap},
+                            {"fuse_kept", a->opt.fuse_kept}};
       WriteOptions header;
       header.comments = {fmt::format("scanpipe merge of {} views{}", r.registration.poses.size(), a->recording.empty() ? "" : " from " + a->recording),
                          "parameters " + parameters.dump()};
@@ -109,7 +112,7 @@ void add_merge(CLI::App& app, Context& ctx) {
       write_poses(poses_out, r.registration);
       json j{{"output", a->out},        {"parameters", parameters},           {"views", r.registration.poses.size()},
              {"merged_points", r.merged.size()}, {"kept", r.reduced.size()}, {"space_interval", r.space_interval},
-             {"registration", registration_report(r.registration)}};
+             {"fuse_seconds", r.fuse_seconds}, {"registration", registration_report(r.registration)}};
       if (a->opt.without_prior) {
         json coarse = json::array();
         for (const auto& p : r.coarse.pairs) coarse.push_back(coarse_report(p));

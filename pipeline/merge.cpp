@@ -2,6 +2,11 @@
 
 #include <yaml-cpp/yaml.h>
 
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <numbers>
+
 #include <fmt/format.h>
 
 #include "core/config.hpp"
@@ -10,6 +15,7 @@
 #include "core/normals.hpp"
 #include "core/recording.hpp"
 #include "reconstruct/reconstruct.hpp"
+#include "simplify/denoise.hpp"
 
 namespace scanpipe {
 
@@ -36,6 +42,20 @@ PointCloud fuse(const std::vector<PointCloud>& views, const std::vector<ViewPose
   // Quality only when every view carried it (a partial column would not line up).
   if (out.quality.size() != out.size()) out.quality.clear();
   return out;
+}
+
+// The kept points onto the views' mean surface. The widths follow a single view's point
+// spacing (the largest view's): sigma_c one spacing, so that the mean is taken where the
+// surface's curvature has not yet bent it away (wider measured worse on the built-in
+// part's fillets), sigma_s two, and normals within 45 degrees. docs/pipeline.md has the
+// figures.
+void fuse_kept(MergeResult& r, const std::vector<PointCloud>& views) {
+  const auto t0 = std::chrono::steady_clock::now();
+  const auto largest = std::max_element(views.begin(), views.end(), [](const PointCloud& a, const PointCloud& b) { return a.size() < b.size(); });
+  const double spacing = median_spacing(*largest);
+  const KdTree tree(r.merged.positions);
+  bilateral_project(r.reduced, r.merged, tree, {spacing, 2 * spacing, 1}, std::cos(std::numbers::pi / 4));
+  r.fuse_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
 }  // namespace
 
@@ -77,6 +97,8 @@ MergeResult merge_views(std::vector<PointCloud> views, const std::vector<Eigen::
   r.space_interval = so.space_interval;
   r.simplify = s.stats;
   r.reduced = select(r.merged, s.kept);
+  r.kept = std::move(s.kept);
+  if (o.fuse_kept) fuse_kept(r, views);
   return r;
 }
 

@@ -27,15 +27,21 @@ struct MergeOptions {
   double ratio = 0.1;             // kept share of the merged points ...
   std::size_t target = 0;         // ... or this many (when > 0) ...
   double space_interval = 0;      // ... or this DT (when > 0)
+  // Fusion: the kept points projected onto the mean surface of every view's points around
+  // them (bilateral, simplify/denoise.hpp), widths from the views' point spacing. false:
+  // the kept points are the views' own, untouched (the simplification's subset).
+  bool fuse_kept = true;
 };
 
 struct MergeResult {
   PointCloud merged;            // every view's points in the world frame, view ids set
-  PointCloud reduced;           // the simplified merge
+  PointCloud reduced;           // the simplified merge (fused: fuse_kept)
+  std::vector<std::uint32_t> kept;  // which of the merged points it keeps
   MultiviewResult registration; // poses (given or refined) and the pairs' reports
   CoarsePriors coarse;          // without_prior: the feature-placed priors and their pairs
   SimplifyStats simplify;
   double space_interval = 0;
+  double fuse_seconds = 0;      // of the kept points' fusion
 };
 
 // `views` in their own frames (normals estimated toward the camera origin where missing);

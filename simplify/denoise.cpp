@@ -10,36 +10,65 @@
 
 namespace scanpipe {
 
-void bilateral_filter(PointCloud& cloud, const BilateralOptions& o, const Progress& progress) {
+namespace {
+void check_widths(const BilateralOptions& o) {
   if (!(o.sigma_c > 0)) throw Error("", "sigma_c", fmt::format("the spatial sigma must be a positive length, got {}", o.sigma_c));
   if (!(o.sigma_s > 0)) throw Error("", "sigma_s", fmt::format("the range sigma must be a positive length, got {}", o.sigma_s));
   if (o.iterations < 1) throw Error("", "iterations", "must be at least 1");
-  if (!cloud.has_normals()) throw Error("", "normals", "bilateral filtering moves points along their normals: estimate them first");
+}
+
+// Moves each of `points` along its normal by the bilateral mean offset of the reference
+// points within 2 sigma_c (those whose normals agree within min_normal_cos, when the
+// reference has normals to compare).
+void bilateral_step(std::span<const Eigen::Vector3d> from, std::span<const Eigen::Vector3d> normals, const KdTree& tree,
+                    std::span<const Eigen::Vector3d> reference_normals, double min_normal_cos, const BilateralOptions& o,
+                    std::vector<Eigen::Vector3d>& to) {
   const double wc = -0.5 / (o.sigma_c * o.sigma_c), ws = -0.5 / (o.sigma_s * o.sigma_s);
+  const std::span<const Eigen::Vector3d> reference = tree.points();
+  const long n = static_cast<long>(from.size());
+#pragma omp parallel
+  {
+    std::vector<std::pair<std::uint32_t, double>> hits;
+#pragma omp for schedule(dynamic, 1024)
+    for (long ii = 0; ii < n; ++ii) {
+      const std::size_t i = static_cast<std::size_t>(ii);
+      const Eigen::Vector3d& p = from[i];
+      const Eigen::Vector3d& nrm = normals[i];
+      tree.radius(p, 2 * o.sigma_c, hits, false);
+      double sum = 0, norm = 0;
+      for (const auto& [j, d2] : hits) {
+        if (!reference_normals.empty() && nrm.dot(reference_normals[j]) < min_normal_cos) continue;
+        const double h = nrm.dot(reference[j] - p);
+        const double w = std::exp(wc * d2 + ws * h * h);
+        sum += w * h;
+        norm += w;
+      }
+      if (norm > 0) to[i] = p + nrm * (sum / norm);
+    }
+  }
+}
+}  // namespace
+
+void bilateral_filter(PointCloud& cloud, const BilateralOptions& o, const Progress& progress) {
+  check_widths(o);
+  if (!cloud.has_normals()) throw Error("", "normals", "bilateral filtering moves points along their normals: estimate them first");
   for (int it = 0; it < o.iterations; ++it) {
     const std::vector<Eigen::Vector3d> before = cloud.positions;
     const KdTree tree(before);
-    const long n = static_cast<long>(before.size());
-#pragma omp parallel
-    {
-      std::vector<std::pair<std::uint32_t, double>> hits;
-#pragma omp for schedule(dynamic, 1024)
-      for (long ii = 0; ii < n; ++ii) {
-        const std::size_t i = static_cast<std::size_t>(ii);
-        const Eigen::Vector3d& p = before[i];
-        const Eigen::Vector3d& nrm = cloud.normals[i];
-        tree.radius(p, 2 * o.sigma_c, hits, false);
-        double sum = 0, norm = 0;
-        for (const auto& [j, d2] : hits) {
-          const double h = nrm.dot(before[j] - p);
-          const double w = std::exp(wc * d2 + ws * h * h);
-          sum += w * h;
-          norm += w;
-        }
-        if (norm > 0) cloud.positions[i] = p + nrm * (sum / norm);
-      }
-    }
+    bilateral_step(before, cloud.normals, tree, {}, 0, o, cloud.positions);
     report(progress, "bilateral", static_cast<double>(it + 1) / o.iterations);
+  }
+}
+
+void bilateral_project(PointCloud& points, const PointCloud& reference, const KdTree& reference_tree, const BilateralOptions& o,
+                       double min_normal_cos) {
+  check_widths(o);
+  if (!points.has_normals() || !reference.has_normals())
+    throw Error("", "normals", "bilateral projection moves points along their normals and compares them: estimate them first");
+  if (reference_tree.size() != reference.size()) throw Error("", "reference", "the tree is not over the reference's points");
+  for (int it = 0; it < o.iterations; ++it) {
+    const std::vector<Eigen::Vector3d> before = points.positions;
+    bilateral_step(before, points.normals, reference_tree, reference.normals, min_normal_cos, o, points.positions);
   }
 }
 

@@ -4,6 +4,7 @@
 #include <cstdint>
 #include <vector>
 
+#include "core/kdtree.hpp"
 #include "core/point_cloud.hpp"
 #include "core/progress.hpp"
 
@@ -22,6 +23,16 @@ struct BilateralOptions {
 // Filters positions in place (needs normals; all points move from the same snapshot, so
 // the result does not depend on the thread count).
 void bilateral_filter(PointCloud& cloud, const BilateralOptions& options, const Progress& progress = {});
+
+// Fusion of registered views: each of `points` (kept points of a merge) moves along its
+// normal by the bilateral mean offset of the `reference` points (every view's, merged)
+// within 2 sigma_c whose normals agree with its own (cosine at least min_normal_cos, so
+// the far side of a thin wall or the other face of a sharp edge does not pull it). Where
+// views overlap, the point then lies on their mean surface instead of on one view's
+// noise; a view's outlier among good points is pulled onto them. `reference_tree` is
+// over reference.positions.
+void bilateral_project(PointCloud& points, const PointCloud& reference, const KdTree& reference_tree, const BilateralOptions& options,
+                       double min_normal_cos);
 
 // The median distance to the nearest neighbour (over up to 2,000 evenly chosen points):
 // the scale of the default widths. Throws Error when the cloud has too few points.

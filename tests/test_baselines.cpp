@@ -120,6 +120,44 @@ TEST(Denoise, BilateralReducesNoiseAndKeepsEdges) {
   expect_error([&] { bilateral_filter(c, {0, 0.1, 1}); }, {"sigma_c"});
 }
 
+TEST(Denoise, BilateralProjectionFusesViewsAndIgnoresTheFarSide) {
+  // Two noisy views of the plane z = 0 and, 4 mm-equivalents below, the far side of a thin
+  // wall (normals down). Points of the first view, and an outlier, projected onto all three.
+  PointCloud a = plane(30000, 0.005, 1), b = plane(30000, 0.005, 2), back = plane(30000, 0, 3);
+  PointCloud reference = a;
+  for (const PointCloud* c : {&b, &back})
+    for (std::size_t i = 0; i < c->size(); ++i) {
+      const bool far_side = c == &back;
+      reference.positions.push_back(c->positions[i] - Eigen::Vector3d(0, 0, far_side ? 0.004 : 0));
+      reference.normals.emplace_back(0, 0, far_side ? -1 : 1);
+    }
+  PointCloud points;
+  for (std::size_t i = 0; i < 3000; ++i) {
+    points.positions.push_back(a.positions[i]);
+    points.normals.push_back(a.normals[i]);
+  }
+  points.positions.emplace_back(0.5, 0.5, 0.015);  // an outlier among good points, 3 sigma up
+  points.normals.emplace_back(0, 0, 1);
+  const auto z_stats = [&](double& mean, double& rms) {
+    mean = rms = 0;
+    for (std::size_t i = 0; i < 3000; ++i) mean += points.positions[i].z() / 3000, rms += points.positions[i].z() * points.positions[i].z() / 3000;
+    rms = std::sqrt(rms);
+  };
+  double mean_before, rms_before, mean_after, rms_after;
+  z_stats(mean_before, rms_before);
+  const KdTree tree(reference.positions);
+  bilateral_project(points, reference, tree, {0.01, 0.02, 1}, std::cos(std::numbers::pi / 4));
+  z_stats(mean_after, rms_after);
+  std::printf("z rms %.5f -> %.5f, mean %.5f -> %.5f, outlier at %.5f\n", rms_before, rms_after, mean_before, mean_after, points.positions[3000].z());
+  EXPECT_LT(rms_after, rms_before / 2);
+  EXPECT_LT(std::abs(mean_after), 0.0005) << "the far side (normals opposed) must not pull the points down";
+  EXPECT_LT(std::abs(points.positions[3000].z()), 0.006) << "pulled most of the way onto the plane";
+  expect_error([&] { bilateral_project(points, back, KdTree(points.positions), {0.01, 0.02, 1}, 0.7); }, {"tree"});
+  PointCloud bare = reference;
+  bare.normals.clear();
+  expect_error([&] { bilateral_project(points, bare, tree, {0.01, 0.02, 1}, 0.7); }, {"normals"});
+}
+
 TEST(Denoise, OutlierRemovalDropsFarPoints) {
   PointCloud c = plane(20000, 0.001, 9);
   Random rng(10);

@@ -15,6 +15,7 @@
 #include "core/recording.hpp"
 #include "pipeline/merge.hpp"
 #include "reconstruct/calibrate.hpp"
+#include "simplify/metrics.hpp"
 #include "support.hpp"
 
 using namespace scanpipe;
@@ -87,6 +88,8 @@ TEST(Merge, ATurntableRunFromAnOffPriorIsRegisteredAndReduced) {
   EXPECT_EQ(j["registration"]["poses"].size(), 8u);
   EXPECT_GT(j["registration"]["joint_refreshes"].get<int>(), 0);
   EXPECT_GT(j["registration"]["joint_seconds"].get<double>(), 0);
+  EXPECT_EQ(j["parameters"]["fuse_kept"], true) << "the kept points are fused unless --no-fuse";
+  EXPECT_GT(j["fuse_seconds"].get<double>(), 0);
   EXPECT_TRUE(fs::exists(s.path("part.report.json")));
   const PointCloud reduced = read_cloud(s.path("part.ply"));
   EXPECT_NEAR(static_cast<double>(reduced.size()), 0.1 * j["merged_points"].get<double>(), 0.05 * 0.1 * j["merged_points"].get<double>());
@@ -142,8 +145,12 @@ TEST(Merge, PriorsFromACalibratedTurntableAxis) {
       << "the rig's axis is (0, -0.707, -0.707)";
   const std::string d = fandisk_run();
   const Manifest m = read_manifest(d + "/rec");
-  const RunResult r = run_scanpipe("merge --recording " + d + "/rec --turntable " + s.path("calib.yaml") + " -o " + s.path("part.ply"));
+  const RunResult r =
+      run_scanpipe("merge --recording " + d + "/rec --turntable " + s.path("calib.yaml") + " -o " + s.path("part.ply") + " --no-fuse --json");
   ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto j = nlohmann::json::parse(r.out);
+  EXPECT_EQ(j["parameters"]["fuse_kept"], false);
+  EXPECT_EQ(j["fuse_seconds"].get<double>(), 0);
   const auto est = read_poses(s.path("part.poses.yaml"), 8);
   double worst = 0;
   for (std::size_t v = 1; v < 8; ++v) {
@@ -188,6 +195,26 @@ TEST(Merge, AnOverlapIsNoDenserThanASingleView) {
   std::printf("kept per unit of x: single view %.0f, overlap %.0f (input 2x denser there)\n", single, overlap);
   EXPECT_LT(overlap, 1.25 * single);
   EXPECT_GT(overlap, 0.75 * single);
+}
+
+TEST(Merge, FusedKeptPointsLieCloserToThePartThanTheViewsOwn) {
+  // The fandisk run's views at their true poses, reduced to 10% with and without the
+  // fusion of the kept points; measured against the true part.
+  const std::string rec = fandisk_run() + "/rec";
+  std::vector<PointCloud> views;
+  std::vector<Eigen::Isometry3d> poses;
+  recording_views(rec, views, poses);
+  MergeOptions o;
+  o.register_views = false;
+  const MergeResult fused = merge_views(views, poses, o);
+  o.fuse_kept = false;
+  const MergeResult own = merge_views(views, poses, o);
+  ASSERT_EQ(fused.kept, own.kept) << "fusion moves the kept points, it does not choose them";
+  const Mesh part = read_mesh(rec + "/" + read_manifest(rec).scene);
+  const double d_fused = distance_to_mesh(fused.reduced, part).mean, d_own = distance_to_mesh(own.reduced, part).mean;
+  std::printf("kept points' mean distance to the part: %.4f mm as measured, %.4f mm fused (%.0f ms)\n", d_own, d_fused, 1000 * fused.fuse_seconds);
+  EXPECT_LT(d_fused, 0.85 * d_own);
+  EXPECT_EQ(fused.reduced.view_ids, own.reduced.view_ids);
 }
 
 TEST(Merge, BadPoseFilesAndUnplaceableViewsAreClearErrors) {
