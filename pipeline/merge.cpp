@@ -5,6 +5,8 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <future>
+#include <memory>
 #include <numbers>
 
 #include <fmt/format.h>
@@ -12,6 +14,7 @@
 #include "core/config.hpp"
 #include "core/error.hpp"
 #include "core/io_detail.hpp"
+#include "core/kdtree.hpp"
 #include "core/normals.hpp"
 #include "core/recording.hpp"
 #include "reconstruct/reconstruct.hpp"
@@ -44,18 +47,49 @@ PointCloud fuse(const std::vector<PointCloud>& views, const std::vector<ViewPose
   return out;
 }
 
-// The kept points onto the views' mean surface. The widths follow a single view's point
-// spacing (the largest view's): sigma_c one spacing, so that the mean is taken where the
-// surface's curvature has not yet bent it away (wider measured worse on the built-in
-// part's fillets), sigma_s two, and normals within 45 degrees. docs/pipeline.md has the
-// figures.
-void fuse_kept(MergeResult& r, const std::vector<PointCloud>& views) {
+// What the kept points' fusion needs of the merge: the merged points' tree and a single
+// view's point spacing (the largest view's). Built while the merge is simplified, on a
+// thread of its own: the simplification leaves a core idle part of the time.
+struct FusionReference {
+  std::unique_ptr<KdTree> tree;
+  double spacing = 0;
+};
+std::future<FusionReference> fusion_reference(const PointCloud& merged, const std::vector<PointCloud>& views) {
+  return std::async(std::launch::async, [&merged, &views] {
+    const auto largest = std::max_element(views.begin(), views.end(), [](const PointCloud& a, const PointCloud& b) { return a.size() < b.size(); });
+    return FusionReference{std::make_unique<KdTree>(merged.positions), median_spacing(*largest)};
+  });
+}
+
+// The kept points onto the views' mean surface: sigma_c one spacing, so that the mean is
+// taken where the surface's curvature has not yet bent it away (wider measured worse on
+// the built-in part's fillets), sigma_s two, and normals within 45 degrees.
+// docs/pipeline.md has the figures.
+void fuse_kept(MergeResult& r, std::future<FusionReference>& reference) {
   const auto t0 = std::chrono::steady_clock::now();
-  const auto largest = std::max_element(views.begin(), views.end(), [](const PointCloud& a, const PointCloud& b) { return a.size() < b.size(); });
-  const double spacing = median_spacing(*largest);
-  const KdTree tree(r.merged.positions);
-  bilateral_project(r.reduced, r.merged, tree, {spacing, 2 * spacing, 1}, std::cos(std::numbers::pi / 4));
+  const FusionReference ref = reference.get();
+  bilateral_project(r.reduced, r.merged, *ref.tree, {ref.spacing, 2 * ref.spacing, 1}, std::cos(std::numbers::pi / 4));
   r.fuse_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+// The k-means simplification of the merge, at the interval or the count asked for.
+void simplify_merged(MergeResult& r, const MergeOptions& o, const Progress& progress) {
+  SimplifyOptions so = default_options(1, o.normal_tolerance);
+  SimplifyResult s;
+  if (o.space_interval > 0) {
+    so.space_interval = o.space_interval;
+    s = simplify_kmeans(r.merged, so, progress);
+  } else {
+    const std::size_t target = o.target > 0 ? o.target : static_cast<std::size_t>(o.ratio * static_cast<double>(r.merged.size()));
+    TargetSearch search;
+    // A share of a merge is a rough figure: within 5% rather than the search's usual 1%.
+    s = simplify_kmeans_to_count(r.merged, so, std::max<std::size_t>(target, 1), 0.05, &search, progress);
+    so.space_interval = search.space_interval;
+  }
+  r.space_interval = so.space_interval;
+  r.simplify = s.stats;
+  r.reduced = select(r.merged, s.kept);
+  r.kept = std::move(s.kept);
 }
 }  // namespace
 
@@ -82,23 +116,10 @@ MergeResult merge_views(std::vector<PointCloud> views, const std::vector<Eigen::
     for (const auto& p : poses) r.registration.poses.push_back({p, 0, 0});
   }
   r.merged = fuse(views, r.registration.poses);
-  SimplifyOptions so = default_options(1, o.normal_tolerance);
-  SimplifyResult s;
-  if (o.space_interval > 0) {
-    so.space_interval = o.space_interval;
-    s = simplify_kmeans(r.merged, so, progress);
-  } else {
-    const std::size_t target = o.target > 0 ? o.target : static_cast<std::size_t>(o.ratio * static_cast<double>(r.merged.size()));
-    TargetSearch search;
-    // A share of a merge is a rough figure: within 5% rather than the search's usual 1%.
-    s = simplify_kmeans_to_count(r.merged, so, std::max<std::size_t>(target, 1), 0.05, &search, progress);
-    so.space_interval = search.space_interval;
-  }
-  r.space_interval = so.space_interval;
-  r.simplify = s.stats;
-  r.reduced = select(r.merged, s.kept);
-  r.kept = std::move(s.kept);
-  if (o.fuse_kept) fuse_kept(r, views);
+  std::future<FusionReference> reference;
+  if (o.fuse_kept) reference = fusion_reference(r.merged, views);
+  simplify_merged(r, o, progress);
+  if (o.fuse_kept) fuse_kept(r, reference);
   return r;
 }
 
