@@ -307,11 +307,15 @@ CoarseResult match_views(const FeatureCloud& source, const FeatureCloud& target,
   std::sort(kept.begin(), kept.end(), [](const Hypothesis& x, const Hypothesis& y) { return x.count > y.count; });
   const Hypothesis best = kept.empty() ? Hypothesis{} : kept[0];
   const Eigen::Isometry3d T = best.motion;
-  // The strongest rival far from the winner: a part symmetric under some rotation. (Within
-  // 25 degrees a rival is the winner's own basin, poorly fitted on a small overlap.)
+  // Rivals far from the winner: a part symmetric under some rotation. (Within 25 degrees a
+  // rival is the winner's own basin, poorly fitted on a small overlap.)
   Hypothesis rival;
-  for (std::size_t k = 1; k < kept.size(); ++k)
-    if (degrees_apart(kept[k].motion, T) > 25 && kept[k].count > rival.count) rival = kept[k];
+  for (std::size_t k = 1; k < kept.size(); ++k) {
+    if (degrees_apart(kept[k].motion, T) <= 25) continue;
+    if (kept[k].count > rival.count) rival = kept[k];
+    const bool distinct = std::all_of(r.rivals.begin(), r.rivals.end(), [&](const Eigen::Isometry3d& x) { return degrees_apart(x, kept[k].motion) > 25; });
+    if (distinct && static_cast<double>(kept[k].count) >= o.max_rival * static_cast<double>(best.count)) r.rivals.push_back(kept[k].motion);
+  }
   const std::vector<std::size_t> in = inliers_of(m, T, threshold);
   r.target_from_source = T;
   r.inliers = in.size();
@@ -324,6 +328,7 @@ CoarseResult match_views(const FeatureCloud& source, const FeatureCloud& target,
   else if (static_cast<double>(rival.count) >= o.max_rival * static_cast<double>(r.inliers))
     r.why = fmt::format("ambiguous: a motion {:.0f} deg from the best explains {} matches to its {} (a symmetric part needs a prior)",
                         degrees_apart(rival.motion, T), rival.count, r.inliers);
+  if (r.why.empty() || r.why.rfind("ambiguous", 0) != 0) r.rivals.clear();
   return r;
 }
 
@@ -338,11 +343,11 @@ namespace {
 // Pairwise ICP from the coarse motion on the full clouds, judged like register_views'
 // pairs: the feature match only has to land within ICP's reach.
 void refine_pair(CoarsePairReport& r, const std::vector<PointCloud>& views, const std::vector<FeatureCloud>& described, double diagonal,
-                 const CoarseOptions& o) {
+                 const CoarseOptions& o, const Eigen::Isometry3d& start) {
   try {
     IcpOptions icp;
     icp.levels = default_levels(diagonal);
-    const IcpResult res = icp_point_to_plane(views[r.source], views[r.target], icp, r.coarse.target_from_source);
+    const IcpResult res = icp_point_to_plane(views[r.source], views[r.target], icp, start);
     r.icp_overlap = res.overlap;
     r.icp_rms = res.rms;
     r.target_from_source = res.target_from_source;
@@ -362,24 +367,117 @@ void refine_pair(CoarsePairReport& r, const std::vector<PointCloud>& views, cons
   r.accepted = r.why.empty();
 }
 
+// A pair the features left ambiguous: each motion (the best, then its rivals) refined and
+// checked as an accepted one would be. A symmetric part's wrong matches mostly fail after
+// ICP (free space, overlap, rms); the pair is placed when exactly one motion passes, and
+// refused, naming the motions that passed, when several do.
+void resolve_rivals(CoarsePairReport& r, const std::vector<PointCloud>& views, const std::vector<FeatureCloud>& described, double diagonal,
+                    const CoarseOptions& o) {
+  std::vector<Eigen::Isometry3d> motions{r.coarse.target_from_source};
+  motions.insert(motions.end(), r.coarse.rivals.begin(), r.coarse.rivals.end());
+  std::vector<CoarsePairReport> passed;  // distinct after ICP: starts that ICP takes to one motion are one answer
+  for (const auto& m : motions) {
+    CoarsePairReport trial = r;
+    trial.why.clear();
+    refine_pair(trial, views, described, diagonal, o, m);
+    if (!trial.accepted) continue;
+    const auto same = std::find_if(passed.begin(), passed.end(), [&](const CoarsePairReport& p) {
+      return degrees_apart(p.target_from_source, trial.target_from_source) < 2;
+    });
+    if (same == passed.end()) passed.push_back(std::move(trial));
+    else if (trial.icp_rms < same->icp_rms) *same = std::move(trial);
+  }
+  if (passed.size() == 1) {
+    r = std::move(passed[0]);
+  } else {
+    for (const auto& p : passed) r.passed_motions.push_back({p.target_from_source, p.icp_overlap, p.icp_rms, p.free_space});
+    r.accepted = false;
+    r.why = passed.empty() ? "features: " + r.coarse.why + "; no motion passed after ICP"
+                           : fmt::format("features: {}; {} of its {} motions pass after ICP, {:.0f} deg apart (rms {:.4g} and {:.4g}, overlap {:.2f} and {:.2f})",
+                                         r.coarse.why, passed.size(), motions.size(),
+                                         degrees_apart(passed[0].target_from_source, passed[1].target_from_source), passed[0].icp_rms,
+                                         passed[1].icp_rms, passed[0].icp_overlap, passed[1].icp_overlap);
+  }
+  r.motions_tried = motions.size();
+}
+
 }  // namespace
 
 namespace {
 bool neighbours(const CoarsePairReport& p, std::size_t n) { return (p.source + 1) % n == p.target || (p.target + 1) % n == p.source; }
 
-// Every accepted pair the tree did not use must agree with it: a cycle of accepted pairs
-// that does not close holds a wrong one, and no single pair says which.
-void check_cycles(const std::vector<CoarsePairReport>& pairs, const std::vector<bool>& in_tree, const std::vector<Eigen::Isometry3d>& world) {
+double disagreement_deg(const CoarsePairReport& p, const std::vector<Eigen::Isometry3d>& world) {
+  const Eigen::Isometry3d chained = world[p.target].inverse() * world[p.source];
+  return Eigen::AngleAxisd((chained.inverse() * p.target_from_source).linear()).angle() * 180 / std::numbers::pi;
+}
+
+// Whether the neighbours close the turn: every neighbouring pair of the loop accepted, and
+// the ones the tree left out agreeing with it. A wrong neighbouring match on a symmetric
+// part turns the loop by the part's symmetry, so a closed loop vouches for all of them.
+bool loop_closes(const std::vector<CoarsePairReport>& pairs, const std::vector<bool>& in_tree, const std::vector<Eigen::Isometry3d>& world,
+                 std::size_t n) {
+  if (n < 3) return false;
+  std::size_t accepted = 0;
   for (std::size_t k = 0; k < pairs.size(); ++k) {
     const CoarsePairReport& p = pairs[k];
+    if (!p.accepted || !neighbours(p, n)) continue;
+    ++accepted;
+    if (!in_tree[k] && disagreement_deg(p, world) > 3) return false;
+  }
+  return accepted == n;
+}
+
+// The loop of a full turn short of one neighbouring pair that the features and ICP left
+// ambiguous (several motions passed): the other neighbours already place both its views,
+// and the one motion that agrees with them (within 3 degrees) closes the loop. None, or
+// several: it stays refused.
+void close_the_loop(std::vector<CoarsePairReport>& pairs, const std::vector<Eigen::Isometry3d>& world, std::size_t n) {
+  if (n < 3) return;
+  std::size_t accepted = 0, open = pairs.size();
+  for (std::size_t k = 0; k < pairs.size(); ++k) {
+    if (!neighbours(pairs[k], n)) continue;
+    if (pairs[k].accepted) ++accepted;
+    else if (pairs[k].passed_motions.size() > 1) open = k;
+  }
+  if (accepted != n - 1 || open == pairs.size()) return;
+  CoarsePairReport& p = pairs[open];
+  std::vector<CoarsePairReport::Passed> agreeing;
+  for (const auto& m : p.passed_motions) {
+    CoarsePairReport trial = p;
+    trial.target_from_source = m.target_from_source;
+    if (disagreement_deg(trial, world) <= 3) agreeing.push_back(m);
+  }
+  if (agreeing.size() != 1) return;
+  p.target_from_source = agreeing[0].target_from_source;
+  p.icp_overlap = agreeing[0].icp_overlap;
+  p.icp_rms = agreeing[0].icp_rms;
+  p.free_space = agreeing[0].free_space;
+  p.accepted = true;
+  p.why.clear();
+}
+
+// Every accepted pair the tree did not use must agree with it: a cycle of accepted pairs
+// that does not close holds a wrong one, and no single pair says which. When the
+// neighbours close the turn, they are vouched for, and a pair farther apart that disagrees
+// is the wrong one: it is refused on its own (a symmetric part matches views two stops
+// apart the wrong way as readily as the right one).
+void check_cycles(std::vector<CoarsePairReport>& pairs, const std::vector<bool>& in_tree, const std::vector<Eigen::Isometry3d>& world,
+                  std::size_t n) {
+  const bool closed = loop_closes(pairs, in_tree, world, n);
+  for (std::size_t k = 0; k < pairs.size(); ++k) {
+    CoarsePairReport& p = pairs[k];
     if (!p.accepted || in_tree[k]) continue;
-    const Eigen::Isometry3d chained = world[p.target].inverse() * world[p.source];
-    const double deg = Eigen::AngleAxisd((chained.inverse() * p.target_from_source).linear()).angle() * 180 / std::numbers::pi;
-    if (deg > 3)
-      throw Error("", fmt::format("pair ({}, {})", p.source, p.target),
-                  fmt::format("disagrees by {:.1f} deg with the chain of the other accepted pairs: one of them matched the part the wrong way "
-                              "(a symmetric part needs a prior)",
-                              deg));
+    const double deg = disagreement_deg(p, world);
+    if (deg <= 3) continue;
+    if (closed && !neighbours(p, n)) {
+      p.accepted = false;
+      p.why = fmt::format("disagrees by {:.1f} deg with the closed loop of neighbouring pairs: matched the part the wrong way", deg);
+      continue;
+    }
+    throw Error("", fmt::format("pair ({}, {})", p.source, p.target),
+                fmt::format("disagrees by {:.1f} deg with the chain of the other accepted pairs: one of them matched the part the wrong way "
+                            "(a symmetric part needs a prior)",
+                            deg));
   }
 }
 }  // namespace
@@ -389,7 +487,7 @@ void check_cycles(const std::vector<CoarsePairReport>& pairs, const std::vector<
 // Pairs farther apart in the order only check the tree: on a part symmetric under a half
 // turn, views two stops apart match the wrong way round as well as the right one (and
 // with more overlap), consistently, so a chain through them is wrong everywhere at once.
-std::vector<Eigen::Isometry3d> chain_pairs(const std::vector<CoarsePairReport>& pairs, std::size_t n) {
+std::vector<Eigen::Isometry3d> chain_pairs(std::vector<CoarsePairReport>& pairs, std::size_t n) {
   std::vector<Eigen::Isometry3d> world(n, Eigen::Isometry3d::Identity());
   std::vector<bool> placed(n, false), in_tree(pairs.size(), false);
   placed[0] = true;
@@ -415,7 +513,8 @@ std::vector<Eigen::Isometry3d> chain_pairs(const std::vector<CoarsePairReport>& 
                            !p.accepted ? p.why : neighbours(p, n) ? "accepted, but not connected to view 0" : "accepted, but only neighbours in capture order place views");
     throw Error("", fmt::format("view {}", v), fmt::format("cannot be placed without a prior{}", why));
   }
-  check_cycles(pairs, in_tree, world);
+  close_the_loop(pairs, world, n);
+  check_cycles(pairs, in_tree, world, n);
   return world;
 }
 
@@ -447,7 +546,8 @@ std::vector<CoarsePairReport> match_neighbours(const std::vector<PointCloud>& vi
       p.source = i;
       p.target = j;
       p.coarse = match_views(described[i], described[j], o);
-      if (p.coarse.accepted()) refine_pair(p, views, described, diagonal, o);
+      if (p.coarse.accepted()) refine_pair(p, views, described, diagonal, o, p.coarse.target_from_source);
+      else if (o.resolve_rivals && !p.coarse.rivals.empty()) resolve_rivals(p, views, described, diagonal, o);
       else p.why = "features: " + p.coarse.why;
       pairs.push_back(std::move(p));
       report(progress, "coarse", static_cast<double>(pairs.size()) / static_cast<double>(n * std::min(reach, n - 1)));

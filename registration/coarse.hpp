@@ -37,7 +37,9 @@ struct CoarseOptions {
   bool camera_frames = true;      // views in their cameras' frames (z forward): coarse_priors checks free space
   double free_space_tolerance = 3;  // voxels in front of the seen surface that count as free space
   double max_free_space = 0.1;    // refused when more of the moved points lie in the other camera's free space
-  double max_rival = 0.7;         // refused when a motion over 25 degrees away has this share of the best's inliers
+  double max_rival = 0.7;         // ambiguous when a motion over 25 degrees away has this share of the best's inliers
+  bool resolve_rivals = true;     // match_neighbours: an ambiguous pair's motions each refined by ICP and checked
+                                  // (overlap, rms, free space); placed when exactly one passes (false: refused)
   std::uint64_t seed = 1;
 };
 
@@ -59,6 +61,9 @@ struct CoarseResult {
   std::size_t inliers = 0;   // matches the motion maps within inlier_distance
   double inlier_ratio = 0, overlap = 0;
   std::string why;           // empty when every check passed
+  // Ambiguous (why says so): the distinct motions over 25 degrees from the best (and from
+  // each other) with at least max_rival of its inliers, most inliers first.
+  std::vector<Eigen::Isometry3d> rivals;
   bool accepted() const { return why.empty(); }
 };
 
@@ -89,6 +94,14 @@ struct CoarsePairReport {
   Eigen::Isometry3d target_from_source = Eigen::Isometry3d::Identity();  // refined by ICP
   double icp_overlap = 0, icp_rms = 0;
   double free_space = 0;  // share of points ICP's motion puts in front of what the other camera saw (camera_frames)
+  std::size_t motions_tried = 1;  // the best and, when the features were ambiguous, its rivals (resolve_rivals)
+  // Refused as ambiguous after ICP: the distinct refined motions that passed every check
+  // (chain_pairs may still place the pair by the loop of a full turn).
+  struct Passed {
+    Eigen::Isometry3d target_from_source;
+    double icp_overlap = 0, icp_rms = 0, free_space = 0;
+  };
+  std::vector<Passed> passed_motions;
   bool accepted = false;
   std::string why;
 };
@@ -99,10 +112,12 @@ struct CoarsePriors {
 };
 // The two steps: every pair matched and refined (reported, never thrown), then chained
 // (throws Error naming a view no accepted pair reaches, with each of its pairs' reasons,
-// or a pair that disagrees with the chain of the others).
+// or a pair that disagrees with the chain of the others; when the neighbouring pairs
+// close the loop of a full turn, a farther pair that disagrees with them is marked
+// refused instead, with the reason).
 std::vector<CoarsePairReport> match_neighbours(const std::vector<PointCloud>& views, const CoarseOptions& options = {}, std::size_t reach = 2,
                                                const Progress& progress = {});
-std::vector<Eigen::Isometry3d> chain_pairs(const std::vector<CoarsePairReport>& pairs, std::size_t views);
+std::vector<Eigen::Isometry3d> chain_pairs(std::vector<CoarsePairReport>& pairs, std::size_t views);
 CoarsePriors coarse_priors(const std::vector<PointCloud>& views, const CoarseOptions& options = {}, std::size_t reach = 2,
                            const Progress& progress = {});
 

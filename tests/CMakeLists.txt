@@ -26,7 +26,7 @@ target_link_libraries(test_reconstruct PRIVATE scanpipe_test_support scanpipe_re
 gtest_discover_tests(test_reconstruct DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
 
 add_executable(test_registration test_registration.cpp)
-target_link_libraries(test_registration PRIVATE scanpipe_test_support scanpipe_registration Ceres::ceres GTest::gtest_main scanpipe_warnings)
+target_link_libraries(test_registration PRIVATE scanpipe_test_support scanpipe_registration scanpipe_reconstruct scanpipe_sim Ceres::ceres GTest::gtest_main scanpipe_warnings)
 gtest_discover_tests(test_registration DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
 
 add_executable(test_bad_recordings test_bad_recordings.cpp)

@@ -8,12 +8,18 @@
 #include <string>
 
 #include "core/io.hpp"
+#include "core/normals.hpp"
+#include "core/recording.hpp"
 #include "core/sampling.hpp"
 #include "registration/coarse.hpp"
 #include "registration/multiview.hpp"
 #include "registration/registration.hpp"
 #include "registration/pair_form.hpp"
 #include "registration/so3.hpp"
+#include "reconstruct/reconstruct.hpp"
+#include "sim/record.hpp"
+#include "sim/render.hpp"
+#include "sim_support.hpp"
 #include "support.hpp"
 
 using namespace scanpipe;
@@ -333,6 +339,91 @@ TEST(Coarse, ASymmetricPartIsRefusedOrPlacedUpToItsSymmetry) {
   std::printf("pinion: %zu of %zu neighbouring pairs refused as ambiguous, %zu placed right, %zu placed a whole number of teeth off\n", ambiguous,
               pairs.size(), right, symmetric);
   EXPECT_GE(ambiguous, 1u);
+}
+
+TEST(Coarse, SkipOnePairsMatchedTheWrongWayAreRefusedByTheClosedLoop) {
+  // CGAL's couplingdown on 8 stops: views two stops apart match the wrong way round (90
+  // degrees off: a half turn of the part) and pass every check. Once the neighbouring
+  // pairs close the loop of the full turn, those are refused on their own instead of
+  // sinking the chain. Nothing accepted is wrong.
+  const Turntable t = turntable(read_mesh(data_file("meshes/couplingdown.off")), 8, 0.0005, 3);
+  const std::size_t n = t.views.size();
+  const CoarsePriors c = coarse_priors(t.views);
+  std::size_t refused_by_loop = 0;
+  for (const auto& p : c.pairs) {
+    const double off = rotation_between_deg(t.truth[p.target].inverse() * t.truth[p.source], p.target_from_source);
+    if (p.accepted) {
+      EXPECT_LT(off, 1.0) << "pair " << p.source << "-" << p.target;
+    }
+    if (p.why.find("closed loop") != std::string::npos) {
+      ++refused_by_loop;
+      EXPECT_NE((p.source + 1) % n, p.target) << "neighbours close the loop; they are not refused by it";
+      EXPECT_GT(off, 45) << "refused, and rightly: it was matched the wrong way";
+    }
+  }
+  double worst = 0;
+  for (std::size_t v = 1; v < n; ++v) worst = std::max(worst, rotation_between_deg(relative_truth(t, v), c.world_from_view[v]));
+  std::printf("couplingdown, 8 views: %zu skip-one pairs refused by the closed loop; chain worst %.3f deg\n", refused_by_loop, worst);
+  EXPECT_GE(refused_by_loop, 1u);
+  EXPECT_LT(worst, 1.0);
+}
+
+TEST(Coarse, AmbiguousPairsAreSettledByIcpWhereOneMotionPasses) {
+  // The couplingdown rendered by the simulator on the default rig's tilted table, 8 stops:
+  // the features of most neighbouring pairs match two ways about 45 degrees apart. Each
+  // motion refined by ICP and checked: where the rival falls into the other's basin or
+  // fails, the pair is placed; where both pass, it stays refused, naming both.
+  Scratch s;
+  sim::Rig rig = sim::load_rig(sim::default_rig_path());
+  set_camera(rig, 640, 512, 1500);
+  rig.scene.mesh = data_file("meshes/couplingdown.off");
+  rig.scene.scale = 100;
+  sim::set_turntable_run(rig, 8);
+  const Manifest m = sim::render_recording(sim::Renderer(rig, sim::load_scene(rig)), s.path("rec"));
+  std::vector<PointCloud> views;
+  for (std::size_t v = 0; v < m.views.size(); ++v) {
+    PointCloud c = reconstruct_view(s.path("rec"), v);
+    NormalOptions no;
+    no.viewpoint = Eigen::Vector3d::Zero();
+    estimate_normals(c, no);
+    views.push_back(std::move(c));
+  }
+  struct Count {
+    std::size_t right = 0, wrong = 0, settled = 0, both = 0;
+  };
+  const auto count = [&](const std::vector<CoarsePairReport>& pairs) {
+    Count c;
+    for (const auto& p : pairs) {
+      c.both += p.passed_motions.size() > 1;
+      if (!p.accepted) continue;
+      const Eigen::Isometry3d truth = Eigen::Isometry3d(m.views[p.target].pose) * Eigen::Isometry3d(m.views[p.source].pose).inverse();
+      const bool right = rotation_between_deg(truth, p.target_from_source) < 1.0;
+      (right ? c.right : c.wrong) += 1;
+      if (p.motions_tried > 1) {
+        ++c.settled;
+        EXPECT_TRUE(right) << "pair " << p.source << "-" << p.target << " settled by ICP on a wrong motion";
+      }
+    }
+    return c;
+  };
+  CoarseOptions o;
+  o.resolve_rivals = false;
+  const Count refusing = count(match_neighbours(views, o, 1));
+  o.resolve_rivals = true;
+  const std::vector<CoarsePairReport> pairs = match_neighbours(views, o, 1);
+  const Count settling = count(pairs);
+  // A wrong match that passes every check unflagged is possible on such a part (one here,
+  // either way); the chain's loop over the full turn is what refuses it (chain_pairs).
+  std::printf("couplingdown rendered, 8 neighbouring pairs: refusing ambiguous ones %zu placed right, %zu wrong; settling them %zu right, "
+              "%zu wrong (%zu settled, %zu left with two motions passing)\n",
+              refusing.right, refusing.wrong, settling.right, settling.wrong, settling.settled, settling.both);
+  EXPECT_GE(settling.right, refusing.right + 3);
+  EXPECT_LE(settling.wrong, refusing.wrong);
+  for (const auto& p : pairs) {
+    if (p.passed_motions.size() > 1) {
+      EXPECT_NE(p.why.find("pass after ICP"), std::string::npos) << p.why;
+    }
+  }
 }
 
 TEST(Coarse, FreeSpaceTellsARightMotionFromAFlippedOne) {
