@@ -81,6 +81,13 @@ void no_prior(const std::vector<PointCloud>& views, const std::vector<Eigen::Iso
       std::printf("  %zu-%zu %zu matches %zu inliers ov %.2f free %.3f: %s; off %.2f deg\n", p.source, p.target, p.coarse.matches, p.coarse.inliers,
                   p.coarse.overlap, p.free_space,
                   p.why.c_str(), rotation_between_deg(truth[p.target].inverse() * truth[p.source], p.coarse.target_from_source));
+  // Chained before counting: the loop of the full turn can settle a neighbouring pair.
+  std::string chain_error;
+  try {
+    c.world_from_view = chain_pairs(c.pairs, n);
+  } catch (const Error& e) {
+    chain_error = e.what();
+  }
   c.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   PairCounts ours, theirs;
   for (const auto& p : c.pairs)
@@ -101,8 +108,11 @@ void no_prior(const std::vector<PointCloud>& views, const std::vector<Eigen::Iso
   std::printf("%-22s no prior, %zu neighbouring pairs: scanpipe placed %zu, refused %zu, misplaced %zu (%.2f s, %.2fx); "
               "open3d placed %zu, refused %zu, misplaced %zu (%.2f s)\n",
               "", n, ours.placed, ours.refused, ours.misplaced, c.seconds, c.seconds / o3d_s, theirs.placed, theirs.refused, theirs.misplaced, o3d_s);
+  if (!chain_error.empty()) {
+    std::printf("%-22s no prior, then registered: failed: %s\n", "", chain_error.c_str());
+    return;
+  }
   try {
-    c.world_from_view = chain_pairs(c.pairs, n);
     const MultiviewResult r = register_views(views, c.world_from_view);
     std::vector<Eigen::Isometry3d> est, rel;
     for (std::size_t v = 0; v < n; ++v) {
