@@ -24,11 +24,15 @@ export UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
 # test that runs the command as a user would) several times that; their code runs under
 # ASan in the other registration, calibration and merge tests (pairwise ICP, FPFH and
 # RANSAC on refused and symmetric pairs, a failing 8-view registration, the axis fit).
+# The couplingdown's no-prior runs (4-6 s in the release build, a rendered turntable set
+# and two no-prior matchings; the pinion's 4 s take 146 s here) are left out too: their
+# rivals refined by ICP and their loop checks run here in the pinion's and the chain's
+# tests.
 # The scan pipeline's whole runs register too (over 7 minutes for the first here); its
 # stages run under ASan in Pipeline.TwoViewsThroughEveryStageButRegistration, and all of
 # it under ThreadSanitizer below.
 ctest --test-dir build-asan --output-on-failure -j"$(nproc)" \
-  -E '^(WindowProjector|ReadmeExamples|Multiview\.EightViewsOfTheFandiskFromAnOffPrior|Coarse\.PlacesEvery|Merge\.ATurntableRunFromAnOffPriorIsRegisteredAndReduced|Merge\.PriorsFromACalibratedTurntableAxis|Merge\.ARecordingWithNoPrior|Pipeline\.AScan|Pipeline\.TheScanCommand|Pipeline\.ABrokenFrame)'
+  -E '^(WindowProjector|ReadmeExamples|Multiview\.EightViewsOfTheFandiskFromAnOffPrior|Coarse\.PlacesEvery|Coarse\.SkipOnePairs|Coarse\.AmbiguousPairs|Merge\.ATurntableRunFromAnOffPriorIsRegisteredAndReduced|Merge\.PriorsFromACalibratedTurntableAxis|Merge\.ARecordingWithNoPrior|Pipeline\.AScan|Pipeline\.TheScanCommand|Pipeline\.ABrokenFrame)'
 # Qt's X11 layer hands libxkbcommon a keymap name that is not NUL-terminated within its
 # buffer and strndup's length bounds the copy: correct, but strict_string_checks reads
 # to the NUL. Only here, where our code under test is a window, is that check off.
