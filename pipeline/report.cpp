@@ -85,7 +85,8 @@ void write_scan_html(const std::string& path, const nlohmann::json& j, const Sca
                    escape(name_of(p.error)), number(pj["error_scale"]));
   if (j.contains("accuracy")) {
     nlohmann::json rows = nlohmann::json::array();
-    for (const auto& [key, label] : {std::pair{"accuracy", "final"}, std::pair{"best_single_view_accuracy", "best single view"}}) {
+    for (const auto& [key, label] : {std::pair{"accuracy", "final"}, std::pair{"unfused_accuracy", "final, before the kept points' fusion"},
+                                     std::pair{"best_single_view_accuracy", "best single view"}}) {
       if (!j.contains(key)) continue;
       nlohmann::json row = j[key];
       row["cloud"] = label;
@@ -93,7 +94,7 @@ void write_scan_html(const std::string& path, const nlohmann::json& j, const Sca
     }
     h += "<h2>Accuracy against the true part</h2>\n" + table(rows, {"cloud", "mean", "rms", "max", "mean_of_diagonal", "points"});
   }
-  h += "<h2>Time (seconds)</h2>\n" + table(nlohmann::json::array({j["seconds"]}), {"total", "capture", "after_last_frame", "register", "merge_and_simplify"});
+  h += "<h2>Time (seconds)</h2>\n" + table(nlohmann::json::array({j["seconds"]}), {"total", "capture", "after_last_frame", "register", "merge_and_simplify", "fuse_kept"});
   h += "<h2>Views</h2>\n" + table(j["views"], {"view", "frames", "points", "capture_seconds", "decode_seconds", "triangulate_seconds", "normals_seconds",
                                                "denoise_seconds", "ready_after_last_frame"});
   h += "<h2>Registration pairs</h2>\n" + table(j["registration"]["pairs"], {"source", "target", "accepted", "why", "overlap", "rms", "final_rms", "correction_deg"});

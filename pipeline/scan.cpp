@@ -182,6 +182,7 @@ void conclude(ScanResult& r, ViewPipeline& p, const std::vector<Eigen::Isometry3
   // Scored off the clock: the merge, and each view on its own placed by its prior (the
   // simulator's true pose), taken back out of the merge by its view id.
   r.accuracy = distance_to_mesh(r.merge.reduced, *truth);
+  if (o.merge.fuse_kept) r.unfused_accuracy = distance_to_mesh(select(r.merge.merged, r.merge.kept), *truth);
   const PointCloud& merged = r.merge.merged;
   for (std::size_t v = 0; v < priors.size(); ++v) {
     const Eigen::Isometry3d prior_from_world = priors[v] * r.merge.registration.poses[v].world_from_view.inverse();
@@ -305,6 +306,7 @@ nlohmann::json scan_report(const ScanResult& r, const ScanOptions& o) {
   if (!r.recording.empty()) j["recording"] = r.recording;
   if (r.accuracy) j["accuracy"] = distance_json(*r.accuracy);
   if (r.best_view_accuracy) j["best_single_view_accuracy"] = distance_json(*r.best_view_accuracy);
+  if (r.unfused_accuracy) j["unfused_accuracy"] = distance_json(*r.unfused_accuracy);
   return j;
 }
 

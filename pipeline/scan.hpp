@@ -55,6 +55,7 @@ struct ScanResult {
   std::size_t frames = 0, max_frames_queued = 0;
   nlohmann::json capture = nlohmann::json::object();  // the camera and its stream's counters (scan)
   std::optional<MeshDistance> accuracy, best_view_accuracy;  // against the true scene, when known
+  std::optional<MeshDistance> unfused_accuracy;              // ... and the same kept points before their fusion
   std::string recording;           // the recording written (scan --record)
 };
 

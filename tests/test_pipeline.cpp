@@ -72,7 +72,7 @@ TEST(Pipeline, AScanThroughTheFakeCameraIsRecordedAndReplayedToTheSameCloud) {
   EXPECT_EQ(back.merge.merged.size(), r.merge.merged.size());
   EXPECT_EQ(back.merge.reduced.size(), r.merge.reduced.size());
   const nlohmann::json j = scan_report(back, ScanOptions{});
-  for (const char* key : {"parameters", "views", "seconds", "registration", "simplification", "accuracy", "best_single_view_accuracy"})
+  for (const char* key : {"parameters", "views", "seconds", "registration", "simplification", "accuracy", "best_single_view_accuracy", "unfused_accuracy"})
     EXPECT_TRUE(j.contains(key)) << key;
   EXPECT_EQ(j["simplification"]["kept"], back.merge.reduced.size());
 }
@@ -93,6 +93,9 @@ TEST(Pipeline, TwoViewsThroughEveryStageButRegistration) {
   EXPECT_GT(r.merge.reduced.size(), 1000u);
   ASSERT_TRUE(r.accuracy.has_value());
   EXPECT_LT(r.accuracy->mean / r.accuracy->diagonal, 0.001) << "the true poses, given";
+  ASSERT_TRUE(r.unfused_accuracy.has_value());
+  std::printf("two views: kept points %.4f mm from the part as measured, %.4f mm fused\n", r.unfused_accuracy->mean, r.accuracy->mean);
+  EXPECT_LT(r.accuracy->mean, r.unfused_accuracy->mean) << "the fusion brings the kept points nearer the part";
 }
 
 TEST(Pipeline, TheScanCommandWritesTheCloudItsReportAndPoses) {
