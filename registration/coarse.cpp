@@ -427,33 +427,74 @@ bool loop_closes(const std::vector<CoarsePairReport>& pairs, const std::vector<b
   return accepted == n;
 }
 
-// The loop of a full turn short of one neighbouring pair that the features and ICP left
-// ambiguous (several motions passed): the other neighbours already place both its views,
-// and the one motion that agrees with them (within 3 degrees) closes the loop. None, or
-// several: it stays refused.
-void close_the_loop(std::vector<CoarsePairReport>& pairs, const std::vector<Eigen::Isometry3d>& world, std::size_t n) {
-  if (n < 3) return;
-  std::size_t accepted = 0, open = pairs.size();
-  for (std::size_t k = 0; k < pairs.size(); ++k) {
-    if (!neighbours(pairs[k], n)) continue;
-    if (pairs[k].accepted) ++accepted;
-    else if (pairs[k].passed_motions.size() > 1) open = k;
+// The neighbouring pair that joins views v and v + 1 (mod n), if there is one.
+CoarsePairReport* ring_link(std::vector<CoarsePairReport>& pairs, std::size_t v, std::size_t n) {
+  for (auto& p : pairs)
+    if ((p.source == v && p.target == (v + 1) % n) || (p.target == v && p.source == (v + 1) % n)) return &p;
+  return nullptr;
+}
+
+// The loop of a full turn with one gap: a run of neighbouring pairs that the features and
+// ICP left ambiguous (several motions passed each), every other neighbouring pair
+// accepted. The accepted ones place the gap's two ends; of every choice of one passing
+// motion per open pair (at most 256 choices), the one whose motions compose to the ends'
+// relative pose within 3 degrees closes the loop, and its motions are accepted. None, or
+// several: the gap stays refused. Returns whether it closed.
+bool close_the_gap(std::vector<CoarsePairReport>& pairs, const std::vector<Eigen::Isometry3d>& world, const std::vector<bool>& placed,
+                   std::size_t n) {
+  if (n < 3) return false;
+  std::vector<std::size_t> open;  // v: the link (v, v + 1) is open
+  for (std::size_t v = 0; v < n; ++v) {
+    const CoarsePairReport* p = ring_link(pairs, v, n);
+    if (!p || (!p->accepted && p->passed_motions.size() < 2)) return false;
+    if (!p->accepted) open.push_back(v);
   }
-  if (accepted != n - 1 || open == pairs.size()) return;
-  CoarsePairReport& p = pairs[open];
-  std::vector<CoarsePairReport::Passed> agreeing;
-  for (const auto& m : p.passed_motions) {
-    CoarsePairReport trial = p;
-    trial.target_from_source = m.target_from_source;
-    if (disagreement_deg(trial, world) <= 3) agreeing.push_back(m);
+  if (open.empty()) return false;
+  // One contiguous run: rotate it to start after an accepted link.
+  std::size_t first = open[0];
+  for (std::size_t k = 0; k < open.size(); ++k)
+    if (std::find(open.begin(), open.end(), (open[k] + n - 1) % n) == open.end()) first = open[k];
+  for (std::size_t k = 0; k < open.size(); ++k)
+    if (std::find(open.begin(), open.end(), (first + k) % n) == open.end()) return false;
+  const std::size_t a = first, b = (first + open.size()) % n;
+  if (!placed[a] || !placed[b]) return false;
+  const Eigen::Isometry3d b_from_a = world[b].inverse() * world[a];
+  std::vector<CoarsePairReport*> links;
+  std::size_t choices = 1;
+  for (std::size_t k = 0; k < open.size(); ++k) {
+    links.push_back(ring_link(pairs, (first + k) % n, n));
+    choices *= links.back()->passed_motions.size();
+    if (choices > 256) return false;
   }
-  if (agreeing.size() != 1) return;
-  p.target_from_source = agreeing[0].target_from_source;
-  p.icp_overlap = agreeing[0].icp_overlap;
-  p.icp_rms = agreeing[0].icp_rms;
-  p.free_space = agreeing[0].free_space;
-  p.accepted = true;
-  p.why.clear();
+  // The motion of the k-th link in the choice c, from view first + k to view first + k + 1.
+  const auto step = [&](std::size_t k, std::size_t pick) {
+    const CoarsePairReport& p = *links[k];
+    const Eigen::Isometry3d& m = p.passed_motions[pick].target_from_source;
+    return p.source == (first + k) % n ? m : m.inverse();
+  };
+  std::vector<std::size_t> closing;  // the choices that close the loop, as mixed-radix numbers
+  for (std::size_t c = 0; c < choices; ++c) {
+    Eigen::Isometry3d composed = Eigen::Isometry3d::Identity();
+    for (std::size_t k = 0, rest = c; k < links.size(); ++k) {
+      const std::size_t pick = rest % links[k]->passed_motions.size();
+      rest /= links[k]->passed_motions.size();
+      composed = step(k, pick) * composed;
+    }
+    if (Eigen::AngleAxisd((b_from_a.inverse() * composed).linear()).angle() * 180 / std::numbers::pi <= 3) closing.push_back(c);
+  }
+  if (closing.size() != 1) return false;
+  for (std::size_t k = 0, rest = closing[0]; k < links.size(); ++k) {
+    CoarsePairReport& p = *links[k];
+    const CoarsePairReport::Passed m = p.passed_motions[rest % p.passed_motions.size()];
+    rest /= p.passed_motions.size();
+    p.target_from_source = m.target_from_source;
+    p.icp_overlap = m.icp_overlap;
+    p.icp_rms = m.icp_rms;
+    p.free_space = m.free_space;
+    p.accepted = true;
+    p.why.clear();
+  }
+  return true;
 }
 
 // Every accepted pair the tree did not use must agree with it: a cycle of accepted pairs
@@ -482,30 +523,42 @@ void check_cycles(std::vector<CoarsePairReport>& pairs, const std::vector<bool>&
 }
 }  // namespace
 
+namespace {
 // A spanning tree from view 0 over the accepted neighbouring pairs (capture order), the
 // largest ICP overlap first: each view placed through the best such pair that reaches it.
-// Pairs farther apart in the order only check the tree: on a part symmetric under a half
-// turn, views two stops apart match the wrong way round as well as the right one (and
-// with more overlap), consistently, so a chain through them is wrong everywhere at once.
-std::vector<Eigen::Isometry3d> chain_pairs(std::vector<CoarsePairReport>& pairs, std::size_t n) {
-  std::vector<Eigen::Isometry3d> world(n, Eigen::Isometry3d::Identity());
-  std::vector<bool> placed(n, false), in_tree(pairs.size(), false);
-  placed[0] = true;
+struct RingTree {
+  std::vector<Eigen::Isometry3d> world;
+  std::vector<bool> placed, in_tree;
+};
+RingTree neighbour_tree(const std::vector<CoarsePairReport>& pairs, std::size_t n) {
+  RingTree t{std::vector<Eigen::Isometry3d>(n, Eigen::Isometry3d::Identity()), std::vector<bool>(n, false), std::vector<bool>(pairs.size(), false)};
+  t.placed[0] = true;
   for (std::size_t added = 1; added < n; ++added) {
     std::size_t best = pairs.size();
     for (std::size_t k = 0; k < pairs.size(); ++k)
-      if (pairs[k].accepted && neighbours(pairs[k], n) && placed[pairs[k].source] != placed[pairs[k].target] &&
+      if (pairs[k].accepted && neighbours(pairs[k], n) && t.placed[pairs[k].source] != t.placed[pairs[k].target] &&
           (best == pairs.size() || pairs[k].icp_overlap > pairs[best].icp_overlap))
         best = k;
     if (best == pairs.size()) break;
     const CoarsePairReport& p = pairs[best];
-    if (placed[p.target]) world[p.source] = world[p.target] * p.target_from_source;
-    else world[p.target] = world[p.source] * p.target_from_source.inverse();
-    placed[p.source] = placed[p.target] = true;
-    in_tree[best] = true;
+    if (t.placed[p.target]) t.world[p.source] = t.world[p.target] * p.target_from_source;
+    else t.world[p.target] = t.world[p.source] * p.target_from_source.inverse();
+    t.placed[p.source] = t.placed[p.target] = true;
+    t.in_tree[best] = true;
   }
+  return t;
+}
+}  // namespace
+
+// Pairs farther apart in the order only check the tree: on a part symmetric under a half
+// turn, views two stops apart match the wrong way round as well as the right one (and
+// with more overlap), consistently, so a chain through them is wrong everywhere at once.
+std::vector<Eigen::Isometry3d> chain_pairs(std::vector<CoarsePairReport>& pairs, std::size_t n) {
+  RingTree t = neighbour_tree(pairs, n);
+  // The gap's ends are placed the other way round the loop; its views, once it closes.
+  if (close_the_gap(pairs, t.world, t.placed, n)) t = neighbour_tree(pairs, n);
   for (std::size_t v = 0; v < n; ++v) {
-    if (placed[v]) continue;
+    if (t.placed[v]) continue;
     std::string why;
     for (const auto& p : pairs)
       if (p.source == v || p.target == v)
@@ -513,9 +566,8 @@ std::vector<Eigen::Isometry3d> chain_pairs(std::vector<CoarsePairReport>& pairs,
                            !p.accepted ? p.why : neighbours(p, n) ? "accepted, but not connected to view 0" : "accepted, but only neighbours in capture order place views");
     throw Error("", fmt::format("view {}", v), fmt::format("cannot be placed without a prior{}", why));
   }
-  close_the_loop(pairs, world, n);
-  check_cycles(pairs, in_tree, world, n);
-  return world;
+  check_cycles(pairs, t.in_tree, t.world, n);
+  return t.world;
 }
 
 std::vector<CoarsePairReport> match_neighbours(const std::vector<PointCloud>& views, const CoarseOptions& o, std::size_t reach,

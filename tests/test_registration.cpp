@@ -444,6 +444,43 @@ TEST(Coarse, FreeSpaceTellsARightMotionFromAFlippedOne) {
   EXPECT_GT(wrong, 0.2);
 }
 
+TEST(Coarse, AGapInTheLoopIsClosedByTheOneChoiceThatClosesIt) {
+  // Four views a quarter turn apart. Links (0,1) and (3,0) are accepted; (1,2) and (2,3)
+  // were left ambiguous, each with a right motion and one 20-30 degrees off among the
+  // motions that passed. Only the right pair of choices closes the loop.
+  const auto turn = [](double deg) {
+    Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+    T.linear() = Eigen::AngleAxisd(deg * std::numbers::pi / 180, Eigen::Vector3d::UnitY()).toRotationMatrix();
+    return T;
+  };
+  const auto ring = [&](double a, double b, double c, double d) {
+    std::vector<CoarsePairReport> pairs(4);
+    for (std::size_t k = 0; k < 4; ++k) {
+      pairs[k].source = k;
+      pairs[k].target = (k + 1) % 4;
+      pairs[k].accepted = true;
+      pairs[k].icp_overlap = 0.5;
+      pairs[k].target_from_source = turn(-90);
+    }
+    for (std::size_t k : {1, 2}) {
+      pairs[k].accepted = false;
+      pairs[k].why = "ambiguous";
+    }
+    pairs[1].passed_motions = {{turn(a), 0.6, 0.1, 0}, {turn(b), 0.5, 0.1, 0}};
+    pairs[2].passed_motions = {{turn(c), 0.6, 0.1, 0}, {turn(d), 0.5, 0.1, 0}};
+    return pairs;
+  };
+  std::vector<CoarsePairReport> pairs = ring(-60, -90, -70, -90);
+  const std::vector<Eigen::Isometry3d> world = chain_pairs(pairs, 4);
+  EXPECT_TRUE(pairs[1].accepted && pairs[2].accepted);
+  EXPECT_LT(rotation_between_deg(pairs[1].target_from_source, turn(-90)), 1e-9) << "the right motion of (1,2)";
+  EXPECT_LT(rotation_between_deg(pairs[2].target_from_source, turn(-90)), 1e-9) << "the right motion of (2,3)";
+  EXPECT_LT(rotation_between_deg(world[2], turn(180)), 1e-9);
+  // Two choices close it (-60 then -120, or -120 then -60): the gap stays refused.
+  std::vector<CoarsePairReport> twice = ring(-60, -120, -60, -120);
+  expect_error([&] { chain_pairs(twice, 4); }, {"view 2", "cannot be placed"});
+}
+
 TEST(Coarse, AChainWhoseCycleDoesNotCloseIsRefused) {
   // Three views a quarter turn apart; pairs (0,1) and (1,2) agree, (2,0) is 20 degrees off.
   const auto turn = [](double deg) {
