@@ -49,13 +49,78 @@ void bilateral_step(std::span<const Eigen::Vector3d> from, std::span<const Eigen
 }
 }  // namespace
 
+namespace {
+// An organized scan's points by pixel, and the window (in pixels, each way) that holds
+// every point within `radius` of a point at the smallest pixel footprint.
+struct PixelIndex {
+  std::vector<std::int32_t> at;  // width x height, -1 where no point
+  int window = 0;
+};
+PixelIndex pixel_index(const PointCloud& c, double radius) {
+  PixelIndex g;
+  const auto w = static_cast<std::size_t>(c.width);
+  g.at.assign(w * static_cast<std::size_t>(c.height), -1);
+  for (std::size_t i = 0; i < c.size(); ++i)
+    g.at[static_cast<std::size_t>(c.pixels[i].y()) * w + static_cast<std::size_t>(c.pixels[i].x())] = static_cast<std::int32_t>(i);
+  std::vector<double> footprint;  // distances to the right-hand pixel's point, over a spread of points
+  for (std::size_t i = 0; i < c.size(); i += 7) {
+    const int u = c.pixels[i].x() + 1;
+    if (u >= c.width) continue;
+    const std::int32_t j = g.at[static_cast<std::size_t>(c.pixels[i].y()) * w + static_cast<std::size_t>(u)];
+    if (j >= 0) footprint.push_back((c.positions[static_cast<std::size_t>(j)] - c.positions[i]).norm());
+  }
+  if (footprint.empty()) return g;
+  const auto fifth = footprint.begin() + static_cast<std::ptrdiff_t>(footprint.size() / 20);
+  std::nth_element(footprint.begin(), fifth, footprint.end());
+  g.window = *fifth > 0 ? static_cast<int>(std::min(64.0, std::ceil(radius / *fifth))) : 0;
+  return g;
+}
+
+// One bilateral step over the pixel grid: the same weights as bilateral_step, the
+// neighbours from the window around each point's pixel.
+void grid_bilateral_step(const PointCloud& c, const PixelIndex& g, const BilateralOptions& o, std::vector<Eigen::Vector3d>& to) {
+  const double wc = -0.5 / (o.sigma_c * o.sigma_c), ws = -0.5 / (o.sigma_s * o.sigma_s), r2 = 4 * o.sigma_c * o.sigma_c;
+  const std::vector<Eigen::Vector3d>& from = c.positions;
+  const long n = static_cast<long>(from.size());
+#pragma omp parallel for schedule(dynamic, 1024)
+  for (long ii = 0; ii < n; ++ii) {
+    const std::size_t i = static_cast<std::size_t>(ii);
+    const Eigen::Vector3d& p = from[i];
+    const Eigen::Vector3d& nrm = c.normals[i];
+    double sum = 0, norm = 0;
+    for (int v = std::max(0, c.pixels[i].y() - g.window); v <= std::min(c.height - 1, c.pixels[i].y() + g.window); ++v) {
+      const std::int32_t* row = &g.at[static_cast<std::size_t>(v) * static_cast<std::size_t>(c.width)];
+      for (int u = std::max(0, c.pixels[i].x() - g.window); u <= std::min(c.width - 1, c.pixels[i].x() + g.window); ++u) {
+        if (row[u] < 0) continue;
+        const Eigen::Vector3d q = from[static_cast<std::size_t>(row[u])] - p;
+        const double d2 = q.squaredNorm();
+        if (d2 >= r2) continue;
+        const double h = nrm.dot(q);
+        const double w = std::exp(wc * d2 + ws * h * h);
+        sum += w * h;
+        norm += w;
+      }
+    }
+    to[i] = norm > 0 ? Eigen::Vector3d(p + nrm * (sum / norm)) : p;
+  }
+}
+}  // namespace
+
 void bilateral_filter(PointCloud& cloud, const BilateralOptions& o, const Progress& progress) {
   check_widths(o);
   if (!cloud.has_normals()) throw Error("", "normals", "bilateral filtering moves points along their normals: estimate them first");
+  const bool grid = o.use_grid && cloud.organized();
+  const PixelIndex index = grid ? pixel_index(cloud, 2 * o.sigma_c) : PixelIndex{};
   for (int it = 0; it < o.iterations; ++it) {
-    const std::vector<Eigen::Vector3d> before = cloud.positions;
-    const KdTree tree(before);
-    bilateral_step(before, cloud.normals, tree, {}, 0, o, cloud.positions);
+    if (grid) {
+      std::vector<Eigen::Vector3d> after(cloud.size());
+      grid_bilateral_step(cloud, index, o, after);
+      cloud.positions = std::move(after);
+    } else {
+      const std::vector<Eigen::Vector3d> before = cloud.positions;
+      const KdTree tree(before);
+      bilateral_step(before, cloud.normals, tree, {}, 0, o, cloud.positions);
+    }
     report(progress, "bilateral", static_cast<double>(it + 1) / o.iterations);
   }
 }

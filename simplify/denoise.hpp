@@ -19,6 +19,12 @@ struct BilateralOptions {
   double sigma_c = 0;  // spatial width (a length, > 0)
   double sigma_s = 0;  // range width (a length, > 0)
   int iterations = 1;
+  // Organized scans: the neighbours looked up in a window of the pixel grid instead of a
+  // k-d tree. The window spans 2 sigma_c at the smallest pixel footprint (the 5th
+  // percentile of neighbouring pixels' distances), and every candidate is still tested
+  // against the radius; on the default scan's views it found exactly the tree's
+  // neighbours, 3.1x faster (docs/pipeline.md).
+  bool use_grid = true;
 };
 // Filters positions in place (needs normals; all points move from the same snapshot, so
 // the result does not depend on the thread count).

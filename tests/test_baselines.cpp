@@ -120,6 +120,41 @@ TEST(Denoise, BilateralReducesNoiseAndKeepsEdges) {
   expect_error([&] { bilateral_filter(c, {0, 0.1, 1}); }, {"sigma_c"});
 }
 
+TEST(Denoise, BilateralOnThePixelGridFindsTheTreesNeighbours) {
+  // An organized scan: a 200 x 160 pinhole camera (f = 500) looking at a noisy tilted
+  // plane 100 units away, a block 5 units nearer over one corner (a depth jump), 5% of
+  // the pixels empty. The pixel window must find what the k-d tree finds.
+  PointCloud c;
+  c.width = 200;
+  c.height = 160;
+  Random rng(4);
+  const Eigen::Vector3d n = Eigen::Vector3d(0.2, 0, -1).normalized();  // toward the camera
+  for (int v = 0; v < c.height; ++v)
+    for (int u = 0; u < c.width; ++u) {
+      if (rng.uniform() < 0.05) continue;
+      const Eigen::Vector3d ray((u - 99.5) / 500, (v - 79.5) / 500, 1);
+      double z = 100 / (1 - 0.2 * ray.x());  // on z = 100 + 0.2 x
+      if (u > 120 && v > 90) z -= 5;
+      c.positions.push_back(ray * z + 0.02 * rng.gaussian() * n);
+      c.normals.push_back(n);
+      c.pixels.emplace_back(u, v);
+    }
+  ASSERT_TRUE(c.organized());
+  BilateralOptions b = default_bilateral(c);
+  PointCloud by_tree = c, by_grid = c;
+  b.use_grid = false;
+  bilateral_filter(by_tree, b);
+  b.use_grid = true;
+  bilateral_filter(by_grid, b);
+  double worst = 0, moved = 0;
+  for (std::size_t i = 0; i < c.size(); ++i) {
+    worst = std::max(worst, (by_tree.positions[i] - by_grid.positions[i]).norm());
+    moved = std::max(moved, (by_tree.positions[i] - c.positions[i]).norm());
+  }
+  EXPECT_LT(worst, 1e-12);
+  EXPECT_GT(moved, 0.01) << "the filter did move the points";
+}
+
 TEST(Denoise, BilateralProjectionFusesViewsAndIgnoresTheFarSide) {
   // Two noisy views of the plane z = 0 and, 4 mm-equivalents below, the far side of a thin
   // wall (normals down). Points of the first view, and an outlier, projected onto all three.
