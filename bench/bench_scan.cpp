@@ -84,8 +84,8 @@ int main(int argc, char** argv) {
     }
     std::printf("  replay %.2f s, read+decode %.2f s: %.2fx\n", r.seconds, floor_s, r.seconds / floor_s);
     std::printf("  stages (thread busy time, overlapped): decode %.2f s, triangulate %.2f s, normals %.2f s, denoise %.2f s; "
-                "after the last frame: register %.2f s, merge and simplify %.2f s\n",
-                decode, triangulate, normals, denoise, r.register_seconds, r.merge_simplify_seconds);
+                "after the last frame: the last view %.2f s, register %.2f s, merge and simplify %.2f s\n",
+                decode, triangulate, normals, denoise, r.last_view_seconds, r.register_seconds, r.merge_simplify_seconds);
     double worst = 0, mean = 0;
     std::size_t misplaced = 0;
     for (std::size_t v = 1; v < m.views.size(); ++v) {

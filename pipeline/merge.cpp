@@ -72,6 +72,9 @@ void fuse_kept(MergeResult& r, std::future<FusionReference>& reference) {
   r.fuse_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
 
+// The views fused into one cloud at their poses, simplified, and the kept points fused.
+void merge_and_reduce(MergeResult& r, const std::vector<PointCloud>& views, const MergeOptions& o, const Progress& progress);
+
 // The k-means simplification of the merge, at the interval or the count asked for.
 void simplify_merged(MergeResult& r, const MergeOptions& o, const Progress& progress) {
   SimplifyOptions so = default_options(1, o.normal_tolerance);
@@ -90,6 +93,14 @@ void simplify_merged(MergeResult& r, const MergeOptions& o, const Progress& prog
   r.simplify = s.stats;
   r.reduced = select(r.merged, s.kept);
   r.kept = std::move(s.kept);
+}
+
+void merge_and_reduce(MergeResult& r, const std::vector<PointCloud>& views, const MergeOptions& o, const Progress& progress) {
+  r.merged = fuse(views, r.registration.poses);
+  std::future<FusionReference> reference;
+  if (o.fuse_kept) reference = fusion_reference(r.merged, views);
+  simplify_merged(r, o, progress);
+  if (o.fuse_kept) fuse_kept(r, reference);
 }
 }  // namespace
 
@@ -115,11 +126,19 @@ MergeResult merge_views(std::vector<PointCloud> views, const std::vector<Eigen::
   } else {
     for (const auto& p : poses) r.registration.poses.push_back({p, 0, 0});
   }
-  r.merged = fuse(views, r.registration.poses);
-  std::future<FusionReference> reference;
-  if (o.fuse_kept) reference = fusion_reference(r.merged, views);
-  simplify_merged(r, o, progress);
-  if (o.fuse_kept) fuse_kept(r, reference);
+  merge_and_reduce(r, views, o, progress);
+  return r;
+}
+
+MergeResult merge_registered(const std::vector<PointCloud>& views, MultiviewResult registration, const MergeOptions& o, const Progress& progress) {
+  if (views.empty()) throw Error("", "views", "nothing to merge");
+  if (registration.poses.size() != views.size())
+    throw Error("", "registration", fmt::format("{} poses for {} views", registration.poses.size(), views.size()));
+  for (std::size_t v = 0; v < views.size(); ++v)
+    if (!views[v].has_normals()) throw Error("", fmt::format("view {}", v), "needs normals");
+  MergeResult r;
+  r.registration = std::move(registration);
+  merge_and_reduce(r, views, o, progress);
   return r;
 }
 

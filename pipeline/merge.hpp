@@ -49,6 +49,11 @@ struct MergeResult {
 MergeResult merge_views(std::vector<PointCloud> views, const std::vector<Eigen::Isometry3d>& poses, const MergeOptions& options,
                         const Progress& progress = {});
 
+// The same from views already registered (a scan's IncrementalRegistration): fused at
+// the registration's poses and reduced. Views in their own frames, with normals.
+MergeResult merge_registered(const std::vector<PointCloud>& views, MultiviewResult registration, const MergeOptions& options,
+                             const Progress& progress = {});
+
 // A recording's views as clouds (decoded, triangulated, normals from the pixel grid) and
 // their world_from_view from the manifest's poses (the turntable's, or the simulator's).
 void recording_views(const std::string& dir, std::vector<PointCloud>& views, std::vector<Eigen::Isometry3d>& poses, const Progress& progress = {});

@@ -33,13 +33,14 @@ struct DecodedItem {
 // bounded queues. add() is the sequencer's sink; finish() waits for the last view.
 class ViewPipeline {
  public:
-  ViewPipeline(const Manifest& m, int bit_depth, const ScanOptions& o, std::size_t views, const Progress& progress)
+  ViewPipeline(const Manifest& m, int bit_depth, const ScanOptions& o, const std::vector<Eigen::Isometry3d>& priors, const Progress& progress)
       : o_(o),
         decoder_(m.patterns, m.camera.width, m.camera.height, bit_depth, o.decode),
         rays_(ray_table(m)),
         per_view_(pattern_frames(m.patterns).size()),
-        views_(views),
-        expected_(views * per_view_),
+        views_(priors.size()),
+        expected_(priors.size() * per_view_),
+        priors_(priors),
         progress_(progress),
         frames_(o.frame_queue),
         decoded_(o.view_queue) {
@@ -65,6 +66,9 @@ class ViewPipeline {
   }
   std::vector<PointCloud> views;
   std::vector<ViewReport> reports;
+  // The views registered as they came (a prior to refine from and more than one view),
+  // their pairs aligned while the next was captured; finish() has not run.
+  std::unique_ptr<IncrementalRegistration> registration;
   std::size_t max_queued() const { return max_queued_; }
   std::size_t frames() const { return added_; }
 
@@ -147,16 +151,26 @@ class ViewPipeline {
       kept.positions = std::move(c.positions);
       kept.normals = std::move(c.normals);
       kept.quality = std::move(c.quality);
+      register_view(kept, r.view);
       views.push_back(std::move(kept));
       reports.push_back(r);
       report(progress_, fmt::format("view {}/{} ready", views.size(), views_), static_cast<double>(views.size()) / static_cast<double>(views_));
     }
   }
 
+  // The view into the registration, its frame set by the first view.
+  void register_view(const PointCloud& view, std::size_t v) {
+    const MergeOptions& m = o_.merge;
+    if (!m.register_views || m.without_prior || views_ < 2) return;
+    if (!registration) registration = std::make_unique<IncrementalRegistration>(m.registration, registration_frame(view, priors_[v]));
+    registration->add(view, priors_[v]);
+  }
+
   const ScanOptions& o_;
   Decoder decoder_;
   RayTable rays_;
   std::size_t per_view_, views_, expected_;
+  std::vector<Eigen::Isometry3d> priors_;
   Progress progress_;
   BoundedQueue<Frame> frames_;
   BoundedQueue<DecodedItem> decoded_;
@@ -171,13 +185,16 @@ class ViewPipeline {
 void conclude(ScanResult& r, ViewPipeline& p, const std::vector<Eigen::Isometry3d>& priors, const ScanOptions& o, const Mesh* truth,
               Clock::time_point last_frame, const Progress& progress) {
   p.finish();
+  r.last_view_seconds = since(last_frame);
   r.views = p.reports;
   r.frames = p.frames();
   r.max_frames_queued = p.max_queued();
-  r.merge = merge_views(std::move(p.views), priors, o.merge, progress);
-  r.register_seconds = r.merge.registration.seconds + r.merge.coarse.seconds;
+  if (p.registration) r.merge = merge_registered(p.views, p.registration->finish(progress), o.merge, progress);
+  else r.merge = merge_views(std::move(p.views), priors, o.merge, progress);
+  // After the last frame only: the pairs aligned as the views came are not counted.
+  r.register_seconds = r.merge.registration.seconds - r.merge.registration.incremental_seconds + r.merge.coarse.seconds;
   r.final_seconds = since(last_frame);
-  r.merge_simplify_seconds = r.final_seconds - r.register_seconds;
+  r.merge_simplify_seconds = r.final_seconds - r.last_view_seconds - r.register_seconds;
   if (!truth) return;
   // Scored off the clock: the merge, and each view on its own placed by its prior (the
   // simulator's true pose), taken back out of the merge by its view id.
@@ -231,7 +248,7 @@ ScanResult scan(const sim::Rig& rig_in, const std::string& rig_path, const ScanO
   std::unique_ptr<Recorder> rec;
   if (!o.record.empty()) rec = open_recorder(r, rig, o.record, o.record_format);
   ScanResult out;
-  ViewPipeline p(r.manifest, bit_depth, o, n, progress);
+  ViewPipeline p(r.manifest, bit_depth, o, priors, progress);
   const Clock::time_point last = run_capture(*r.source, *r.projector, rig.patterns, order, r.position, p, rec.get(), [&](const ViewCapture& c) {
     if (rec) rec->view_done(c.view, static_cast<int>(c.view), rig.free_views.camera_from_mesh.empty() ? rig.turntable.angles_deg[c.view] : 0.0,
                             simulated ? sim::view_pose(rig, c.view).matrix() : Eigen::Matrix4d::Identity());
@@ -260,7 +277,7 @@ ScanResult replay(const std::string& dir, const ScanOptions& o, const Progress& 
     priors.emplace_back(Eigen::Isometry3d(m.views[v].pose).inverse());  // the manifest's pose maps the scene into the camera
   }
   ScanResult out;
-  ViewPipeline p(m, m.bit_depth, o, m.views.size(), progress);
+  ViewPipeline p(m, m.bit_depth, o, priors, progress);
   const Clock::time_point last = run_capture(source, projector, m.patterns, order, [](std::size_t) {}, p, nullptr, {});
   out.capture_seconds = since(t0);
   std::optional<Mesh> truth;
@@ -294,7 +311,7 @@ nlohmann::json scan_report(const ScanResult& r, const ScanOptions& o) {
          {"frames", r.frames},
          {"max_frames_queued", r.max_frames_queued},
          {"seconds", {{"total", r.seconds}, {"capture", r.capture_seconds}, {"after_last_frame", r.final_seconds},
-                      {"register", r.register_seconds}, {"merge_and_simplify", r.merge_simplify_seconds}, {"fuse_kept", r.merge.fuse_seconds}}},
+                      {"last_view", r.last_view_seconds}, {"register", r.register_seconds}, {"merge_and_simplify", r.merge_simplify_seconds}, {"fuse_kept", r.merge.fuse_seconds}}},
          {"registration", registration_report(r.merge.registration)},
          {"merged_points", r.merge.merged.size()},
          {"kept", r.merge.reduced.size()},

@@ -50,8 +50,9 @@ struct ScanResult {
   std::vector<ViewReport> views;
   double seconds = 0;              // the whole job
   double capture_seconds = 0;      // first frame to last
-  double final_seconds = 0;        // last frame to the simplified merge (registration, merge, simplify)
-  double register_seconds = 0, merge_simplify_seconds = 0;
+  double final_seconds = 0;        // last frame to the simplified merge: the sum of
+  double last_view_seconds = 0;    // ... the last view's processing (and its pairs' alignment),
+  double register_seconds = 0, merge_simplify_seconds = 0;  // ... the rest of registration, merge and simplify
   std::size_t frames = 0, max_frames_queued = 0;
   nlohmann::json capture = nlohmann::json::object();  // the camera and its stream's counters (scan)
   std::optional<MeshDistance> accuracy, best_view_accuracy;  // against the true scene, when known

@@ -9,6 +9,7 @@
 #include <deque>
 #include <limits>
 #include <memory>
+#include <numeric>
 #include <numbers>
 
 #include <fmt/format.h>
@@ -84,53 +85,61 @@ double overlap_share(const View& a, const View& b, double reach) {
   return a.coarse().empty() ? 0 : static_cast<double>(near) / static_cast<double>(a.coarse().size());
 }
 
-// The views moved by their priors into one frame centred on the part, each with its ICP
-// pyramid (and the full cloud and the coarse one for the overlap test, shared with the
-// pyramid's levels when they are the same reduction).
-std::vector<View> centred_views(const std::vector<PointCloud>& views, const std::vector<Eigen::Isometry3d>& priors, const IcpOptions& icp,
-                                Eigen::Vector3d& centre, double& diagonal) {
-  centre.setZero();
+}  // namespace
+
+// The frame all views are refined in: centred on the part (the priors' mean of every
+// point), scaled by the largest view's own extent from the 1st to the 99th percentile on
+// each axis (a few stray points must not set it, nor a view whose prior is far off).
+RegistrationFrame registration_frame(const std::vector<PointCloud>& views, const std::vector<Eigen::Isometry3d>& priors) {
+  RegistrationFrame f;
   std::size_t count = 0;
   for (std::size_t v = 0; v < views.size(); ++v) {
     Eigen::Vector3d sum = Eigen::Vector3d::Zero();
     for (const auto& p : views[v].positions) sum += p;
-    centre += priors[v].linear() * sum + static_cast<double>(views[v].size()) * priors[v].translation();
+    f.centre += priors[v].linear() * sum + static_cast<double>(views[v].size()) * priors[v].translation();
     count += views[v].size();
   }
-  centre /= static_cast<double>(count);
-  // The scale of everything (voxels, reaches) is the largest view's own extent, from the
-  // 1st to the 99th percentile on each axis: a few stray points must not set it, nor a
-  // view whose prior is far off.
+  f.centre /= static_cast<double>(std::max<std::size_t>(count, 1));
   std::vector<double> extent(views.size());
 #pragma omp parallel for schedule(dynamic)
   for (std::size_t v = 0; v < views.size(); ++v) extent[v] = robust_diagonal(views[v].positions);
-  diagonal = *std::max_element(extent.begin(), extent.end());
-  const std::vector<IcpLevel> levels = icp.levels.empty() ? default_levels(diagonal) : icp.levels;
-  const double coarse_voxel = 0.013 * diagonal;
-  std::vector<View> out(views.size());
-#pragma omp parallel for schedule(dynamic)
-  for (std::size_t v = 0; v < views.size(); ++v) {
-    PointCloud c;
-    c.positions.reserve(views[v].size());
-    c.normals.reserve(views[v].size());
-    for (std::size_t i = 0; i < views[v].size(); ++i) {
-      c.positions.push_back(priors[v] * views[v].positions[i] - centre);
-      c.normals.push_back(priors[v].linear() * views[v].normals[i]);
-    }
-    View& w = out[v];
-    if (levels.back().voxel != 0) {
-      w.own_full = c;
-      w.own_full_tree = std::make_unique<KdTree>(w.own_full.positions);
-    }
-    w.pyramid = icp_pyramid(std::move(c), levels);
-    for (std::size_t l = 0; l < levels.size(); ++l)
-      if (levels[l].voxel == coarse_voxel) w.coarse_in_pyramid = true, w.coarse_level = l;
-    if (!w.coarse_in_pyramid) {
-      w.own_coarse = voxel_reduce(w.full(), coarse_voxel);
-      w.own_coarse_tree = std::make_unique<KdTree>(w.own_coarse.positions);
-    }
+  f.diagonal = extent.empty() ? 0 : *std::max_element(extent.begin(), extent.end());
+  return f;
+}
+
+RegistrationFrame registration_frame(const PointCloud& view, const Eigen::Isometry3d& prior) {
+  Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+  for (const auto& p : view.positions) sum += p;
+  return {prior * (sum / static_cast<double>(std::max<std::size_t>(view.size(), 1))), robust_diagonal(view.positions)};
+}
+
+namespace {
+
+// A view moved by its prior into the centred frame, with its ICP pyramid (and the full
+// cloud and the coarse one for the overlap test, shared with the pyramid's levels when
+// they are the same reduction).
+View centred_view(const PointCloud& view, const Eigen::Isometry3d& prior, const Eigen::Vector3d& centre, const std::vector<IcpLevel>& levels,
+                  double coarse_voxel) {
+  PointCloud c;
+  c.positions.reserve(view.size());
+  c.normals.reserve(view.size());
+  for (std::size_t i = 0; i < view.size(); ++i) {
+    c.positions.push_back(prior * view.positions[i] - centre);
+    c.normals.push_back(prior.linear() * view.normals[i]);
   }
-  return out;
+  View w;
+  if (levels.back().voxel != 0) {
+    w.own_full = c;
+    w.own_full_tree = std::make_unique<KdTree>(w.own_full.positions);
+  }
+  w.pyramid = icp_pyramid(std::move(c), levels);
+  for (std::size_t l = 0; l < levels.size(); ++l)
+    if (levels[l].voxel == coarse_voxel) w.coarse_in_pyramid = true, w.coarse_level = l;
+  if (!w.coarse_in_pyramid) {
+    w.own_coarse = voxel_reduce(w.full(), coarse_voxel);
+    w.own_coarse_tree = std::make_unique<KdTree>(w.own_coarse.positions);
+  }
+  return w;
 }
 
 // The candidates among each view's `per_view` largest prior overlaps (a pair stays when
@@ -470,57 +479,154 @@ int joint_refinement(const std::vector<View>& views, std::vector<PairReport>& pa
 
 }  // namespace
 
+// What a registration holds between its views' arrival and its end: the views in the
+// centred frame, the candidate pairs found so far and the motions of those aligned.
+struct IncrementalRegistration::State {
+  MultiviewOptions o;
+  RegistrationFrame frame;
+  std::vector<IcpLevel> levels;
+  double coarse_voxel = 0;
+  std::vector<View> views;
+  std::vector<Eigen::Isometry3d> priors;
+  std::vector<PairReport> pairs;
+  std::vector<Eigen::Isometry3d> motion;
+  std::vector<char> aligned;
+  double pairwise_seconds = 0, add_seconds = 0;
+
+  State(const MultiviewOptions& options, const RegistrationFrame& f)
+      : o(options), frame(f), levels(o.pairwise.levels.empty() ? default_levels(f.diagonal) : o.pairwise.levels), coarse_voxel(0.013 * f.diagonal) {}
+
+  // Within reach of a prior off by 5 degrees and 2% of the diagonal (the turntable's
+  // typical error) at the part's rim: candidates only, ICP and its checks decide.
+  double reach() const { return 0.08 * frame.diagonal; }
+
+  // The pair (i, j) as a candidate when its prior overlap is enough. The smaller view is
+  // the source: its share seen by the other is the pair's overlap (a sliver seen whole by
+  // a wide view overlaps it fully, however little of the wide one it covers).
+  void consider(std::size_t i, std::size_t j) {
+    PairReport r;
+    const bool j_smaller = views[j].full().size() <= views[i].full().size();
+    r.source = j_smaller ? j : i;
+    r.target = j_smaller ? i : j;
+    r.prior_overlap = overlap_share(views[r.source], views[r.target], reach());
+    if (r.prior_overlap < o.min_overlap) return;  // not a pair: distant views converge to plausible wrong answers
+    pairs.push_back(r);
+    motion.emplace_back(Eigen::Isometry3d::Identity());
+    aligned.push_back(0);
+  }
+
+  // The pairs not aligned yet, in parallel, each on one thread (its ICP's own loops then
+  // run serially).
+  void align_pending(const Progress& progress) {
+    const auto t0 = std::chrono::steady_clock::now();
+    std::vector<std::size_t> pending;
+    for (std::size_t k = 0; k < pairs.size(); ++k)
+      if (!aligned[k]) pending.push_back(k);
+    std::size_t done = 0;
+#pragma omp parallel for schedule(dynamic)
+    for (std::size_t q = 0; q < pending.size(); ++q) {
+      const std::size_t k = pending[q];
+      motion[k] = align_pair(pairs[k], views, o, frame.diagonal);
+      aligned[k] = 1;
+#pragma omp critical(scanpipe_register_progress)
+      report(progress, "register", 0.5 * static_cast<double>(++done) / static_cast<double>(pending.size()));
+    }
+    pairwise_seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  }
+
+  // Candidates among each view's largest overlaps only (max_pairs_per_view), before any
+  // is aligned; then the pairs in the order of their views (i < j), as a set at once.
+  void keep_best_pairs() {
+    std::vector<std::size_t> order(pairs.size());
+    std::iota(order.begin(), order.end(), std::size_t{0});
+    const auto ends = [&](std::size_t k) { return std::minmax(pairs[k].source, pairs[k].target); };
+    std::stable_sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) { return ends(a) < ends(b); });
+    std::vector<PairReport> p;
+    std::vector<Eigen::Isometry3d> m;
+    std::vector<char> al;
+    for (const std::size_t k : order) p.push_back(pairs[k]), m.push_back(motion[k]), al.push_back(aligned[k]);
+    pairs = std::move(p), motion = std::move(m), aligned = std::move(al);
+    if (o.max_pairs_per_view == 0) return;
+    const std::vector<PairReport> kept = best_pairs_per_view(pairs, views.size(), o.max_pairs_per_view);
+    pairs = kept;
+    motion.assign(pairs.size(), Eigen::Isometry3d::Identity());
+    aligned.assign(pairs.size(), 0);
+  }
+
+  MultiviewResult finish(const Progress& progress) {
+    const auto t0 = std::chrono::steady_clock::now();
+    if (views.size() < 2) throw Error("", "views", fmt::format("{} view(s): registration needs at least two", views.size()));
+    if (o.fixed_view >= views.size()) throw Error("", "fixed_view", fmt::format("{} is not a view (there are {})", o.fixed_view, views.size()));
+    keep_best_pairs();
+    align_pending(progress);
+    MultiviewResult out;
+    out.diagonal = frame.diagonal;
+    out.pairs = pairs;
+    const auto t1 = std::chrono::steady_clock::now();
+    std::vector<Pose6> x = spanning_tree(out.pairs, motion, views.size(), o.fixed_view);
+    out.poses.resize(views.size());
+    out.joint_refreshes = joint_refinement(views, out.pairs, x, o, frame.diagonal, out.poses, progress);
+    out.joint_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t1).count();
+    Eigen::Isometry3d to_centre = Eigen::Isometry3d::Identity(), from_centre = Eigen::Isometry3d::Identity();
+    to_centre.translation() = -frame.centre;
+    from_centre.translation() = frame.centre;
+    for (std::size_t v = 0; v < views.size(); ++v) out.poses[v].world_from_view = from_centre * isometry(x[v]) * to_centre * priors[v];
+    out.pairwise_seconds = pairwise_seconds + add_seconds;
+    out.incremental_seconds = add_seconds;
+    out.seconds = add_seconds + std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    return out;
+  }
+};
+
+namespace {
+void check_view(const PointCloud& v, std::size_t index) {
+  if (!v.has_normals()) throw Error("", fmt::format("view {}", index), "needs normals");
+  if (v.size() < 100) throw Error("", fmt::format("view {}", index), fmt::format("{} points: too few to register", v.size()));
+}
+}  // namespace
+
+IncrementalRegistration::IncrementalRegistration(const MultiviewOptions& o, const RegistrationFrame& frame)
+    : s_(std::make_unique<State>(o, frame)) {
+  if (!(frame.diagonal > 0)) throw Error("", "registration frame", "needs a positive diagonal (the part's scale)");
+}
+IncrementalRegistration::~IncrementalRegistration() = default;
+std::size_t IncrementalRegistration::views() const { return s_->views.size(); }
+
+void IncrementalRegistration::add(const PointCloud& view, const Eigen::Isometry3d& prior) {
+  const auto t0 = std::chrono::steady_clock::now();
+  const std::size_t k = s_->views.size();
+  check_view(view, k);
+  s_->views.push_back(centred_view(view, prior, s_->frame.centre, s_->levels, s_->coarse_voxel));
+  s_->priors.push_back(prior);
+  for (std::size_t i = 0; i < k; ++i) s_->consider(i, k);
+  // Each view's pairs while the next is captured; with a cap per view, only once all
+  // views (and so every view's largest overlaps) are known.
+  const double before = s_->pairwise_seconds;
+  if (s_->o.max_pairs_per_view == 0) s_->align_pending({});
+  s_->pairwise_seconds = before;  // counted in add_seconds
+  s_->add_seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+MultiviewResult IncrementalRegistration::finish(const Progress& progress) { return s_->finish(progress); }
+
 MultiviewResult register_views(const std::vector<PointCloud>& input, const std::vector<Eigen::Isometry3d>& priors, const MultiviewOptions& o,
                                const Progress& progress) {
   const auto t0 = std::chrono::steady_clock::now();
   if (input.size() < 2) throw Error("", "views", fmt::format("{} view(s): registration needs at least two", input.size()));
   if (priors.size() != input.size()) throw Error("", "priors", fmt::format("{} priors for {} views", priors.size(), input.size()));
   if (o.fixed_view >= input.size()) throw Error("", "fixed_view", fmt::format("{} is not a view (there are {})", o.fixed_view, input.size()));
-  for (std::size_t v = 0; v < input.size(); ++v) {
-    if (!input[v].has_normals()) throw Error("", fmt::format("view {}", v), "needs normals");
-    if (input[v].size() < 100) throw Error("", fmt::format("view {}", v), fmt::format("{} points: too few to register", input[v].size()));
-  }
-  MultiviewResult out;
-  Eigen::Vector3d centre;
-  std::vector<View> views = centred_views(input, priors, o.pairwise, centre, out.diagonal);
-  // Within reach of a prior off by 5 degrees and 2% of the diagonal (the turntable's
-  // typical error) at the part's rim: candidates only, ICP and its checks decide.
-  const double reach = 0.08 * out.diagonal;
-  std::vector<Eigen::Isometry3d> motion;
-  for (std::size_t i = 0; i < views.size(); ++i)
-    for (std::size_t j = i + 1; j < views.size(); ++j) {
-      // The smaller view is the source: its share seen by the other is the pair's overlap
-      // (a sliver seen whole by a wide view overlaps it fully, however little of the wide
-      // one it covers).
-      PairReport r;
-      const bool j_smaller = views[j].full().size() <= views[i].full().size();
-      r.source = j_smaller ? j : i;
-      r.target = j_smaller ? i : j;
-      r.prior_overlap = overlap_share(views[r.source], views[r.target], reach);
-      if (r.prior_overlap < o.min_overlap) continue;  // not a pair: distant views converge to plausible wrong answers
-      out.pairs.push_back(r);
-    }
-  out.pairs = best_pairs_per_view(std::move(out.pairs), views.size(), o.max_pairs_per_view);
-  // The pairs in parallel, each on one thread (its ICP's own loops then run serially).
-  motion.resize(out.pairs.size());
-  std::size_t done = 0;
+  for (std::size_t v = 0; v < input.size(); ++v) check_view(input[v], v);
+  IncrementalRegistration::State s(o, registration_frame(input, priors));
+  // A set at once: the views set up in parallel, then every pair at once.
+  s.views.resize(input.size());
 #pragma omp parallel for schedule(dynamic)
-  for (std::size_t k = 0; k < out.pairs.size(); ++k) {
-    motion[k] = align_pair(out.pairs[k], views, o, out.diagonal);
-#pragma omp critical(scanpipe_register_progress)
-    report(progress, "register", 0.5 * static_cast<double>(++done) / static_cast<double>(out.pairs.size()));
-  }
-  const auto t1 = std::chrono::steady_clock::now();
-  out.pairwise_seconds = std::chrono::duration<double>(t1 - t0).count();
-  std::vector<Pose6> x = spanning_tree(out.pairs, motion, views.size(), o.fixed_view);
-  out.poses.resize(views.size());
-  out.joint_refreshes = joint_refinement(views, out.pairs, x, o, out.diagonal, out.poses, progress);
-  out.joint_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t1).count();
-  Eigen::Isometry3d to_centre = Eigen::Isometry3d::Identity(), from_centre = Eigen::Isometry3d::Identity();
-  to_centre.translation() = -centre;
-  from_centre.translation() = centre;
-  for (std::size_t v = 0; v < views.size(); ++v) out.poses[v].world_from_view = from_centre * isometry(x[v]) * to_centre * priors[v];
-  out.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  for (std::size_t v = 0; v < input.size(); ++v) s.views[v] = centred_view(input[v], priors[v], s.frame.centre, s.levels, s.coarse_voxel);
+  s.priors = priors;
+  for (std::size_t i = 0; i < input.size(); ++i)
+    for (std::size_t j = i + 1; j < input.size(); ++j) s.consider(i, j);
+  s.add_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  MultiviewResult out = s.finish(progress);
+  out.incremental_seconds = 0;
   return out;
 }
 

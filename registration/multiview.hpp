@@ -7,6 +7,7 @@
 // the set. A view that no accepted pair connects is a failure that names its pairs and
 // why, never a silently wrong merge. See docs/registration.md.
 #include <Eigen/Geometry>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -56,6 +57,7 @@ struct MultiviewResult {
   double seconds = 0;
   double pairwise_seconds = 0, joint_seconds = 0;  // of which: the pairs' ICP, the joint refinement
   int joint_refreshes = 0;  // correspondence refreshes of the joint refinement
+  double incremental_seconds = 0;  // of `seconds`, spent as the views arrived (IncrementalRegistration::add)
 };
 
 // `views` are clouds with normals in their own (camera) frames; `priors` their
@@ -63,6 +65,38 @@ struct MultiviewResult {
 // pair that could have placed it, with the reason each was refused.
 MultiviewResult register_views(const std::vector<PointCloud>& views, const std::vector<Eigen::Isometry3d>& priors,
                                const MultiviewOptions& options = {}, const Progress& progress = {});
+
+// The frame a registration refines in: centred on the part, and the scale every reach and
+// voxel follows (the largest view's robust diagonal).
+struct RegistrationFrame {
+  Eigen::Vector3d centre = Eigen::Vector3d::Zero();
+  double diagonal = 0;
+};
+// register_views' own: the priors' mean of every point, the largest view's extent.
+RegistrationFrame registration_frame(const std::vector<PointCloud>& views, const std::vector<Eigen::Isometry3d>& priors);
+// A scan's, from its first view alone (the others are not captured yet).
+RegistrationFrame registration_frame(const PointCloud& first_view, const Eigen::Isometry3d& prior);
+
+// Registration as the views arrive (a scan): add() moves a view into the frame, builds its
+// pyramid and aligns its pairs with the views before it, while the next view is captured;
+// finish() refines every pose jointly, as register_views does. Over the same views, priors
+// and frame the result is register_views'. The frame must be known from the start (a scan
+// takes it from its first view). Not for use from several threads at once.
+class IncrementalRegistration {
+ public:
+  IncrementalRegistration(const MultiviewOptions& options, const RegistrationFrame& frame);
+  ~IncrementalRegistration();
+  IncrementalRegistration(const IncrementalRegistration&) = delete;
+  IncrementalRegistration& operator=(const IncrementalRegistration&) = delete;
+  // Throws Error naming the view when it has no normals or too few points.
+  void add(const PointCloud& view, const Eigen::Isometry3d& prior);
+  std::size_t views() const;
+  MultiviewResult finish(const Progress& progress = {});
+  struct State;
+
+ private:
+  std::unique_ptr<State> s_;
+};
 
 // Rotation (degrees) and translation of the motion a^-1 b: how far two poses differ.
 double rotation_between_deg(const Eigen::Isometry3d& a, const Eigen::Isometry3d& b);

@@ -234,6 +234,38 @@ TEST(Multiview, AcceleratedRefreshesEndSoonerAtPosesAsGood) {
   EXPECT_LT(mean_error(b), 1.25 * mean_error(a) + 0.002);
 }
 
+TEST(Multiview, ViewsRegisteredAsTheyArriveEndWhereTheWholeSetDoes) {
+  // A scan registers each view as it comes; over the same views, priors and frame the
+  // result is the whole set's. From the first view's frame alone it is near it.
+  const Turntable t = turntable(read_mesh(data_file("meshes/fandisk.off")), 6, 0.0005, 3);
+  const std::vector<Eigen::Isometry3d> priors = perturbed(t, 7);
+  const MultiviewResult whole = register_views(t.views, priors);
+  IncrementalRegistration same(MultiviewOptions{}, registration_frame(t.views, priors));
+  IncrementalRegistration first(MultiviewOptions{}, registration_frame(t.views[0], priors[0]));
+  for (std::size_t v = 0; v < t.views.size(); ++v) {
+    same.add(t.views[v], priors[v]);
+    first.add(t.views[v], priors[v]);
+  }
+  EXPECT_EQ(same.views(), t.views.size());
+  const MultiviewResult a = same.finish(), b = first.finish();
+  ASSERT_EQ(a.pairs.size(), whole.pairs.size());
+  double worst_same = 0, worst_first = 0;
+  for (std::size_t v = 1; v < t.views.size(); ++v) {
+    worst_same = std::max(worst_same, rotation_between_deg(whole.poses[v].world_from_view, a.poses[v].world_from_view));
+    worst_first = std::max(worst_first, rotation_between_deg(t.truth[v], b.poses[v].world_from_view));
+  }
+  std::printf("as they arrive: %.2g deg from the whole set's poses (same frame); from the first view's frame %.4f deg from the truth; "
+              "%.2f of %.2f s spent as the views came\n",
+              worst_same, worst_first, b.incremental_seconds, b.seconds);
+  EXPECT_LT(worst_same, 1e-9);
+  EXPECT_LT(worst_first, 0.05);
+  EXPECT_GT(b.incremental_seconds, 0);
+  PointCloud bare = t.views[1];
+  bare.normals.clear();
+  expect_error([&] { first.add(bare, priors[1]); }, {"view 6", "normals"});
+  expect_error([] { IncrementalRegistration(MultiviewOptions{}, RegistrationFrame{}); }, {"diagonal"});
+}
+
 TEST(Multiview, AViewThatCannotBePlacedIsNamedWithItsPairs) {
   const Mesh m = read_mesh(data_file("meshes/fandisk.off"));
   Turntable t = turntable(m, 4, 0.0005, 4);
