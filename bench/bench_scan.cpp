@@ -19,7 +19,6 @@
 #include <vector>
 
 #include "bench_common.hpp"
-#include "core/io.hpp"
 #include "core/memory.hpp"
 #include "core/recording.hpp"
 #include "pipeline/scan.hpp"
@@ -100,12 +99,9 @@ int main(int argc, char** argv) {
       std::printf("  accuracy: %zu points kept, mean distance to the true part %.4f mm = %.4f%% of its diagonal; best single view %.4f mm (%.4f%%)\n",
                   r.merge.reduced.size(), r.accuracy->mean, 100 * r.accuracy->mean / r.accuracy->diagonal, r.best_view_accuracy->mean,
                   100 * r.best_view_accuracy->mean / r.best_view_accuracy->diagonal);
-    if (r.accuracy) {
-      // The same kept points as the views measured them: what the fusion gained, and its cost.
-      const MeshDistance unfused = distance_to_mesh(select(r.merge.merged, r.merge.kept), read_mesh(dir + "/" + m.scene));
-      std::printf("  fusion of the kept points: %.4f mm unfused -> %.4f mm fused (%.2fx), %.2f s\n", unfused.mean, r.accuracy->mean,
-                  r.accuracy->mean / unfused.mean, r.merge.fuse_seconds);
-    }
+    if (r.accuracy && r.unfused_accuracy)  // the same kept points as the views measured them: what the fusion gained
+      std::printf("  fusion of the kept points: %.4f mm unfused -> %.4f mm fused (%.2fx), %.2f s\n", r.unfused_accuracy->mean, r.accuracy->mean,
+                  r.accuracy->mean / r.unfused_accuracy->mean, r.merge.fuse_seconds);
     std::fflush(stdout);
   }
   return 0;

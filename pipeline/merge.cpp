@@ -72,9 +72,6 @@ void fuse_kept(MergeResult& r, std::future<FusionReference>& reference) {
   r.fuse_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
 
-// The views fused into one cloud at their poses, simplified, and the kept points fused.
-void merge_and_reduce(MergeResult& r, const std::vector<PointCloud>& views, const MergeOptions& o, const Progress& progress);
-
 // The k-means simplification of the merge, at the interval or the count asked for.
 void simplify_merged(MergeResult& r, const MergeOptions& o, const Progress& progress) {
   SimplifyOptions so = default_options(1, o.normal_tolerance);
@@ -95,6 +92,7 @@ void simplify_merged(MergeResult& r, const MergeOptions& o, const Progress& prog
   r.kept = std::move(s.kept);
 }
 
+// The views fused into one cloud at their poses, simplified, and the kept points fused.
 void merge_and_reduce(MergeResult& r, const std::vector<PointCloud>& views, const MergeOptions& o, const Progress& progress) {
   r.merged = fuse(views, r.registration.poses);
   std::future<FusionReference> reference;

@@ -407,8 +407,7 @@ namespace {
 bool neighbours(const CoarsePairReport& p, std::size_t n) { return (p.source + 1) % n == p.target || (p.target + 1) % n == p.source; }
 
 double disagreement_deg(const CoarsePairReport& p, const std::vector<Eigen::Isometry3d>& world) {
-  const Eigen::Isometry3d chained = world[p.target].inverse() * world[p.source];
-  return Eigen::AngleAxisd((chained.inverse() * p.target_from_source).linear()).angle() * 180 / std::numbers::pi;
+  return degrees_apart(world[p.target].inverse() * world[p.source], p.target_from_source);
 }
 
 // Whether the neighbours close the turn: every neighbouring pair of the loop accepted, and
@@ -480,7 +479,7 @@ bool close_the_gap(std::vector<CoarsePairReport>& pairs, const std::vector<Eigen
       rest /= links[k]->passed_motions.size();
       composed = step(k, pick) * composed;
     }
-    if (Eigen::AngleAxisd((b_from_a.inverse() * composed).linear()).angle() * 180 / std::numbers::pi <= 3) closing.push_back(c);
+    if (degrees_apart(b_from_a, composed) <= 3) closing.push_back(c);
   }
   if (closing.size() != 1) return false;
   for (std::size_t k = 0, rest = closing[0]; k < links.size(); ++k) {

@@ -491,7 +491,8 @@ struct IncrementalRegistration::State {
   std::vector<PairReport> pairs;
   std::vector<Eigen::Isometry3d> motion;
   std::vector<char> aligned;
-  double pairwise_seconds = 0, add_seconds = 0;
+  double setup_seconds = 0;  // before finish(): the views set up (and, as they came, their pairs aligned)
+  bool incremental = false;  // the views came one by one (add)
 
   State(const MultiviewOptions& options, const RegistrationFrame& f)
       : o(options), frame(f), levels(o.pairwise.levels.empty() ? default_levels(f.diagonal) : o.pairwise.levels), coarse_voxel(0.013 * f.diagonal) {}
@@ -518,7 +519,6 @@ struct IncrementalRegistration::State {
   // The pairs not aligned yet, in parallel, each on one thread (its ICP's own loops then
   // run serially).
   void align_pending(const Progress& progress) {
-    const auto t0 = std::chrono::steady_clock::now();
     std::vector<std::size_t> pending;
     for (std::size_t k = 0; k < pairs.size(); ++k)
       if (!aligned[k]) pending.push_back(k);
@@ -531,7 +531,6 @@ struct IncrementalRegistration::State {
 #pragma omp critical(scanpipe_register_progress)
       report(progress, "register", 0.5 * static_cast<double>(++done) / static_cast<double>(pending.size()));
     }
-    pairwise_seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   }
 
   // Candidates among each view's largest overlaps only (max_pairs_per_view), before any
@@ -571,9 +570,9 @@ struct IncrementalRegistration::State {
     to_centre.translation() = -frame.centre;
     from_centre.translation() = frame.centre;
     for (std::size_t v = 0; v < views.size(); ++v) out.poses[v].world_from_view = from_centre * isometry(x[v]) * to_centre * priors[v];
-    out.pairwise_seconds = pairwise_seconds + add_seconds;
-    out.incremental_seconds = add_seconds;
-    out.seconds = add_seconds + std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    out.pairwise_seconds = setup_seconds + std::chrono::duration<double>(t1 - t0).count();
+    out.incremental_seconds = incremental ? setup_seconds : 0;
+    out.seconds = setup_seconds + std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     return out;
   }
 };
@@ -601,10 +600,9 @@ void IncrementalRegistration::add(const PointCloud& view, const Eigen::Isometry3
   for (std::size_t i = 0; i < k; ++i) s_->consider(i, k);
   // Each view's pairs while the next is captured; with a cap per view, only once all
   // views (and so every view's largest overlaps) are known.
-  const double before = s_->pairwise_seconds;
   if (s_->o.max_pairs_per_view == 0) s_->align_pending({});
-  s_->pairwise_seconds = before;  // counted in add_seconds
-  s_->add_seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  s_->incremental = true;
+  s_->setup_seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
 
 MultiviewResult IncrementalRegistration::finish(const Progress& progress) { return s_->finish(progress); }
@@ -624,10 +622,8 @@ MultiviewResult register_views(const std::vector<PointCloud>& input, const std::
   s.priors = priors;
   for (std::size_t i = 0; i < input.size(); ++i)
     for (std::size_t j = i + 1; j < input.size(); ++j) s.consider(i, j);
-  s.add_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  MultiviewResult out = s.finish(progress);
-  out.incremental_seconds = 0;
-  return out;
+  s.setup_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  return s.finish(progress);
 }
 
 }  // namespace scanpipe

@@ -17,13 +17,27 @@ void check_widths(const BilateralOptions& o) {
   if (o.iterations < 1) throw Error("", "iterations", "must be at least 1");
 }
 
+// The bilateral mean offset of one point p with normal n: each neighbour q at squared
+// distance d2 and height h = <n, q - p> weighs w_c(d2) w_s(h); p moves along n by the
+// weighted mean of h (none when nothing weighs).
+struct BilateralMean {
+  double wc, ws;
+  double sum = 0, norm = 0;
+  explicit BilateralMean(const BilateralOptions& o) : wc(-0.5 / (o.sigma_c * o.sigma_c)), ws(-0.5 / (o.sigma_s * o.sigma_s)) {}
+  void add(double d2, double h) {
+    const double w = std::exp(wc * d2 + ws * h * h);
+    sum += w * h;
+    norm += w;
+  }
+  Eigen::Vector3d moved(const Eigen::Vector3d& p, const Eigen::Vector3d& n) const { return norm > 0 ? Eigen::Vector3d(p + n * (sum / norm)) : p; }
+};
+
 // Moves each of `points` along its normal by the bilateral mean offset of the reference
 // points within 2 sigma_c (those whose normals agree within min_normal_cos, when the
 // reference has normals to compare).
 void bilateral_step(std::span<const Eigen::Vector3d> from, std::span<const Eigen::Vector3d> normals, const KdTree& tree,
                     std::span<const Eigen::Vector3d> reference_normals, double min_normal_cos, const BilateralOptions& o,
                     std::vector<Eigen::Vector3d>& to) {
-  const double wc = -0.5 / (o.sigma_c * o.sigma_c), ws = -0.5 / (o.sigma_s * o.sigma_s);
   const std::span<const Eigen::Vector3d> reference = tree.points();
   const long n = static_cast<long>(from.size());
 #pragma omp parallel
@@ -35,15 +49,10 @@ void bilateral_step(std::span<const Eigen::Vector3d> from, std::span<const Eigen
       const Eigen::Vector3d& p = from[i];
       const Eigen::Vector3d& nrm = normals[i];
       tree.radius(p, 2 * o.sigma_c, hits, false);
-      double sum = 0, norm = 0;
-      for (const auto& [j, d2] : hits) {
-        if (!reference_normals.empty() && nrm.dot(reference_normals[j]) < min_normal_cos) continue;
-        const double h = nrm.dot(reference[j] - p);
-        const double w = std::exp(wc * d2 + ws * h * h);
-        sum += w * h;
-        norm += w;
-      }
-      if (norm > 0) to[i] = p + nrm * (sum / norm);
+      BilateralMean mean(o);
+      for (const auto& [j, d2] : hits)
+        if (reference_normals.empty() || nrm.dot(reference_normals[j]) >= min_normal_cos) mean.add(d2, nrm.dot(reference[j] - p));
+      to[i] = mean.moved(p, nrm);
     }
   }
 }
@@ -76,10 +85,10 @@ PixelIndex pixel_index(const PointCloud& c, double radius) {
   return g;
 }
 
-// One bilateral step over the pixel grid: the same weights as bilateral_step, the
-// neighbours from the window around each point's pixel.
+// One bilateral step over the pixel grid: the neighbours from the window around each
+// point's pixel.
 void grid_bilateral_step(const PointCloud& c, const PixelIndex& g, const BilateralOptions& o, std::vector<Eigen::Vector3d>& to) {
-  const double wc = -0.5 / (o.sigma_c * o.sigma_c), ws = -0.5 / (o.sigma_s * o.sigma_s), r2 = 4 * o.sigma_c * o.sigma_c;
+  const double r2 = 4 * o.sigma_c * o.sigma_c;
   const std::vector<Eigen::Vector3d>& from = c.positions;
   const long n = static_cast<long>(from.size());
 #pragma omp parallel for schedule(dynamic, 1024)
@@ -87,21 +96,17 @@ void grid_bilateral_step(const PointCloud& c, const PixelIndex& g, const Bilater
     const std::size_t i = static_cast<std::size_t>(ii);
     const Eigen::Vector3d& p = from[i];
     const Eigen::Vector3d& nrm = c.normals[i];
-    double sum = 0, norm = 0;
+    BilateralMean mean(o);
     for (int v = std::max(0, c.pixels[i].y() - g.window); v <= std::min(c.height - 1, c.pixels[i].y() + g.window); ++v) {
       const std::int32_t* row = &g.at[static_cast<std::size_t>(v) * static_cast<std::size_t>(c.width)];
       for (int u = std::max(0, c.pixels[i].x() - g.window); u <= std::min(c.width - 1, c.pixels[i].x() + g.window); ++u) {
         if (row[u] < 0) continue;
         const Eigen::Vector3d q = from[static_cast<std::size_t>(row[u])] - p;
         const double d2 = q.squaredNorm();
-        if (d2 >= r2) continue;
-        const double h = nrm.dot(q);
-        const double w = std::exp(wc * d2 + ws * h * h);
-        sum += w * h;
-        norm += w;
+        if (d2 < r2) mean.add(d2, nrm.dot(q));
       }
     }
-    to[i] = norm > 0 ? Eigen::Vector3d(p + nrm * (sum / norm)) : p;
+    to[i] = mean.moved(p, nrm);
   }
 }
 }  // namespace
