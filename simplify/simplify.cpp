@@ -10,6 +10,7 @@
 #include <chrono>
 #include <cmath>
 #include <numeric>
+#include <optional>
 #include <queue>
 #include <utility>
 
@@ -147,13 +148,18 @@ CubeGrid cube_grid(const BoundingBox& box, double dt) {
   return g;
 }
 
+// A point's cube (ix, iy, iz), the far faces' points in the last cube.
+Eigen::Array3d cube_cell(const Eigen::Vector3d& p, const CubeGrid& g) {
+  const Eigen::Array3d last(double(g.nx - 1), double(g.ny - 1), double(g.nz - 1));
+  return ((p - g.origin) / g.side).array().floor().min(last).max(0.0);
+}
+
 // Each point's cube key.
 void cube_keys(std::span<const Eigen::Vector3d> pts, const CubeGrid& g, std::vector<std::uint64_t>& key) {
-  const Eigen::Array3d last(double(g.nx - 1), double(g.ny - 1), double(g.nz - 1));
   key.resize(pts.size());
 #pragma omp parallel for schedule(static)
   for (std::size_t i = 0; i < pts.size(); ++i) {
-    const Eigen::Array3d cell = ((pts[i] - g.origin) / g.side).array().floor().min(last).max(0.0);  // the far faces' points into the last cube
+    const Eigen::Array3d cell = cube_cell(pts[i], g);
     key[i] = g.key(static_cast<std::uint64_t>(cell.x()), static_cast<std::uint64_t>(cell.y()), static_cast<std::uint64_t>(cell.z()));
   }
 }
@@ -215,9 +221,10 @@ struct GridCells {
   std::vector<Eigen::Vector3d> position;  // of points[j], gathered once: the assignment then reads in order
 };
 
-GridCells grid_cells(std::span<const Eigen::Vector3d> pts, double dt) {
+// The cubes of side dt over `frame` (the points' own box, or a larger one they lie in).
+GridCells grid_cells(std::span<const Eigen::Vector3d> pts, double dt, const BoundingBox& frame) {
   GridCells g;
-  g.grid = cube_grid(bounding_box(pts), dt);
+  g.grid = cube_grid(frame, dt);
   std::vector<std::uint64_t> key;
   cube_keys(pts, g.grid, key);
   sort_by_cube(key, g.grid.key_bits(), g.points);
@@ -763,8 +770,11 @@ void check_input(const PointCloud& cloud) {
 }
 
 // One run of the method on a checked cloud; `init` receives the initial clusters (the
-// target search's count fill reads their members).
-SimplifyResult run_kmeans(const PointCloud& cloud, const SimplifyOptions& o, const Progress& progress, Clusters& init_out) {
+// target search's count fill reads their members). The grid start lays its cubes over
+// `frame` when given (a sample of a cloud on the whole cloud's cubes), else over the
+// cloud's own box.
+SimplifyResult run_kmeans(const PointCloud& cloud, const SimplifyOptions& o, const Progress& progress, Clusters& init_out,
+                          const BoundingBox* frame = nullptr) {
   validate(o);
   const auto& pts = cloud.positions;
   const auto& nrm = cloud.normals;
@@ -780,7 +790,7 @@ SimplifyResult run_kmeans(const PointCloud& cloud, const SimplifyOptions& o, con
     centroids = init_marking(tree, o.space_interval);
     order.assign(tree.spatial_order().begin(), tree.spatial_order().end());
   }
-  Clusters init = o.init == InitMode::Marking ? assign(pts, std::move(centroids), order) : assign_grid(pts, grid_cells(pts, o.space_interval));
+  Clusters init = o.init == InitMode::Marking ? assign(pts, std::move(centroids), order) : assign_grid(pts, grid_cells(pts, o.space_interval, frame ? *frame : bounding_box(pts)));
   st.initial_centroids = init.size();
   st.seconds_initialization = seconds_since(t0);
 
@@ -904,12 +914,13 @@ struct CubeCounter {
 // The DT whose cube count times `rho` is the target: secant steps in log-log space over
 // the cheap count (about DT^-2 on a surface), stopping within `precision` (relative) or
 // after 8 counts.
-double predicted_interval(std::span<const Eigen::Vector3d> pts, const BoundingBox& box, double rho, std::size_t target, double x,
-                          double x_min, double x_max, double precision, CubeCounter& counter) {
+template <typename CubeCount>
+double predicted_interval(const CubeCount& cubes, double rho, std::size_t target, double x, double x_min, double x_max,
+                          double precision) {
   const double goal = std::max(1.0, static_cast<double>(target) / rho);
   double prev_x = 0, prev_c = 0, best_x = x, best_err = std::numeric_limits<double>::infinity();
   for (int k = 0; k < 8; ++k) {
-    const double c = static_cast<double>(std::max<std::size_t>(1, counter.count(pts, box, x)));
+    const double c = static_cast<double>(std::max<std::size_t>(1, cubes(x)));
     const double err = std::abs(c - goal) / goal;
     if (err < best_err) best_err = err, best_x = x;
     if (err <= precision) break;
@@ -982,6 +993,33 @@ SimplifyResult simplify_kmeans_filled(const PointCloud& cloud, const SimplifyOpt
 
 namespace {
 
+// The points of one block of 4 x 4 x 4 cubes of `grid` in four, the blocks chosen by a
+// hash of their index (not a regular pattern, which could miss or take every face aligned
+// with an axis). Blocks of whole cubes: no cube is cut at a block's edge.
+PointCloud block_sample(std::span<const Eigen::Vector3d> pts, std::span<const Eigen::Vector3d> normals, const CubeGrid& grid) {
+  const std::uint64_t by = (grid.ny + 3) / 4, bz = (grid.nz + 3) / 4;
+  std::vector<std::uint8_t> taken(pts.size());
+#pragma omp parallel for schedule(static)
+  for (std::size_t i = 0; i < pts.size(); ++i) {
+    const Eigen::Array3d cell = cube_cell(pts[i], grid);
+    const auto b = [&](int axis) { return static_cast<std::uint64_t>(cell[axis]) / 4; };
+    std::uint64_t h = (b(0) * by + b(1)) * bz + b(2) + 0x9e3779b97f4a7c15ULL;  // splitmix64's finalizer
+    h = (h ^ (h >> 30)) * 0xbf58476d1ce4e5b9ULL;
+    h = (h ^ (h >> 27)) * 0x94d049bb133111ebULL;
+    taken[i] = ((h ^ (h >> 31)) & 3) == 0;
+  }
+  const auto n = static_cast<std::size_t>(std::count(taken.begin(), taken.end(), 1));
+  PointCloud sample;
+  sample.positions.reserve(n);
+  sample.normals.reserve(n);
+  for (std::size_t i = 0; i < pts.size(); ++i)
+    if (taken[i]) {
+      sample.positions.push_back(pts[i]);
+      sample.normals.push_back(normals[i]);
+    }
+  return sample;
+}
+
 // One target search: its runs, the last run and that run's initial clusters (the count
 // fill reads them).
 struct CountSearch {
@@ -996,15 +1034,18 @@ struct CountSearch {
   SimplifyResult last{};
   Clusters init{};
   CubeCounter counter{};
+  std::pair<double, std::size_t> last_cubes{0, 0};
 
   // One run at DT x; each run names its steps, so a long one (millions of points) shows
   // where it is.
-  SimplifyResult run(const PointCloud& c, double x) {
-    o.space_interval = x;
+  SimplifyResult run(const PointCloud& c, double x, std::optional<BoundaryMode> boundary = {}, const BoundingBox* frame = nullptr) {
+    SimplifyOptions ro = o;
+    ro.space_interval = x;
+    if (boundary) ro.boundary = *boundary;
     const std::string label = fmt::format("target search, run {} ({} points)", evals + 1, c.size());
-    SimplifyResult r = run_kmeans(c, o, [&](std::string_view step, double f) {
+    SimplifyResult r = run_kmeans(c, ro, [&](std::string_view step, double f) {
       report(progress, fmt::format("{}: {}", label, step), std::min(1.0, (evals + f) / 4.0));
-    }, init);
+    }, init, frame);
     report(progress, "target search", std::min(1.0, ++evals / 4.0));
     return r;
   }
@@ -1020,24 +1061,30 @@ struct CountSearch {
   }
   // The cube counts' DT for the aim, given rho; the fill absorbs a count a few percent off,
   // so the prediction need not be finer than that.
-  double predicted(std::span<const Eigen::Vector3d> pts, double rho, double x, double precision) {
-    return predicted_interval(pts, box, rho, aim(), x, x_min, x_max, precision, counter);
+  double predicted(double rho, double x, double precision) {
+    return predicted_interval([&](double xx) { return cubes(xx); }, rho, aim(), x, x_min, x_max, precision);
+  }
+  // The whole cloud's cube count at x; the search often asks again for the one it just made.
+  std::size_t cubes(double x) {
+    if (x != last_cubes.first) last_cubes = {x, counter.count(cloud.positions, box, x)};
+    return last_cubes.second;
   }
   double precision() const { return o.count_fill > 0 ? o.count_fill / 8 : 0.002; }
-  // rho from a run on every 4th point, at a DT near the aim (any will do: rho is what it
-  // measures); `x` becomes the full run's first guess.
+  // rho from a run on a quarter of the cloud's space at full density, at a DT near the
+  // aim (any will do: rho is what it measures); `x` becomes the full run's first guess. The
+  // sample is one block of 4 x 4 x 4 cubes in four, laid on the same cubes as a full run
+  // (no cluster is cut at a block's edge), and its run skips the boundary step (a block's
+  // edges would read as the part's border; boundary splits move rho by under 0.5%).
+  // docs/simplification.md, "Target counts", says what the other samples cost.
+  // Returns 0 when the cloud is too small for a sample to say anything (under 1,024 cubes).
   double sample_rho(double& x) {
-    PointCloud sample;
-    for (std::size_t i = 0; i < cloud.size(); i += 4) {
-      sample.positions.push_back(cloud.positions[i]);
-      sample.normals.push_back(cloud.normals[i]);
-    }
-    x = predicted(sample.positions, 1.5, x, 0.02);
-    const SimplifyResult r = run(sample, x);
-    const double kept = static_cast<double>(r.kept.size());
-    const double rho = kept / static_cast<double>(counter.count(sample.positions, box, x));
-    x *= std::sqrt(kept / static_cast<double>(aim()));  // counts go about as DT^-2
-    return rho;
+    x = predicted(1.5, x, 0.05);
+    if (cubes(x) < 1024) return 0;
+    const PointCloud sample = block_sample(cloud.positions, cloud.normals, cube_grid(box, x));
+    const SimplifyResult r = run(sample, x, BoundaryMode::None, &box);
+    const double cubes = o.init == InitMode::Grid ? static_cast<double>(r.stats.initial_centroids)
+                                                  : static_cast<double>(counter.count(sample.positions, box, x));
+    return cubes > 0 && !r.kept.empty() ? static_cast<double>(r.kept.size()) / cubes : 0;
   }
   // A secant search over full runs, from the run at x (`last`), for a count the search
   // accepts; `last` becomes the run at the DT returned.
@@ -1072,8 +1119,8 @@ struct CountSearch {
 }  // namespace
 
 // Kept points per occupied cube (rho) changes slowly with DT, and the cube count is cheap:
-// rho from a run on a quarter of the points (a quarter of the work, nearly the same
-// clusters), then full runs at the DT the cube counts predict, rho corrected by each,
+// rho from a run on a quarter of the cloud (a quarter of the work, the same clusters
+// where it runs), then full runs at the DT the cube counts predict, rho corrected by each,
 // until a run is accepted; a count that jumps with DT falls back to a search over full
 // runs (docs/simplification.md, "Target counts").
 SimplifyResult simplify_kmeans_to_count(const PointCloud& cloud, SimplifyOptions o, std::size_t target, double tol,
@@ -1084,14 +1131,14 @@ SimplifyResult simplify_kmeans_to_count(const PointCloud& cloud, SimplifyOptions
     throw Error("", "target", fmt::format("{} points asked of a cloud of {}", target, cloud.size()));
   CountSearch s{cloud, o, target, tol, progress};
   double x = o.space_interval > 0 ? o.space_interval : s.box.diagonal() / std::sqrt(static_cast<double>(target));
-  double rho = 1.5;
-  if (cloud.size() >= 8 * target) rho = s.sample_rho(x);  // at least 2 sample points per kept point
+  double rho = s.sample_rho(x);
+  if (rho == 0) rho = 1.5;  // a small cloud: its full runs are cheap
   for (int attempt = 0; attempt < 3; ++attempt) {
-    x = s.predicted(cloud.positions, rho, x, s.precision());
+    x = s.predicted(rho, x, s.precision());
     s.last = s.run(cloud, x);
     if (s.accepted(s.last.kept.size())) return s.finish(x, search);
     // With the grid start the run's initial clusters are these cubes: no need to count them.
-    const std::size_t cubes = o.init == InitMode::Grid ? s.last.stats.initial_centroids : s.counter.count(cloud.positions, s.box, x);
+    const std::size_t cubes = o.init == InitMode::Grid ? s.last.stats.initial_centroids : s.cubes(x);
     rho = static_cast<double>(s.last.kept.size()) / static_cast<double>(cubes);
   }
   const double dt = s.full_search(x);

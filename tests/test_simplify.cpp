@@ -294,17 +294,39 @@ TEST(Simplify, CountFillLandsOnTheTargetAfterOneFullRun) {
   expect_error([&] { simplify_kmeans_to_count(c, bad, 3107); }, {"count_fill", "[0, 1)"});
 }
 
+// The sample that measures rho is a quarter of the cloud's blocks at full density. On
+// these two organic clouds the sample of every 4th point thinned each cluster and put rho
+// 10-12% low, so the first full run kept too many and a second was needed; the block
+// sample lands the first full run in the fill's range.
+TEST(Simplify, TheBlockSampleLandsTheFirstFullRunOnOrganicClouds) {
+  for (const auto& [mesh, share] : {std::pair{"meshes/bunny00.off", 0.075}, {"meshes/camel.off", 0.10}}) {
+    SCOPED_TRACE(mesh);
+    const PointCloud c = sample_mesh(read_mesh(data_file(mesh)), {150000, 1, 0.0});
+    const auto target = static_cast<std::size_t>(share * static_cast<double>(c.size()));
+    TargetSearch s;
+    const SimplifyResult r = simplify_kmeans_to_count(c, SimplifyOptions{}, target, 0.01, &s);
+    EXPECT_EQ(s.evaluations, 2);  // the sample, then one full run
+    EXPECT_EQ(r.kept.size(), target);
+    EXPECT_LT(static_cast<double>(r.stats.filled), SimplifyOptions{}.count_fill * static_cast<double>(target));
+  }
+}
+
 TEST(Simplify, TargetSearchNamesEachRunAndItsSteps) {
   // A search on millions of points takes a minute: its progress says which run and step.
   std::vector<std::pair<std::string, double>> seen;
   TargetSearch s;
   simplify_kmeans_to_count(fandisk(), default_options(0, 0.3), 3107, 0.01, &s,
                            [&](std::string_view step, double f) { seen.emplace_back(step, f); });
-  ASSERT_GE(s.evaluations, 2);  // 3% kept: the quarter sample first, then full runs
+  ASSERT_GE(s.evaluations, 2);  // the block sample first, then full runs
   auto has = [&](const std::string& text) {
     return std::any_of(seen.begin(), seen.end(), [&](const auto& e) { return e.first == text; });
   };
-  EXPECT_TRUE(has("target search, run 1 (25893 points): initialization"));
+  // Run 1 is the sample: a quarter of the cloud's blocks, so about a quarter of its points.
+  const auto first = std::find_if(seen.begin(), seen.end(), [](const auto& e) { return e.first.starts_with("target search, run 1 ("); });
+  ASSERT_NE(first, seen.end());
+  const double sampled = std::stod(first->first.substr(std::string("target search, run 1 (").size()));
+  EXPECT_GT(sampled, 0.15 * 103570);
+  EXPECT_LT(sampled, 0.40 * 103570);
   EXPECT_TRUE(has("target search, run 2 (103570 points): subdivision"));
   EXPECT_EQ(seen.back(), (std::pair<std::string, double>{"target search", 1.0}));
   for (std::size_t i = 1; i < seen.size(); ++i) EXPECT_GE(seen[i].second, seen[i - 1].second) << seen[i].first;
