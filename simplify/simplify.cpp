@@ -22,6 +22,7 @@
 
 namespace scanpipe {
 
+
 SimplifyOptions paper_options(double dt, double nt) {
   SimplifyOptions o;
   o.space_interval = dt;
@@ -130,6 +131,7 @@ struct CubeGrid {
   std::uint64_t key(std::uint64_t ix, std::uint64_t iy, std::uint64_t iz) const { return (ix * ny + iy) * nz + iz; }
   std::array<std::uint64_t, 3> cell(std::uint64_t k) const { return {k / (ny * nz), (k / nz) % ny, k % nz}; }
   int key_bits() const { return std::bit_width(nx * ny * nz - 1); }
+  std::uint64_t cells() const { return nx * ny * nz; }
 };
 
 // The cubes are centred on the box, so no sliver of cells holds only the points on its far
@@ -216,6 +218,7 @@ struct GridCells {
   CubeGrid grid;
   std::vector<std::uint64_t> key;        // per occupied cube, ascending
   std::vector<std::uint32_t> centroid;   // per occupied cube: the point nearest its centre
+  std::vector<std::uint32_t> centroid_slot;  // per occupied cube: that point's place in `points`
   std::vector<std::uint32_t> offsets{0}; // points of cube k: points[offsets[k] .. offsets[k+1])
   std::vector<std::uint32_t> points;
   std::vector<Eigen::Vector3d> position;  // of points[j], gathered once: the assignment then reads in order
@@ -236,6 +239,7 @@ GridCells grid_cells(std::span<const Eigen::Vector3d> pts, double dt, const Boun
   g.offsets.push_back(static_cast<std::uint32_t>(key.size()));
   // (An exact tie in distance goes to the lower index; real coordinates practically never tie.)
   g.centroid.resize(g.key.size());
+  g.centroid_slot.resize(g.key.size());
   g.position.resize(key.size());
 #pragma omp parallel for schedule(static)
   for (std::size_t k = 0; k < g.key.size(); ++k) {
@@ -246,6 +250,7 @@ GridCells grid_cells(std::span<const Eigen::Vector3d> pts, double dt, const Boun
       if (d2 < best_d2) {
         best_d2 = d2;
         g.centroid[k] = g.points[j];
+        g.centroid_slot[k] = static_cast<std::uint32_t>(j);
       }
     }
   }
@@ -262,26 +267,25 @@ std::vector<Eigen::Vector3d> positions_of(std::span<const Eigen::Vector3d> pts, 
   return out;
 }
 
-// Clusters from each point's label (its centroid's slot in `centroids`).
-Clusters clusters_of(std::span<const Eigen::Vector3d> pts, std::vector<std::uint32_t> centroids, std::vector<std::uint32_t>& label) {
-  // A centroid always belongs to its own cluster, even when another centroid coincides.
-  for (std::size_t k = 0; k < centroids.size(); ++k) label[centroids[k]] = static_cast<std::uint32_t>(k);
+// Clusters from labels: entry e is input point `point[e]` and joins cluster label[e] (its
+// centroid's slot in `centroids`). Members come out in position order (x, then y, then z,
+// then input index): every later tie (equal normal deviations, equal weights) is then
+// broken by where points are, not by their order in the file.
+Clusters clusters_of(std::span<const Eigen::Vector3d> pts, std::vector<std::uint32_t> centroids, std::span<const std::uint32_t> label,
+                     std::span<const std::uint32_t> point) {
   Clusters c;
   c.seed = std::move(centroids);
   c.offsets.assign(c.seed.size() + 1, 0);
   for (auto l : label) ++c.offsets[l + 1];
   for (std::size_t k = 0; k < c.seed.size(); ++k) c.offsets[k + 1] += c.offsets[k];
-  c.members.resize(pts.size());
+  c.members.resize(label.size());
   std::vector<std::uint32_t> fill(c.offsets.begin(), c.offsets.end() - 1);
-  for (std::size_t i = 0; i < pts.size(); ++i) c.members[fill[label[i]]++] = static_cast<std::uint32_t>(i);
-  // Members in position order: every later tie (equal normal deviations, equal weights)
-  // is then broken by where points are, not by their order in the file.
+  for (std::size_t e = 0; e < label.size(); ++e) c.members[fill[label[e]]++] = point[e];
   const long nk = static_cast<long>(c.seed.size());
 #pragma omp parallel for schedule(dynamic, 64)
   for (long k = 0; k < nk; ++k)
-    std::sort(c.members.begin() + c.offsets[static_cast<std::size_t>(k)],
-              c.members.begin() + c.offsets[static_cast<std::size_t>(k) + 1],
-              [&](std::uint32_t a, std::uint32_t b) { return position_less(pts[a], pts[b]); });
+    std::sort(c.members.begin() + c.offsets[static_cast<std::size_t>(k)], c.members.begin() + c.offsets[static_cast<std::size_t>(k) + 1],
+              [&](std::uint32_t a, std::uint32_t b) { return position_less(pts[a], pts[b]) || (pts[a] == pts[b] && a < b); });
   return c;
 }
 
@@ -302,18 +306,29 @@ Clusters assign(std::span<const Eigen::Vector3d> pts, std::vector<std::uint32_t>
     ctree.knn(pts[i], 1, &idx, &d2);
     label[i] = idx;
   }
-  return clusters_of(pts, std::move(centroids), label);
+  // A centroid always belongs to its own cluster, even when another centroid coincides.
+  for (std::size_t k = 0; k < centroids.size(); ++k) label[centroids[k]] = static_cast<std::uint32_t>(k);
+  std::vector<std::uint32_t> point(pts.size());
+  std::iota(point.begin(), point.end(), 0u);
+  return clusters_of(pts, std::move(centroids), label, point);
 }
 
-// The occupied cubes among the 3 x 3 x 3 around the cube at `cell` (itself included): per
-// (x, y) row, the cubes z - 1 .. z + 1 are adjacent keys, so one search a row.
-void neighbour_cubes(const GridCells& g, const std::array<std::uint64_t, 3>& cell, std::vector<std::uint32_t>& near) {
+// The occupied cubes among the 3 x 3 x 3 around the cube at `cell` (itself included). With
+// `dense` (every cell's cube, or UINT32_MAX: a grid of few cells) each is one look-up;
+// else, per (x, y) row, the cubes z - 1 .. z + 1 are adjacent keys: one search a row.
+void neighbour_cubes(const GridCells& g, std::span<const std::uint32_t> dense, const std::array<std::uint64_t, 3>& cell,
+                     std::vector<std::uint32_t>& near) {
   const CubeGrid& grid = g.grid;
   const auto [ix, iy, iz] = cell;
   near.clear();
   const std::uint64_t z0 = iz ? iz - 1 : 0, z1 = std::min(iz + 1, grid.nz - 1);
   for (std::uint64_t x = ix ? ix - 1 : 0; x <= std::min(ix + 1, grid.nx - 1); ++x)
     for (std::uint64_t y = iy ? iy - 1 : 0; y <= std::min(iy + 1, grid.ny - 1); ++y) {
+      if (!dense.empty()) {
+        for (std::uint64_t z = z0; z <= z1; ++z)
+          if (const std::uint32_t c = dense[grid.key(x, y, z)]; c != UINT32_MAX) near.push_back(c);
+        continue;
+      }
       const std::uint64_t last = grid.key(x, y, z1);
       for (auto it = std::lower_bound(g.key.begin(), g.key.end(), grid.key(x, y, z0)); it != g.key.end() && *it <= last; ++it)
         near.push_back(static_cast<std::uint32_t>(it - g.key.begin()));
@@ -336,43 +351,53 @@ Clusters assign_grid(std::span<const Eigen::Vector3d> pts, const GridCells& g) {
     cluster_of_cube[by_index[k]] = static_cast<std::uint32_t>(k);
     centroids[k] = g.centroid[by_index[k]];
   }
-  std::vector<std::uint32_t> label(pts.size());
-  std::vector<std::uint32_t> far;  // points whose nearest centroid may lie beyond their 27 cubes
+  // A grid of at most 4 cells a point is indexed densely (16 bytes a point at most).
+  std::vector<std::uint32_t> dense;
+  if (g.grid.cells() <= 4 * pts.size()) {
+    dense.assign(g.grid.cells(), UINT32_MAX);
+    for (std::size_t k = 0; k < cubes; ++k) dense[g.key[k]] = static_cast<std::uint32_t>(k);
+  }
+  std::vector<std::uint32_t> label(pts.size());  // in cube order: label[j] for point g.points[j]
+  std::vector<std::uint32_t> far;  // slots of the points whose nearest centroid may lie beyond their 27 cubes
   const long nc = static_cast<long>(cubes);
-  const CubeGrid& grid = g.grid;
 #pragma omp parallel
   {
     std::vector<std::uint32_t> near, near_cluster, my_far;
-    std::vector<Eigen::Vector3d> near_pos;
+    std::vector<double> near_xyz;  // x, y, z of the candidates, then their distances
 #pragma omp for schedule(dynamic, 64)
     for (long kc = 0; kc < nc; ++kc) {
       const std::size_t k = static_cast<std::size_t>(kc);
-      const auto cell = grid.cell(g.key[k]);
-      neighbour_cubes(g, cell, near);
+      const auto cell = g.grid.cell(g.key[k]);
+      neighbour_cubes(g, dense, cell, near);
       const auto [ix, iy, iz] = cell;
-      const Eigen::Array3d lo = grid.origin.array() + grid.side * (Eigen::Array3d(double(ix), double(iy), double(iz)) - 1);
-      const Eigen::Array3d hi = lo + 3 * grid.side;
-      near_pos.clear();
-      near_cluster.clear();
-      for (const auto c : near) {  // gathered once per cube, not once per point
-        near_pos.push_back(pts[g.centroid[c]]);
-        near_cluster.push_back(cluster_of_cube[c]);
+      const Eigen::Array3d lo = g.grid.origin.array() + g.grid.side * (Eigen::Array3d(double(ix), double(iy), double(iz)) - 1);
+      const Eigen::Array3d hi = lo + 3 * g.grid.side;
+      // Gathered once per cube, not once per point, in ascending cluster order (an exact
+      // tie then goes to the first), coordinate by coordinate so the distances vectorize.
+      std::sort(near.begin(), near.end(), [&](std::uint32_t a, std::uint32_t b) { return cluster_of_cube[a] < cluster_of_cube[b]; });
+      const std::size_t m = near.size();
+      near_cluster.resize(m);
+      near_xyz.resize(4 * m);
+      double* __restrict const cx = near_xyz.data();
+      double* __restrict const cy = cx + m;
+      double* __restrict const cz = cy + m;
+      double* __restrict const d = cz + m;
+      for (std::size_t c = 0; c < m; ++c) {
+        const Eigen::Vector3d& q = g.position[g.centroid_slot[near[c]]];
+        cx[c] = q.x(), cy[c] = q.y(), cz[c] = q.z();
+        near_cluster[c] = cluster_of_cube[near[c]];
       }
       for (std::size_t j = g.offsets[k]; j < g.offsets[k + 1]; ++j) {
-        const std::uint32_t i = g.points[j];
         const Eigen::Vector3d& p = g.position[j];
-        double best = std::numeric_limits<double>::infinity();
-        std::uint32_t arg = 0;
-        for (std::size_t c = 0; c < near_pos.size(); ++c) {
-          const double d = (p - near_pos[c]).squaredNorm();
-          if (d < best || (d == best && near_cluster[c] < arg)) {
-            best = d;
-            arg = near_cluster[c];
-          }
-        }
+        const double px = p.x(), py = p.y(), pz = p.z();
+        for (std::size_t c = 0; c < m; ++c) d[c] = (px - cx[c]) * (px - cx[c]) + (py - cy[c]) * (py - cy[c]) + (pz - cz[c]) * (pz - cz[c]);
+        double best = d[0];
+        std::uint32_t arg = near_cluster[0];
+        for (std::size_t c = 1; c < m; ++c)
+          if (d[c] < best) best = d[c], arg = near_cluster[c];
         const double margin = std::min((p.array() - lo).minCoeff(), (hi - p.array()).minCoeff());
-        label[i] = arg;
-        if (best > margin * margin) my_far.push_back(i);
+        label[j] = arg;
+        if (best > margin * margin) my_far.push_back(static_cast<std::uint32_t>(j));
       }
     }
 #pragma omp critical
@@ -385,11 +410,13 @@ Clusters assign_grid(std::span<const Eigen::Vector3d> pts, const GridCells& g) {
     for (std::size_t j = 0; j < far.size(); ++j) {
       std::uint32_t idx;
       double d2;
-      ctree.knn(pts[far[j]], 1, &idx, &d2);
+      ctree.knn(g.position[far[j]], 1, &idx, &d2);
       label[far[j]] = idx;
     }
   }
-  return clusters_of(pts, std::move(centroids), label);
+  // A centroid always belongs to its own cluster, even when another centroid coincides.
+  for (std::size_t k = 0; k < cubes; ++k) label[g.centroid_slot[k]] = cluster_of_cube[k];
+  return clusters_of(pts, std::move(centroids), label, g.points);
 }
 
 // Tangent-plane angle-gap test: a centroid is on the boundary when its neighbours leave
