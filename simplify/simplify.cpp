@@ -335,6 +335,38 @@ void neighbour_cubes(const GridCells& g, std::span<const std::uint32_t> dense, c
     }
 }
 
+// Every cell's occupied cube (or UINT32_MAX), for a grid of at most 4 cells a point (16
+// bytes a point at most); else empty, and neighbour_cubes searches the sorted keys.
+std::vector<std::uint32_t> dense_index(const GridCells& g, std::size_t points) {
+  std::vector<std::uint32_t> dense;
+  if (g.grid.cells() > 4 * points) return dense;
+  dense.assign(g.grid.cells(), UINT32_MAX);
+  for (std::size_t k = 0; k < g.key.size(); ++k) dense[g.key[k]] = static_cast<std::uint32_t>(k);
+  return dense;
+}
+
+// Fixed-radius neighbours of a point set by a grid of cubes of side `r`: all points within r
+// of a point lie in the 3 x 3 x 3 cubes around its own. For the centroids of the boundary
+// step, about 20 candidates a query, without a tree walk.
+struct RadiusGrid {
+  GridCells cells;
+  std::vector<std::uint32_t> dense;
+  double r;
+  RadiusGrid(std::span<const Eigen::Vector3d> pts, double r)
+      : cells(grid_cells(pts, r, bounding_box(pts))), dense(dense_index(cells, pts.size())), r(r) {}
+  // The points within r of `q` (a point of the set, or inside its box), as (index, squared
+  // distance), in index order.
+  void radius(const Eigen::Vector3d& q, std::vector<std::pair<std::uint32_t, double>>& out, std::vector<std::uint32_t>& near) const {
+    const Eigen::Array3d cell = cube_cell(q, cells.grid);
+    neighbour_cubes(cells, dense, {static_cast<std::uint64_t>(cell.x()), static_cast<std::uint64_t>(cell.y()), static_cast<std::uint64_t>(cell.z())}, near);
+    out.clear();
+    for (const auto c : near)
+      for (std::uint32_t j = cells.offsets[c]; j < cells.offsets[c + 1]; ++j)
+        if (const double d2 = (cells.position[j] - q).squaredNorm(); d2 < r * r) out.emplace_back(cells.points[j], d2);
+    std::sort(out.begin(), out.end());
+  }
+};
+
 // The same step for the grid start, without a k-d tree: each cube's centroid lies inside
 // it, so a point's own cube's centroid is within sqrt(3) DT, and every centroid nearer than
 // the point's distance to the outside of the 3 x 3 x 3 cubes around it is among those
@@ -351,12 +383,7 @@ Clusters assign_grid(std::span<const Eigen::Vector3d> pts, const GridCells& g) {
     cluster_of_cube[by_index[k]] = static_cast<std::uint32_t>(k);
     centroids[k] = g.centroid[by_index[k]];
   }
-  // A grid of at most 4 cells a point is indexed densely (16 bytes a point at most).
-  std::vector<std::uint32_t> dense;
-  if (g.grid.cells() <= 4 * pts.size()) {
-    dense.assign(g.grid.cells(), UINT32_MAX);
-    for (std::size_t k = 0; k < cubes; ++k) dense[g.key[k]] = static_cast<std::uint32_t>(k);
-  }
+  const std::vector<std::uint32_t> dense = dense_index(g, pts.size());
   std::vector<std::uint32_t> label(pts.size());  // in cube order: label[j] for point g.points[j]
   std::vector<std::uint32_t> far;  // slots of the points whose nearest centroid may lie beyond their 27 cubes
   const long nc = static_cast<long>(cubes);
@@ -461,24 +488,24 @@ BoundaryOutcome boundary_step(const PointCloud& cloud, const Clusters& init, con
   const auto& pts = cloud.positions;
   const double dt = o.space_interval;
   const auto cpos = positions_of(pts, init.seed);
-  const KdTree ctree(cpos);
   const std::size_t k = init.size();
   const double search = std::sqrt(3.0) * dt;
   std::vector<std::vector<std::uint32_t>> split_seeds(k);  // extra seeds per cluster, in order
   std::vector<char> is_boundary(k, 0);
   if (o.boundary != BoundaryMode::None) {
     const double detect = o.boundary == BoundaryMode::Angle ? o.angle_radius_factor * dt : search;
+    const RadiusGrid ctree(cpos, std::max(detect, search));
     const long nk = static_cast<long>(k);
 #pragma omp parallel
     {
       std::vector<std::pair<std::uint32_t, double>> hits;
-      std::vector<std::uint32_t> nbrs;
+      std::vector<std::uint32_t> nbrs, near;
       std::vector<Eigen::Vector3d> npos;
       std::vector<double> angles;
 #pragma omp for schedule(dynamic, 64)
       for (long ci = 0; ci < nk; ++ci) {
         const std::size_t c = static_cast<std::size_t>(ci);
-        ctree.radius(cpos[c], std::max(detect, search), hits, false);
+        ctree.radius(cpos[c], hits, near);
         nbrs.clear();
         npos.clear();
         for (const auto& h : hits)
