@@ -23,6 +23,7 @@
 namespace scanpipe {
 
 
+
 SimplifyOptions paper_options(double dt, double nt) {
   SimplifyOptions o;
   o.space_interval = dt;
@@ -1047,16 +1048,16 @@ SimplifyResult simplify_kmeans_filled(const PointCloud& cloud, const SimplifyOpt
 
 namespace {
 
-// The points of one block of 4 x 4 x 4 cubes of `grid` in four, the blocks chosen by a
+// The points of one block of 2 x 2 x 2 cubes of `grid` in four, the blocks chosen by a
 // hash of their index (not a regular pattern, which could miss or take every face aligned
 // with an axis). Blocks of whole cubes: no cube is cut at a block's edge.
 PointCloud block_sample(std::span<const Eigen::Vector3d> pts, std::span<const Eigen::Vector3d> normals, const CubeGrid& grid) {
-  const std::uint64_t by = (grid.ny + 3) / 4, bz = (grid.nz + 3) / 4;
+  const std::uint64_t by = (grid.ny + 1) / 2, bz = (grid.nz + 1) / 2;
   std::vector<std::uint8_t> taken(pts.size());
 #pragma omp parallel for schedule(static)
   for (std::size_t i = 0; i < pts.size(); ++i) {
     const Eigen::Array3d cell = cube_cell(pts[i], grid);
-    const auto b = [&](int axis) { return static_cast<std::uint64_t>(cell[axis]) / 4; };
+    const auto b = [&](int axis) { return static_cast<std::uint64_t>(cell[axis]) / 2; };
     std::uint64_t h = (b(0) * by + b(1)) * bz + b(2) + 0x9e3779b97f4a7c15ULL;  // splitmix64's finalizer
     h = (h ^ (h >> 30)) * 0xbf58476d1ce4e5b9ULL;
     h = (h ^ (h >> 27)) * 0x94d049bb133111ebULL;
@@ -1126,14 +1127,14 @@ struct CountSearch {
   double precision() const { return o.count_fill > 0 ? o.count_fill / 8 : 0.002; }
   // rho from a run on a quarter of the cloud's space at full density, at a DT near the
   // aim (any will do: rho is what it measures); `x` becomes the full run's first guess. The
-  // sample is one block of 4 x 4 x 4 cubes in four, laid on the same cubes as a full run
+  // sample is one block of 2 x 2 x 2 cubes in four, laid on the same cubes as a full run
   // (no cluster is cut at a block's edge), and its run skips the boundary step (a block's
   // edges would read as the part's border; boundary splits move rho by under 0.5%).
-  // docs/simplification.md, "Target counts", says what the other samples cost.
-  // Returns 0 when the cloud is too small for a sample to say anything (under 1,024 cubes).
+  // docs/simplification.md, "Target counts", says what the other samples did.
+  // Returns 0 when the cloud is too small for a sample to say anything (under 256 cubes).
   double sample_rho(double& x) {
     x = predicted(1.5, x, 0.05);
-    if (cubes(x) < 1024) return 0;
+    if (cubes(x) < 256) return 0;
     const PointCloud sample = block_sample(cloud.positions, cloud.normals, cube_grid(box, x));
     const SimplifyResult r = run(sample, x, BoundaryMode::None, &box);
     const double cubes = o.init == InitMode::Grid ? static_cast<double>(r.stats.initial_centroids)

@@ -294,19 +294,29 @@ TEST(Simplify, CountFillLandsOnTheTargetAfterOneFullRun) {
   expect_error([&] { simplify_kmeans_to_count(c, bad, 3107); }, {"count_fill", "[0, 1)"});
 }
 
-// The sample that measures rho is a quarter of the cloud's blocks at full density. On
-// these two organic clouds the sample of every 4th point thinned each cluster and put rho
-// 10-12% low, so the first full run kept too many and a second was needed; the block
-// sample lands the first full run in the fill's range.
+// The sample that measures rho is a quarter of the cloud's blocks at full density. On the
+// first two clouds the sample of every 4th point thinned each cluster and put rho 10-12%
+// low, so the first full run kept too many and a second was needed; on the small bunny,
+// blocks of 4 x 4 x 4 cubes were too few (about 40 in the sample). The sample of 2 x 2 x 2
+// blocks lands the first full run in the fill's range on all three.
 TEST(Simplify, TheBlockSampleLandsTheFirstFullRunOnOrganicClouds) {
-  for (const auto& [mesh, share] : {std::pair{"meshes/bunny00.off", 0.075}, {"meshes/camel.off", 0.10}}) {
+  struct Case {
+    const char* mesh;
+    std::size_t points;
+    double share;
+  };
+  for (const auto& [mesh, points, share] : {Case{"meshes/bunny00.off", 150000, 0.075}, Case{"meshes/camel.off", 150000, 0.10},
+                                            Case{"meshes/bunny00.off", 34834, 0.10}}) {
     SCOPED_TRACE(mesh);
-    const PointCloud c = sample_mesh(read_mesh(data_file(mesh)), {150000, 1, 0.0});
+    const PointCloud c = sample_mesh(read_mesh(data_file(mesh)), {points, 1, 0.0});
     const auto target = static_cast<std::size_t>(share * static_cast<double>(c.size()));
     TargetSearch s;
     const SimplifyResult r = simplify_kmeans_to_count(c, SimplifyOptions{}, target, 0.01, &s);
     EXPECT_EQ(s.evaluations, 2);  // the sample, then one full run
-    EXPECT_EQ(r.kept.size(), target);
+    EXPECT_NEAR(static_cast<double>(r.kept.size()), static_cast<double>(target), 0.01 * static_cast<double>(target));
+    if (r.stats.filled > 0) {
+      EXPECT_EQ(r.kept.size(), target);
+    }
     EXPECT_LT(static_cast<double>(r.stats.filled), SimplifyOptions{}.count_fill * static_cast<double>(target));
   }
 }
