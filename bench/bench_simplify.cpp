@@ -251,6 +251,7 @@ int write_report(const json& out) {
 int main(int argc, char** argv) {
   scanpipe::keep_freed_memory();  // as the scanpipe command does
   bool quick = false, speed_only = false, tuning = true, validation = true;
+  double nt = 0.3;
   SimplifyOptions tried;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
@@ -258,10 +259,11 @@ int main(int argc, char** argv) {
     else if (a == "--speed") speed_only = true;
     else if (a == "--tuning") validation = false;
     else if (a == "--validation") tuning = false;
+    else if (a.starts_with("--nt=")) nt = std::stod(a.substr(5));
     else if (a.starts_with("--try=coverage_spacing=")) tried.coverage_spacing = std::stod(a.substr(a.rfind('=') + 1));
     else if (a.starts_with("--try=count_fill=")) tried.count_fill = std::stod(a.substr(a.rfind('=') + 1));
     else {
-      std::fprintf(stderr, "usage: bench_simplify [--quick] [--speed | --tuning | --validation] [--try=KNOB=VALUE]\n"
+      std::fprintf(stderr, "usage: bench_simplify [--quick] [--speed | --tuning | --validation] [--nt=RADIANS] [--try=KNOB=VALUE]\n"
                            "  knobs: coverage_spacing, count_fill (the default mode's, changed)\n");
       return 2;
     }
@@ -286,7 +288,6 @@ int main(int argc, char** argv) {
     clouds.push_back({"armadillo", "organic", "validation", sampled("meshes/armadillo.off", n)});
     clouds.push_back({"camel", "organic", "validation", sampled("meshes/camel.off", n)});
   }
-  const double nt = 0.3;
   json out = json::array();
   std::vector<std::string> summary;
   if (!speed_only) {

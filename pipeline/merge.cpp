@@ -31,19 +31,30 @@ void ensure_normals(PointCloud& c) {
 }
 
 PointCloud fuse(const std::vector<PointCloud>& views, const std::vector<ViewPose>& poses) {
+  std::vector<std::size_t> start{0};  // each view's first point in the merge
+  bool quality = true;                // only when every view carries it (a partial column would not line up)
+  for (const auto& c : views) {
+    start.push_back(start.back() + c.size());
+    quality = quality && c.quality.size() == c.size();
+  }
   PointCloud out;
+  out.positions.resize(start.back());
+  out.normals.resize(start.back());
+  out.view_ids.resize(start.back());
+  if (quality) out.quality.resize(start.back());
   for (std::size_t v = 0; v < views.size(); ++v) {
     const Eigen::Isometry3d& T = poses[v].world_from_view;
     const PointCloud& c = views[v];
-    for (std::size_t i = 0; i < c.size(); ++i) {
-      out.positions.push_back(T * c.positions[i]);
-      out.normals.push_back(T.linear() * c.normals[i]);
-      out.view_ids.push_back(static_cast<int>(v));
+    const long n = static_cast<long>(c.size());
+#pragma omp parallel for schedule(static)
+    for (long i = 0; i < n; ++i) {
+      const std::size_t j = start[v] + static_cast<std::size_t>(i);
+      out.positions[j] = T * c.positions[static_cast<std::size_t>(i)];
+      out.normals[j] = T.linear() * c.normals[static_cast<std::size_t>(i)];
+      out.view_ids[j] = static_cast<int>(v);
     }
-    if (!c.quality.empty()) out.quality.insert(out.quality.end(), c.quality.begin(), c.quality.end());
+    if (quality) std::copy(c.quality.begin(), c.quality.end(), out.quality.begin() + static_cast<long>(start[v]));
   }
-  // Quality only when every view carried it (a partial column would not line up).
-  if (out.quality.size() != out.size()) out.quality.clear();
   return out;
 }
 
