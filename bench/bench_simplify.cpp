@@ -14,6 +14,7 @@
 #include <functional>
 #include <limits>
 #include <map>
+#include <memory>
 #include <omp.h>
 
 #include <nlohmann/json.hpp>
@@ -64,6 +65,7 @@ struct Method {
   // Returns a parameterized run; `search` finds the parameter for a target count.
   std::function<std::vector<std::uint32_t>(const PointCloud&, std::size_t target, double& parameter)> to_count;
   std::function<std::vector<std::uint32_t>(const PointCloud&, double parameter)> run;
+  std::shared_ptr<TargetSearch> search = nullptr;  // k-means: what its last target search did
 };
 
 double length0(const PointCloud& c, std::size_t target) {
@@ -83,14 +85,14 @@ std::vector<Method> methods(double nt, const SimplifyOptions& tried) {
   std::vector<Method> m;
   auto kmeans = [nt, tried](const std::string& name, bool paper) {
     auto options = [nt, tried, paper](double dt) { return kmeans_options(paper, dt, nt, tried); };
+    auto search = std::make_shared<TargetSearch>();
     return Method{name,
-                  [options](const PointCloud& c, std::size_t target, double& p) {
-                    TargetSearch s;
-                    auto r = simplify_kmeans_to_count(c, options(0), target, 0.01, &s);
-                    p = s.space_interval;
+                  [options, search](const PointCloud& c, std::size_t target, double& p) {
+                    auto r = simplify_kmeans_to_count(c, options(0), target, 0.01, search.get());
+                    p = search->space_interval;
                     return r.kept;
                   },
-                  [options](const PointCloud& c, double p) { return simplify_kmeans(c, options(p)).kept; }};
+                  [options](const PointCloud& c, double p) { return simplify_kmeans(c, options(p)).kept; }, search};
   };
   m.push_back(kmeans("k-means default", false));
   m.push_back(kmeans("k-means paper", true));
@@ -197,6 +199,7 @@ void compare(const Cloud& cl, double share, double nt, const SimplifyOptions& tr
               "sigma/mean", "holes%", "AFSR avg/d", "AFSR max/d", "sigma/mean");
   std::map<std::string, Scores> scores;
   std::map<std::string, double> search_cost;  // target-count time / one run's
+  std::map<std::string, int> search_runs;     // runs the target search made (the sample included)
   for (const auto& m : methods(nt, tried)) {
     double param = 0;
     std::vector<std::uint32_t> kept;
@@ -214,6 +217,7 @@ void compare(const Cloud& cl, double share, double nt, const SimplifyOptions& tr
     }
     const double secs = bench::median_seconds(3, [&] { m.run(cl.points, param); });
     search_cost[m.name] = search_secs / secs;
+    if (m.search) search_runs[m.name] = m.search->evaluations;
     const PointCloud simplified = select(cl.points, kept);
     const Scores sc{simplification_error(cl.points, simplified), bench::afsr_error(cl.points, simplified)};
     scores[m.name] = sc;
@@ -232,9 +236,11 @@ void compare(const Cloud& cl, double share, double nt, const SimplifyOptions& tr
   char line[512];
   for (bool afsr : {false, true}) {
     const Ratios d = ratios(scores, "default", afsr), p = ratios(scores, "paper", afsr);
-    std::snprintf(line, sizeof line, "%-10s %-13s %-8s %3.0f%% %-8s | %5.2f (%5.2f) | %5.2f (%5.2f) | %5.2f (%5.2f) | %5.2f (%5.2f) | %4.2f (%4.2f)",
+    std::snprintf(line, sizeof line,
+                  "%-10s %-13s %-8s %3.0f%% %-8s | %5.2f (%5.2f) | %5.2f (%5.2f) | %5.2f (%5.2f) | %5.2f (%5.2f) | %4.2f (%4.2f), %d (%d) runs",
                   cl.set.c_str(), cl.name.c_str(), cl.kind.c_str(), share * 100, afsr ? "AFSR" : "umbrella", d.avg, p.avg, d.max, p.max,
-                  d.sigma_lee, p.sigma_lee, d.sigma_hier, p.sigma_hier, search_cost["k-means default"], search_cost["k-means paper"]);
+                  d.sigma_lee, p.sigma_lee, d.sigma_hier, p.sigma_hier, search_cost["k-means default"], search_cost["k-means paper"],
+                  search_runs["k-means default"], search_runs["k-means paper"]);
     summary.emplace_back(line);
   }
 }
@@ -295,7 +301,7 @@ int main(int argc, char** argv) {
     for (const auto& cl : clouds)
       for (double share : {0.10, 0.03}) compare(cl, share, nt, tried, out, summary);
     std::printf("\nDefault mode (paper mode) ratios: Delta_avg / best uniform | Delta_max / voxel grid | sigma/mean / Lee 3D grid | "
-                "sigma/mean / CGAL hierarchy adaptive | target search / one run\n");
+                "sigma/mean / CGAL hierarchy adaptive | target search / one run, its runs (the sample included)\n");
     for (const auto& l : summary) std::printf("  %s\n", l.c_str());
   }
 

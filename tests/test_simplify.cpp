@@ -280,7 +280,7 @@ TEST(Simplify, CountFillLandsOnTheTargetAfterOneFullRun) {
     SCOPED_TRACE(target);
     TargetSearch s;
     const SimplifyResult r = simplify_kmeans_to_count(c, default_options(0, 0.3), target, 0.01, &s);
-    EXPECT_EQ(s.evaluations, 2);  // the quarter sample, then one full run
+    EXPECT_EQ(s.evaluations, 2);  // the block sample, then one full run
     EXPECT_LE(static_cast<double>(r.stats.filled), SimplifyOptions{}.count_fill * static_cast<double>(target));
     if (r.stats.filled > 0) {
       EXPECT_EQ(r.kept.size(), target);
