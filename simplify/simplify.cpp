@@ -3,6 +3,7 @@
 // plain arrays; the loops over clusters run in parallel and write only their own slot,
 // so the result does not depend on the thread count.
 #include "simplify/simplify.hpp"
+#include "simplify/cube_grid.hpp"
 
 #include <algorithm>
 #include <array>
@@ -86,6 +87,8 @@ std::uint32_t boundary_split_member(std::span<const Eigen::Vector3d> pts, const 
 }
 
 namespace {
+using detail::CubeGrid, detail::GridCells, detail::RadiusGrid, detail::cube_grid, detail::cube_cell, detail::cube_keys,
+    detail::radix_sort, detail::grid_cells, detail::dense_index, detail::neighbour_cubes;
 using Clock = std::chrono::steady_clock;
 double seconds_since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
 
@@ -115,147 +118,6 @@ std::vector<std::uint32_t> init_marking(const KdTree& tree, double dt) {
     for (const auto& h : hits) marked[h.first] = 1;
   }
   return centroids;
-}
-
-// 3.1, the paper's order-independent alternative: cubes of side DT over the bounding box;
-// in each non-empty cube the point nearest its centre. The occupied cubes are kept (their
-// points and their centroid), so that the assignment can search a point's neighbouring
-// cubes instead of a k-d tree.
-//
-// A cube is keyed densely, x-major: (ix * ny + iy) * nz + iz. No axis has a fixed bit
-// budget; only the whole grid must stay under 2^62 cubes (a DT a millionth of the
-// diagonal still does).
-struct CubeGrid {
-  Eigen::Vector3d origin = Eigen::Vector3d::Zero();
-  double side = 0;
-  std::uint64_t nx = 1, ny = 1, nz = 1;
-  std::uint64_t key(std::uint64_t ix, std::uint64_t iy, std::uint64_t iz) const { return (ix * ny + iy) * nz + iz; }
-  std::array<std::uint64_t, 3> cell(std::uint64_t k) const { return {k / (ny * nz), (k / nz) % ny, k % nz}; }
-  int key_bits() const { return std::bit_width(nx * ny * nz - 1); }
-  std::uint64_t cells() const { return nx * ny * nz; }
-};
-
-// The cubes are centred on the box, so no sliver of cells holds only the points on its far
-// faces (which would put a row of centroids right behind the true border row).
-CubeGrid cube_grid(const BoundingBox& box, double dt) {
-  const Eigen::Vector3d extent = box.max - box.min;
-  const Eigen::Array3d per_axis = (extent / dt).array().floor() + 1;
-  if (!(per_axis.prod() < 0x1p62))
-    throw Error("", "interval", fmt::format("DT = {:g} is too small for the cloud's extent {:g}: over 2^62 cubes", dt, extent.maxCoeff()));
-  CubeGrid g;
-  g.side = dt;
-  g.origin = box.min - 0.5 * (per_axis.matrix() * dt - extent);
-  g.nx = static_cast<std::uint64_t>(per_axis.x());
-  g.ny = static_cast<std::uint64_t>(per_axis.y());
-  g.nz = static_cast<std::uint64_t>(per_axis.z());
-  return g;
-}
-
-// A point's cube (ix, iy, iz), the far faces' points in the last cube.
-Eigen::Array3d cube_cell(const Eigen::Vector3d& p, const CubeGrid& g) {
-  const Eigen::Array3d last(double(g.nx - 1), double(g.ny - 1), double(g.nz - 1));
-  return ((p - g.origin) / g.side).array().floor().min(last).max(0.0);
-}
-
-// Each point's cube key.
-void cube_keys(std::span<const Eigen::Vector3d> pts, const CubeGrid& g, std::vector<std::uint64_t>& key) {
-  key.resize(pts.size());
-#pragma omp parallel for schedule(static)
-  for (std::size_t i = 0; i < pts.size(); ++i) {
-    const Eigen::Array3d cell = cube_cell(pts[i], g);
-    key[i] = g.key(static_cast<std::uint64_t>(cell.x()), static_cast<std::uint64_t>(cell.y()), static_cast<std::uint64_t>(cell.z()));
-  }
-}
-
-// A point's squared distance to the centre of its cube `key`, in cube sides.
-double centre_distance2(const Eigen::Vector3d& p, const CubeGrid& g, std::uint64_t key) {
-  const auto [ix, iy, iz] = g.cell(key);
-  const Eigen::Array3d rel = ((p - g.origin) / g.side).array();
-  return (rel - Eigen::Array3d(double(ix), double(iy), double(iz)) - 0.5).matrix().squaredNorm();
-}
-
-// Stable LSD radix sort of `v` by its bits [from, to), 11 bits a pass: a grid's keys need
-// two or three passes.
-void radix_sort(std::vector<std::uint64_t>& v, int from, int to) {
-  constexpr int digit = 11;
-  constexpr std::size_t buckets = std::size_t{1} << digit;
-  std::vector<std::uint64_t> scratch(from < to ? v.size() : 0);
-  std::vector<std::size_t> start(buckets);
-  for (int shift = from; shift < to; shift += digit) {
-    std::fill(start.begin(), start.end(), 0);
-    for (const auto k : v) ++start[(k >> shift) & (buckets - 1)];
-    std::size_t sum = 0;
-    for (auto& s : start) sum += std::exchange(s, sum);
-    for (const auto k : v) scratch[start[(k >> shift) & (buckets - 1)]++] = k;
-    v.swap(scratch);
-  }
-}
-
-// Sorts the points by cube key, keeping input order within a cube: `key` becomes the sorted
-// keys and `points` the point indices in that order.
-void sort_by_cube(std::vector<std::uint64_t>& key, int key_bits, std::vector<std::uint32_t>& points) {
-  const std::size_t n = key.size();
-  points.resize(n);
-  if (key_bits <= 32) {  // the index rides in the low half: one array of 8 bytes a point to sort
-#pragma omp parallel for schedule(static)
-    for (std::size_t i = 0; i < n; ++i) key[i] = key[i] << 32 | i;
-    radix_sort(key, 32, 32 + key_bits);
-#pragma omp parallel for schedule(static)
-    for (std::size_t i = 0; i < n; ++i) {
-      points[i] = static_cast<std::uint32_t>(key[i]);
-      key[i] >>= 32;
-    }
-    return;
-  }
-  // Over 2^32 cubes in the box (a DT far below the sampling): a comparison sort will do.
-  std::iota(points.begin(), points.end(), 0u);
-  std::stable_sort(points.begin(), points.end(), [&](std::uint32_t a, std::uint32_t b) { return key[a] < key[b]; });
-  std::vector<std::uint64_t> sorted(n);
-  for (std::size_t i = 0; i < n; ++i) sorted[i] = key[points[i]];
-  key.swap(sorted);
-}
-
-struct GridCells {
-  CubeGrid grid;
-  std::vector<std::uint64_t> key;        // per occupied cube, ascending
-  std::vector<std::uint32_t> centroid;   // per occupied cube: the point nearest its centre
-  std::vector<std::uint32_t> centroid_slot;  // per occupied cube: that point's place in `points`
-  std::vector<std::uint32_t> offsets{0}; // points of cube k: points[offsets[k] .. offsets[k+1])
-  std::vector<std::uint32_t> points;
-  std::vector<Eigen::Vector3d> position;  // of points[j], gathered once: the assignment then reads in order
-};
-
-// The cubes of side dt over `frame` (the points' own box, or a larger one they lie in).
-GridCells grid_cells(std::span<const Eigen::Vector3d> pts, double dt, const BoundingBox& frame) {
-  GridCells g;
-  g.grid = cube_grid(frame, dt);
-  std::vector<std::uint64_t> key;
-  cube_keys(pts, g.grid, key);
-  sort_by_cube(key, g.grid.key_bits(), g.points);
-  for (std::size_t i = 0; i < key.size(); ++i) {
-    if (i > 0 && key[i] == key[i - 1]) continue;
-    if (i > 0) g.offsets.push_back(static_cast<std::uint32_t>(i));
-    g.key.push_back(key[i]);
-  }
-  g.offsets.push_back(static_cast<std::uint32_t>(key.size()));
-  // (An exact tie in distance goes to the lower index; real coordinates practically never tie.)
-  g.centroid.resize(g.key.size());
-  g.centroid_slot.resize(g.key.size());
-  g.position.resize(key.size());
-#pragma omp parallel for schedule(static)
-  for (std::size_t k = 0; k < g.key.size(); ++k) {
-    double best_d2 = std::numeric_limits<double>::infinity();
-    for (std::size_t j = g.offsets[k]; j < g.offsets[k + 1]; ++j) {
-      g.position[j] = pts[g.points[j]];
-      const double d2 = centre_distance2(g.position[j], g.grid, g.key[k]);
-      if (d2 < best_d2) {
-        best_d2 = d2;
-        g.centroid[k] = g.points[j];
-        g.centroid_slot[k] = static_cast<std::uint32_t>(j);
-      }
-    }
-  }
-  return g;
 }
 
 bool position_less(const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
@@ -313,60 +175,6 @@ Clusters assign(std::span<const Eigen::Vector3d> pts, std::vector<std::uint32_t>
   std::iota(point.begin(), point.end(), 0u);
   return clusters_of(pts, std::move(centroids), label, point);
 }
-
-// The occupied cubes among the 3 x 3 x 3 around the cube at `cell` (itself included). With
-// `dense` (every cell's cube, or UINT32_MAX: a grid of few cells) each is one look-up;
-// else, per (x, y) row, the cubes z - 1 .. z + 1 are adjacent keys: one search a row.
-void neighbour_cubes(const GridCells& g, std::span<const std::uint32_t> dense, const std::array<std::uint64_t, 3>& cell,
-                     std::vector<std::uint32_t>& near) {
-  const CubeGrid& grid = g.grid;
-  const auto [ix, iy, iz] = cell;
-  near.clear();
-  const std::uint64_t z0 = iz ? iz - 1 : 0, z1 = std::min(iz + 1, grid.nz - 1);
-  for (std::uint64_t x = ix ? ix - 1 : 0; x <= std::min(ix + 1, grid.nx - 1); ++x)
-    for (std::uint64_t y = iy ? iy - 1 : 0; y <= std::min(iy + 1, grid.ny - 1); ++y) {
-      if (!dense.empty()) {
-        for (std::uint64_t z = z0; z <= z1; ++z)
-          if (const std::uint32_t c = dense[grid.key(x, y, z)]; c != UINT32_MAX) near.push_back(c);
-        continue;
-      }
-      const std::uint64_t last = grid.key(x, y, z1);
-      for (auto it = std::lower_bound(g.key.begin(), g.key.end(), grid.key(x, y, z0)); it != g.key.end() && *it <= last; ++it)
-        near.push_back(static_cast<std::uint32_t>(it - g.key.begin()));
-    }
-}
-
-// Every cell's occupied cube (or UINT32_MAX), for a grid of at most 4 cells a point (16
-// bytes a point at most); else empty, and neighbour_cubes searches the sorted keys.
-std::vector<std::uint32_t> dense_index(const GridCells& g, std::size_t points) {
-  std::vector<std::uint32_t> dense;
-  if (g.grid.cells() > 4 * points) return dense;
-  dense.assign(g.grid.cells(), UINT32_MAX);
-  for (std::size_t k = 0; k < g.key.size(); ++k) dense[g.key[k]] = static_cast<std::uint32_t>(k);
-  return dense;
-}
-
-// Fixed-radius neighbours of a point set by a grid of cubes of side `r`: all points within r
-// of a point lie in the 3 x 3 x 3 cubes around its own. For the centroids of the boundary
-// step, about 20 candidates a query, without a tree walk.
-struct RadiusGrid {
-  GridCells cells;
-  std::vector<std::uint32_t> dense;
-  double r;
-  RadiusGrid(std::span<const Eigen::Vector3d> pts, double r)
-      : cells(grid_cells(pts, r, bounding_box(pts))), dense(dense_index(cells, pts.size())), r(r) {}
-  // The points within r of `q` (a point of the set, or inside its box), as (index, squared
-  // distance), in index order.
-  void radius(const Eigen::Vector3d& q, std::vector<std::pair<std::uint32_t, double>>& out, std::vector<std::uint32_t>& near) const {
-    const Eigen::Array3d cell = cube_cell(q, cells.grid);
-    neighbour_cubes(cells, dense, {static_cast<std::uint64_t>(cell.x()), static_cast<std::uint64_t>(cell.y()), static_cast<std::uint64_t>(cell.z())}, near);
-    out.clear();
-    for (const auto c : near)
-      for (std::uint32_t j = cells.offsets[c]; j < cells.offsets[c + 1]; ++j)
-        if (const double d2 = (cells.position[j] - q).squaredNorm(); d2 < r * r) out.emplace_back(cells.points[j], d2);
-    std::sort(out.begin(), out.end());
-  }
-};
 
 // The same step for the grid start, without a k-d tree: each cube's centroid lies inside
 // it, so a point's own cube's centroid is within sqrt(3) DT, and every centroid nearer than
