@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <bit>
 #include <cmath>
+#include <limits>
 #include <numeric>
 #include <utility>
 
@@ -96,8 +97,6 @@ void sort_by_cube(std::vector<std::uint64_t>& key, int key_bits, std::vector<std
 }
 }  // namespace
 
-
-
 // The cubes of side dt over `frame` (the points' own box, or a larger one they lie in).
 GridCells grid_cells(std::span<const Eigen::Vector3d> pts, double dt, const BoundingBox& frame) {
   GridCells g;
@@ -112,7 +111,6 @@ GridCells grid_cells(std::span<const Eigen::Vector3d> pts, double dt, const Boun
   }
   g.offsets.push_back(static_cast<std::uint32_t>(key.size()));
   // (An exact tie in distance goes to the lower index; real coordinates practically never tie.)
-  g.centroid.resize(g.key.size());
   g.centroid_slot.resize(g.key.size());
   g.position.resize(key.size());
 #pragma omp parallel for schedule(static)
@@ -123,7 +121,6 @@ GridCells grid_cells(std::span<const Eigen::Vector3d> pts, double dt, const Boun
       const double d2 = centre_distance2(g.position[j], g.grid, g.key[k]);
       if (d2 < best_d2) {
         best_d2 = d2;
-        g.centroid[k] = g.points[j];
         g.centroid_slot[k] = static_cast<std::uint32_t>(j);
       }
     }

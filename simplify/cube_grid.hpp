@@ -31,7 +31,7 @@ struct CubeGrid {
   std::uint64_t nx = 1, ny = 1, nz = 1;
   std::uint64_t key(std::uint64_t ix, std::uint64_t iy, std::uint64_t iz) const { return (ix * ny + iy) * nz + iz; }
   std::array<std::uint64_t, 3> cell(std::uint64_t k) const { return {k / (ny * nz), (k / nz) % ny, k % nz}; }
-  int key_bits() const { return std::bit_width(nx * ny * nz - 1); }
+  int key_bits() const { return std::bit_width(cells() - 1); }
   std::uint64_t cells() const { return nx * ny * nz; }
 };
 
@@ -48,8 +48,7 @@ void radix_sort(std::vector<std::uint64_t>& v, int from, int to);
 struct GridCells {
   CubeGrid grid;
   std::vector<std::uint64_t> key;        // per occupied cube, ascending
-  std::vector<std::uint32_t> centroid;   // per occupied cube: the point nearest its centre
-  std::vector<std::uint32_t> centroid_slot;  // per occupied cube: that point's place in `points`
+  std::vector<std::uint32_t> centroid_slot;  // per occupied cube: its point nearest its centre, as a place in `points`
   std::vector<std::uint32_t> offsets{0}; // points of cube k: points[offsets[k] .. offsets[k+1])
   std::vector<std::uint32_t> points;
   std::vector<Eigen::Vector3d> position;  // of points[j], gathered once: the assignment then reads in order

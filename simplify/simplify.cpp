@@ -19,11 +19,10 @@
 
 #include "core/error.hpp"
 #include "core/kdtree.hpp"
+#include "core/random.hpp"
 #include "simplify/baselines.hpp"
 
 namespace scanpipe {
-
-
 
 SimplifyOptions paper_options(double dt, double nt) {
   SimplifyOptions o;
@@ -184,13 +183,14 @@ Clusters assign(std::span<const Eigen::Vector3d> pts, std::vector<std::uint32_t>
 Clusters assign_grid(std::span<const Eigen::Vector3d> pts, const GridCells& g) {
   const std::size_t cubes = g.key.size();
   std::vector<std::uint32_t> by_index(cubes);  // cube -> its cluster (clusters in ascending centroid order)
-  std::vector<std::uint32_t> centroids(g.centroid);
+  std::vector<std::uint32_t> centroid_of_cube(cubes), centroids(cubes);  // input points: per cube, per cluster
+  for (std::size_t k = 0; k < cubes; ++k) centroid_of_cube[k] = g.points[g.centroid_slot[k]];
   std::iota(by_index.begin(), by_index.end(), 0u);
-  std::sort(by_index.begin(), by_index.end(), [&](std::uint32_t a, std::uint32_t b) { return g.centroid[a] < g.centroid[b]; });
+  std::sort(by_index.begin(), by_index.end(), [&](std::uint32_t a, std::uint32_t b) { return centroid_of_cube[a] < centroid_of_cube[b]; });
   std::vector<std::uint32_t> cluster_of_cube(cubes);
   for (std::size_t k = 0; k < cubes; ++k) {
     cluster_of_cube[by_index[k]] = static_cast<std::uint32_t>(k);
-    centroids[k] = g.centroid[by_index[k]];
+    centroids[k] = centroid_of_cube[by_index[k]];
   }
   const std::vector<std::uint32_t> dense = dense_index(g, pts.size());
   std::vector<std::uint32_t> label(pts.size());  // in cube order: label[j] for point g.points[j]
@@ -866,10 +866,7 @@ PointCloud block_sample(std::span<const Eigen::Vector3d> pts, std::span<const Ei
   for (std::size_t i = 0; i < pts.size(); ++i) {
     const Eigen::Array3d cell = cube_cell(pts[i], grid);
     const auto b = [&](int axis) { return static_cast<std::uint64_t>(cell[axis]) / 2; };
-    std::uint64_t h = (b(0) * by + b(1)) * bz + b(2) + 0x9e3779b97f4a7c15ULL;  // splitmix64's finalizer
-    h = (h ^ (h >> 30)) * 0xbf58476d1ce4e5b9ULL;
-    h = (h ^ (h >> 27)) * 0x94d049bb133111ebULL;
-    taken[i] = ((h ^ (h >> 31)) & 3) == 0;
+    taken[i] = (Random((b(0) * by + b(1)) * bz + b(2)).next() & 3) == 0;  // splitmix64 of the block's index
   }
   const auto n = static_cast<std::size_t>(std::count(taken.begin(), taken.end(), 1));
   PointCloud sample;
@@ -945,9 +942,9 @@ struct CountSearch {
     if (cubes(x) < 256) return 0;
     const PointCloud sample = block_sample(cloud.positions, cloud.normals, cube_grid(box, x));
     const SimplifyResult r = run(sample, x, BoundaryMode::None, &box);
-    const double cubes = o.init == InitMode::Grid ? static_cast<double>(r.stats.initial_centroids)
-                                                  : static_cast<double>(counter.count(sample.positions, box, x));
-    return cubes > 0 && !r.kept.empty() ? static_cast<double>(r.kept.size()) / cubes : 0;
+    const double sampled = o.init == InitMode::Grid ? static_cast<double>(r.stats.initial_centroids)
+                                                    : static_cast<double>(counter.count(sample.positions, box, x));
+    return sampled > 0 && !r.kept.empty() ? static_cast<double>(r.kept.size()) / sampled : 0;
   }
   // A secant search over full runs, from the run at x (`last`), for a count the search
   // accepts; `last` becomes the run at the DT returned.

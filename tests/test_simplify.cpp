@@ -334,6 +334,7 @@ TEST(Simplify, TargetSearchNamesEachRunAndItsSteps) {
   // Run 1 is the sample: a quarter of the cloud's blocks, so about a quarter of its points.
   const auto first = std::find_if(seen.begin(), seen.end(), [](const auto& e) { return e.first.starts_with("target search, run 1 ("); });
   ASSERT_NE(first, seen.end());
+  EXPECT_TRUE(first->first.ends_with("): initialization")) << first->first;
   const double sampled = std::stod(first->first.substr(std::string("target search, run 1 (").size()));
   EXPECT_GT(sampled, 0.15 * 103570);
   EXPECT_LT(sampled, 0.40 * 103570);
