@@ -10,7 +10,10 @@
 // misplaced (accepted but wrong: the failure that must not happen).
 // SCANPIPE_NO_PRIOR_ONLY=1 runs that part alone; SCANPIPE_DEBUG=1 prints every pair.
 //
-//   bench_registration [views = 8] [noise = 0.0005] [meshes ...]
+// Each set is registered from several seeds of noise and priors (--seeds=N, default 4):
+// one seed's error moves by a third from seed to seed, more than most changes measured.
+//
+//   bench_registration [--seeds=N] [views = 8] [noise = 0.0005] [meshes ...]
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
@@ -18,6 +21,7 @@
 #include <fstream>
 #include <numbers>
 #include <random>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
@@ -127,20 +131,88 @@ void no_prior(const std::vector<PointCloud>& views, const std::vector<Eigen::Iso
   }
 }
 
+// Mean over the seeds of each seed's mean rotation error, the worst seed's mean, the worst
+// view of any seed, and the mean seconds.
+struct Summary {
+  double mean_deg = 0, worst_seed_deg = 0, worst_deg = 0, worst_translation = 0, seconds = 0;
+  void add(const Errors& e, double seconds, int seeds) {
+    mean_deg += e.mean_deg / seeds;
+    worst_seed_deg = std::max(worst_seed_deg, e.mean_deg);
+    worst_deg = std::max(worst_deg, e.worst_deg);
+    worst_translation = std::max(worst_translation, e.worst_translation);
+    this->seconds += seconds / seeds;
+  }
+};
+
+void print(const char* mesh, const char* method, const Summary& s, double o3d_seconds) {
+  std::printf("%-22s %-15s %10.4f %10.4f %10.4f %12.4f %8.2f %7.2fx\n", mesh, method, s.mean_deg, s.worst_seed_deg, s.worst_deg, 100 * s.worst_translation,
+              s.seconds, s.seconds / o3d_seconds);
+}
+
+// Open3D's multiway registration of the views in `dir` from `priors`.
+std::vector<Eigen::Isometry3d> open3d_poses(const std::vector<PointCloud>& views, const std::vector<Eigen::Isometry3d>& priors, double diag,
+                                            const std::string& dir, double& seconds) {
+  nlohmann::json jp = nlohmann::json::array();
+  for (std::size_t v = 0; v < views.size(); ++v) {
+    write_cloud(dir + "/view_" + std::to_string(v) + ".ply", views[v]);
+    std::vector<double> rows;
+    for (int i = 0; i < 16; ++i) rows.push_back(priors[v].matrix()(i / 4, i % 4));
+    jp.push_back(rows);
+  }
+  std::ofstream(dir + "/priors.json") << jp.dump();
+  const std::string cmd = "/usr/bin/python3 " + std::string(SCANPIPE_BENCH_DIR) + "/open3d_registration.py " + dir + " " + std::to_string(diag);
+  if (std::system(cmd.c_str()) != 0) throw std::runtime_error("the Open3D script failed");
+  const auto o3d = nlohmann::json::parse(std::ifstream(dir + "/open3d.json"));
+  std::vector<Eigen::Isometry3d> theirs;
+  for (const auto& p : o3d["poses"]) {
+    Eigen::Matrix4d M;
+    for (int i = 0; i < 16; ++i) M(i / 4, i % 4) = p[static_cast<std::size_t>(i)].get<double>();
+    theirs.emplace_back(M);
+  }
+  seconds = o3d["seconds"].get<double>();
+  return theirs;
+}
+
+// Point noise and priors of one seed (seed 0: the bench's single set of earlier runs).
+void noisy_set(const std::vector<PointCloud>& clean, const std::vector<Eigen::Isometry3d>& truth, double noise, double diag, int seed,
+               std::vector<PointCloud>& views, std::vector<Eigen::Isometry3d>& priors) {
+  std::mt19937 rng(static_cast<unsigned>(17 + 101 * seed));
+  std::uniform_real_distribution<double> u(-1, 1);
+  std::normal_distribution<double> g(0, noise * diag);
+  views = clean;
+  for (auto& view : views)
+    for (auto& p : view.positions) p += Eigen::Vector3d(g(rng), g(rng), g(rng));
+  priors.clear();
+  for (std::size_t v = 0; v < views.size(); ++v) {
+    Eigen::Isometry3d off = Eigen::Isometry3d::Identity();
+    if (v) {
+      off.linear() = Eigen::AngleAxisd((3.5 + 1.5 * u(rng)) * std::numbers::pi / 180, Eigen::Vector3d(u(rng), u(rng), u(rng)).normalized()).toRotationMatrix();
+      off.translation() = (0.015 + 0.005 * u(rng)) * diag * Eigen::Vector3d(u(rng), u(rng), u(rng)).normalized();
+    }
+    priors.push_back(off * truth[v]);  // about the part, the scene's origin
+  }
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
   scanpipe::keep_freed_memory();  // as the scanpipe command does
   // SCANPIPE_NO_PRIOR_ONLY: only the no-prior part (no Open3D multiway run).
   const bool only_no_prior = std::getenv("SCANPIPE_NO_PRIOR_ONLY") != nullptr;
-  const int n = argc > 1 ? std::atoi(argv[1]) : 8;
-  const double noise = argc > 2 ? std::atof(argv[2]) : 0.0005;
-  std::vector<std::string> meshes;
-  for (int i = 3; i < argc; ++i) meshes.emplace_back(argv[i]);
+  int seeds = 4;
+  std::vector<std::string> args;
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (a.rfind("--seeds=", 0) == 0) seeds = std::max(1, std::atoi(a.c_str() + 8));
+    else args.push_back(a);
+  }
+  const int n = args.size() > 0 ? std::atoi(args[0].c_str()) : 8;
+  const double noise = args.size() > 1 ? std::atof(args[1].c_str()) : 0.0005;
+  std::vector<std::string> meshes(args.begin() + std::min<std::ptrdiff_t>(2, static_cast<std::ptrdiff_t>(args.size())), args.end());
   if (meshes.empty()) meshes = {"meshes/fandisk.off", "meshes/bunny00.off", "meshes/couplingdown.off"};
-  std::printf("%d views, point noise %.3g%% of the diagonal, priors 2-5 deg and 1-2%% off; Open3D 0.16 multiway (tuned) in the same run\n", n,
-              100 * noise);
-  std::printf("%-22s %-9s %10s %10s %12s %8s %8s\n", "mesh", "method", "mean deg", "worst deg", "worst t %", "seconds", "time/o3d");
+  std::printf("%d views, point noise %.3g%% of the diagonal, priors 2-5 deg and 1-2%% off, %d seeds of noise and priors; "
+              "Open3D 0.16 multiway (tuned) in the same run\n", n, 100 * noise, seeds);
+  std::printf("%-22s %-15s %10s %10s %10s %12s %8s %8s\n", "mesh", "method", "mean deg", "worst seed", "worst view", "worst t %", "seconds", "time/o3d");
   for (const std::string& mesh : meshes) {
     sim::Rig rig = sim::load_rig(sim::default_rig_path());
     rig.camera.width = 640;
@@ -156,10 +228,8 @@ int main(int argc, char** argv) {
     fs::remove_all(dir);
     const sim::Renderer ren(rig, sim::load_scene(rig));
     const Manifest m = sim::render_recording(ren, dir + "/rec");
-    std::vector<PointCloud> views;
+    std::vector<PointCloud> clean, views;
     std::vector<Eigen::Isometry3d> truth, priors;
-    std::mt19937 rng(17);
-    std::uniform_real_distribution<double> u(-1, 1);
     double diag = 0;
     for (std::size_t v = 0; v < m.views.size(); ++v) {
       PointCloud c = reconstruct_view(dir + "/rec", v);
@@ -169,22 +239,12 @@ int main(int argc, char** argv) {
       PointCloud kept;
       kept.positions = c.positions;
       kept.normals = c.normals;
-      views.push_back(std::move(kept));
+      clean.push_back(std::move(kept));
       truth.emplace_back(Eigen::Isometry3d(m.views[v].pose).inverse());
-      diag = std::max(diag, bounding_box(views.back().positions).diagonal());
-    }
-    std::normal_distribution<double> g(0, noise * diag);
-    for (auto& view : views)
-      for (auto& p : view.positions) p += Eigen::Vector3d(g(rng), g(rng), g(rng));
-    for (std::size_t v = 0; v < views.size(); ++v) {
-      Eigen::Isometry3d off = Eigen::Isometry3d::Identity();
-      if (v) {
-        off.linear() = Eigen::AngleAxisd((3.5 + 1.5 * u(rng)) * std::numbers::pi / 180, Eigen::Vector3d(u(rng), u(rng), u(rng)).normalized()).toRotationMatrix();
-        off.translation() = (0.015 + 0.005 * u(rng)) * diag * Eigen::Vector3d(u(rng), u(rng), u(rng)).normalized();
-      }
-      priors.push_back(off * truth[v]);  // about the part, the scene's origin
+      diag = std::max(diag, bounding_box(clean.back().positions).diagonal());
     }
     if (only_no_prior) {
+      noisy_set(clean, truth, noise, diag, 0, views, priors);
       for (std::size_t v = 0; v < views.size(); ++v) write_cloud(dir + "/view_" + std::to_string(v) + ".ply", views[v]);
       nlohmann::json jt = nlohmann::json::array();
       for (const auto& T : truth) jt.push_back(std::vector<double>(T.matrix().data(), T.matrix().data() + 16));
@@ -193,40 +253,37 @@ int main(int argc, char** argv) {
       no_prior(views, truth, diag, dir);
       continue;
     }
-    // scanpipe
-    const MultiviewResult ours = register_views(views, priors);
-    std::vector<Eigen::Isometry3d> est;
-    for (const auto& p : ours.poses) est.push_back(p.world_from_view);
-    // Open3D on the same views and priors
-    nlohmann::json jp = nlohmann::json::array();
-    for (std::size_t v = 0; v < views.size(); ++v) {
-      write_cloud(dir + "/view_" + std::to_string(v) + ".ply", views[v]);
-      std::vector<double> rows;
-      for (int i = 0; i < 16; ++i) rows.push_back(priors[v].matrix()(i / 4, i % 4));
-      jp.push_back(rows);
+    // Ours with the defaults, ours without the final pass over more samples, Open3D.
+    MultiviewOptions no_final;
+    no_final.final_samples = 0;
+    Summary ours, ours_no_final, theirs;
+    std::size_t accepted = 0, candidates = 0;
+    double pairwise = 0, joint = 0;
+    for (int seed = 0; seed < seeds; ++seed) {
+      noisy_set(clean, truth, noise, diag, seed, views, priors);
+      const auto poses = [](const MultiviewResult& r) {
+        std::vector<Eigen::Isometry3d> est;
+        for (const auto& p : r.poses) est.push_back(p.world_from_view);
+        return est;
+      };
+      const MultiviewResult a = register_views(views, priors);
+      const MultiviewResult b = register_views(views, priors, no_final);
+      double o3d_s = 0;
+      const std::vector<Eigen::Isometry3d> c = open3d_poses(views, priors, diag, dir, o3d_s);
+      ours.add(errors(truth, poses(a), views, diag), a.seconds, seeds);
+      ours_no_final.add(errors(truth, poses(b), views, diag), b.seconds, seeds);
+      theirs.add(errors(truth, c, views, diag), o3d_s, seeds);
+      for (const auto& p : a.pairs) accepted += p.accepted;
+      candidates += a.pairs.size();
+      pairwise += a.pairwise_seconds / seeds;
+      joint += a.joint_seconds / seeds;
     }
-    std::ofstream(dir + "/priors.json") << jp.dump();
-    const std::string cmd = "/usr/bin/python3 " + std::string(SCANPIPE_BENCH_DIR) + "/open3d_registration.py " + dir + " " + std::to_string(diag);
-    if (std::system(cmd.c_str()) != 0) {
-      std::fprintf(stderr, "the Open3D script failed\n");
-      return 1;
-    }
-    const auto o3d = nlohmann::json::parse(std::ifstream(dir + "/open3d.json"));
-    std::vector<Eigen::Isometry3d> theirs;
-    for (const auto& p : o3d["poses"]) {
-      Eigen::Matrix4d M;
-      for (int i = 0; i < 16; ++i) M(i / 4, i % 4) = p[static_cast<std::size_t>(i)].get<double>();
-      theirs.emplace_back(M);
-    }
-    const Errors a = errors(truth, est, views, diag), b = errors(truth, theirs, views, diag);
-    const double o3d_s = o3d["seconds"].get<double>();
-    std::printf("%-22s %-9s %10.4f %10.4f %12.4f %8.2f %7.2fx\n", mesh.c_str(), "scanpipe", a.mean_deg, a.worst_deg, 100 * a.worst_translation, ours.seconds,
-                ours.seconds / o3d_s);
-    std::printf("%-22s %-9s %10.4f %10.4f %12.4f %8.2f %7.2fx\n", "", "open3d", b.mean_deg, b.worst_deg, 100 * b.worst_translation, o3d_s, 1.0);
-    std::size_t accepted = 0;
-    for (const auto& p : ours.pairs) accepted += p.accepted;
-    std::printf("%-22s scanpipe accepted %zu of %zu candidate pairs; %.2f s pairwise, %.2f s joint\n", "", accepted, ours.pairs.size(),
-                ours.pairwise_seconds, ours.joint_seconds);
+    print(mesh.c_str(), "scanpipe", ours, theirs.seconds);
+    print("", "no final pass", ours_no_final, theirs.seconds);
+    print("", "open3d", theirs, theirs.seconds);
+    std::printf("%-22s scanpipe accepted %zu of %zu candidate pairs over the seeds; %.2f s pairwise, %.2f s joint (mean)\n", "", accepted, candidates,
+                pairwise, joint);
+    noisy_set(clean, truth, noise, diag, 0, views, priors);
     no_prior(views, truth, diag, dir);
     std::fflush(stdout);
   }

@@ -18,6 +18,12 @@
 
 namespace scanpipe {
 
+MergeOptions scan_merge_options() {
+  MergeOptions o;
+  o.registration.final_samples = 0;
+  return o;
+}
+
 namespace {
 
 using Clock = std::chrono::steady_clock;

@@ -22,11 +22,16 @@
 
 namespace scanpipe {
 
+// A scan's merge: the registration without its final pass over more samples, which on the
+// default rig's views cost about 1 s after the last frame for the same final cloud (its
+// mean distance to the true part 0.0199 against 0.0197 mm; docs/pipeline.md).
+MergeOptions scan_merge_options();
+
 struct ScanOptions {
   DecodeOptions decode;
   TriangulateOptions triangulate;
   bool denoise = true;            // bilateral filter along the normals, widths from each view's spacing
-  MergeOptions merge;             // registration, fusion and the final simplification
+  MergeOptions merge = scan_merge_options();  // registration, fusion and the final simplification
   std::size_t frame_queue = 64;   // frames waiting for the decoder (two views' worth of the default set)
   std::size_t view_queue = 2;     // decoded views waiting for normals and denoising
   std::string record;             // also keep the raw frames as a recording here (scan only)

@@ -466,7 +466,15 @@ int joint_refinement(const std::vector<View>& views, std::vector<PairReport>& pa
   std::vector<std::size_t> edge_pair;
   std::vector<Edge> edges = joint_edges(views, pairs, o.global_samples, edge_pair);
   double cost = 0;
-  const int refreshes = refine_jointly(edges, views, x, o, reach, diagonal, cost, progress);
+  int refreshes = refine_jointly(edges, views, x, o, reach, diagonal, cost, progress);
+  if (o.final_samples > o.global_samples) {
+    // The final pass: new samples, so plain (nothing to extrapolate from), one refresh.
+    MultiviewOptions last = o;
+    last.global_iterations = 1;
+    last.global_acceleration = 0;
+    edges = joint_edges(views, pairs, o.final_samples, edge_pair);
+    refreshes += refine_jointly(edges, views, x, last, reach, diagonal, cost, progress);
+  }
   std::size_t active = 0;
   for (std::size_t k = 0; k < edges.size(); ++k) {
     pairs[edge_pair[k]].final_rms = std::max(pairs[edge_pair[k]].final_rms, edge_rms(edges[k], views, x));

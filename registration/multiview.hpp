@@ -31,6 +31,11 @@ struct MultiviewOptions {
   std::size_t global_samples = 6000;  // per view and direction of each pair
   double global_distance = 0.004;     // pairs within this share of the diagonal in the joint problem,
   double global_reach_rms = 6;        // ... or within this many times the median pair's rms, if farther
+  // Once the refreshes have converged, one last refresh and solve with this many samples
+  // per view and direction (0 or at most global_samples: none). The converged poses only
+  // need polishing, and with noisy views their error is mostly the noise the samples
+  // happen to carry: more samples at the end average it down (docs/registration.md).
+  std::size_t final_samples = 20000;
   std::size_t fixed_view = 0;         // the view whose pose is held
 };
 

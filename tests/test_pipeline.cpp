@@ -77,6 +77,13 @@ TEST(Pipeline, AScanThroughTheFakeCameraIsRecordedAndReplayedToTheSameCloud) {
   EXPECT_EQ(j["simplification"]["kept"], back.merge.reduced.size());
 }
 
+TEST(Pipeline, AScanRegistersWithoutTheFinalPassAMergeWithIt) {
+  // After a scan's last frame every second counts and the final pass did not change its
+  // cloud (docs/pipeline.md); a merge, offline, takes the more accurate poses.
+  EXPECT_EQ(ScanOptions{}.merge.registration.final_samples, 0u);
+  EXPECT_GT(MergeOptions{}.registration.final_samples, MergeOptions{}.registration.global_samples);
+}
+
 TEST(Pipeline, TwoViewsThroughEveryStageButRegistration) {
   // The stages and their queues on a short run with the poses taken as given: what the
   // sanitizer builds run (registration alone takes minutes there; its own tests cover it).

@@ -197,8 +197,9 @@ TEST(Multiview, EightViewsOfTheFandiskFromAnOffPrior) {
   }
   std::printf("fandisk, 8 views, 0.05%% noise: mean %.4f deg, worst %.4f deg, worst translation %.5f%% of the diagonal, %.2f s\n", mean_deg,
               worst_deg, 100 * worst_t, r.seconds);
-  // Measured: mean 0.0133 deg, worst 0.017 deg, worst 0.032% of the diagonal. The issue's
-  // target (0.01 deg mean, 0.005% of the diagonal) is not met yet.
+  // Measured: mean 0.0085 deg, worst 0.0118 deg, worst 0.021% of the diagonal. The issue's
+  // target (0.01 deg mean, 0.005% of the diagonal) holds for the mean here, not for the
+  // translation.
   EXPECT_LT(mean_deg, 0.025);
   EXPECT_LT(worst_deg, 0.05);
   EXPECT_LT(worst_t, 0.001);
@@ -210,6 +211,29 @@ TEST(Multiview, EightViewsOfTheFandiskFromAnOffPrior) {
                   p.accepted ? "accepted" : "refused", p.why.c_str(), p.rms, p.final_rms, p.correction_deg);
   }
   EXPECT_GE(accepted, 8u) << "the ring at least (with the loop closure)";
+}
+
+// The final pass over more samples: with noisy views, the converged poses' error is mostly
+// the noise their samples carry, and one last refresh with 20,000 samples per edge averages
+// it down. Over three sets of noise and priors (one set alone moves by a third); these
+// views are samples of the mesh (fewer points than rendered ones), so the gain is smaller.
+TEST(Multiview, TheFinalPassOverMoreSamplesAveragesTheNoiseDown) {
+  const Mesh m = read_mesh(data_file("meshes/fandisk.off"));
+  MultiviewOptions no_final;
+  no_final.final_samples = 0;
+  double with = 0, without = 0;
+  for (std::uint64_t seed = 0; seed < 3; ++seed) {
+    const Turntable t = turntable(m, 8, 0.0005, 11 + seed);
+    const auto priors = perturbed(t, 21 + seed);
+    const MultiviewResult a = register_views(t.views, priors), b = register_views(t.views, priors, no_final);
+    EXPECT_EQ(a.joint_refreshes, b.joint_refreshes + 1) << "one more refresh, the final one";
+    for (std::size_t v = 1; v < 8; ++v) {
+      with += rotation_between_deg(t.truth[v], a.poses[v].world_from_view) / 21;
+      without += rotation_between_deg(t.truth[v], b.poses[v].world_from_view) / 21;
+    }
+  }
+  std::printf("fandisk, 8 views, 0.05%% noise, 3 seeds: mean %.4f deg with the final pass, %.4f without\n", with, without);
+  EXPECT_LT(with, 0.95 * without);  // measured 0.0109 against 0.0122 (rendered views: docs/registration.md)
 }
 
 // Anderson acceleration of the joint refreshes: on noisy views (0.2% of the diagonal, where
