@@ -175,6 +175,9 @@ class ViewPipeline {
     if (!incremental_ || !m.register_views || m.without_prior || views_ < 2) return;
     if (!registration) registration = std::make_unique<IncrementalRegistration>(m.registration, registration_frame(view, priors_[v]));
     registration->add(view, priors_[v]);
+    // Until the next view is ready, the views so far refined together; after the last,
+    // finish() does it.
+    if (v + 1 < views_) registration->refine_so_far();
   }
 
   const ScanOptions& o_;

@@ -187,12 +187,18 @@ Eigen::Isometry3d align_pair(PairReport& r, const std::vector<View>& views, cons
 
 // Initial corrections along a spanning tree of accepted pairs from the fixed view; a view
 // it does not reach is an error that says why each of its pairs was refused.
+// With `warm` (corrections of the first views, already refined together), those views
+// keep theirs and the tree grows from all of them.
 std::vector<Pose6> spanning_tree(const std::vector<PairReport>& pairs, const std::vector<Eigen::Isometry3d>& pair_motion, std::size_t n,
-                                 std::size_t fixed) {
+                                 std::size_t fixed, const std::vector<Pose6>& warm = {}) {
   std::vector<Eigen::Isometry3d> T(n, Eigen::Isometry3d::Identity());
   std::vector<bool> placed(n, false);
   placed[fixed] = true;
   std::deque<std::size_t> queue{fixed};
+  for (std::size_t v = 0; v < std::min(warm.size(), n); ++v) {
+    T[v] = isometry(warm[v]);
+    if (!placed[v]) placed[v] = true, queue.push_back(v);
+  }
   while (!queue.empty()) {
     const std::size_t v = queue.front();
     queue.pop_front();
@@ -499,6 +505,7 @@ struct IncrementalRegistration::State {
   std::vector<PairReport> pairs;
   std::vector<Eigen::Isometry3d> motion;
   std::vector<char> aligned;
+  std::vector<Pose6> warm;   // the corrections of the views so far, refined as they came (warm_up)
   double setup_seconds = 0;  // before finish(): the views set up (and, as they came, their pairs aligned)
   bool incremental = false;  // the views came one by one (add)
 
@@ -541,6 +548,25 @@ struct IncrementalRegistration::State {
     }
   }
 
+  // A scan's idle time between views: the views so far refined together (a few
+  // refreshes), so that after the last view the joint refinement starts near its end.
+  // A view no accepted pair reaches yet is no error here: a later view may connect it.
+  void warm_up() {
+    if (o.warm_refreshes == 0 || views.size() < 3 || o.fixed_view >= views.size()) return;
+    std::vector<PairReport> p = pairs;  // the refinement writes final_rms: the report's is finish()'s
+    MultiviewOptions w = o;
+    w.global_iterations = o.warm_refreshes;
+    w.global_samples = std::min(o.global_samples, o.warm_samples);
+    w.final_samples = 0;
+    try {
+      std::vector<Pose6> x = spanning_tree(p, motion, views.size(), o.fixed_view, warm);
+      std::vector<ViewPose> poses(views.size());
+      joint_refinement(views, p, x, w, frame.diagonal, poses, {});
+      warm = std::move(x);
+    } catch (const Error&) {
+    }
+  }
+
   // Candidates among each view's largest overlaps only (max_pairs_per_view), before any
   // is aligned; then the pairs in the order of their views (i < j), as a set at once.
   void keep_best_pairs() {
@@ -570,9 +596,12 @@ struct IncrementalRegistration::State {
     out.diagonal = frame.diagonal;
     out.pairs = pairs;
     const auto t1 = std::chrono::steady_clock::now();
-    std::vector<Pose6> x = spanning_tree(out.pairs, motion, views.size(), o.fixed_view);
+    std::vector<Pose6> x = spanning_tree(out.pairs, motion, views.size(), o.fixed_view, warm);
     out.poses.resize(views.size());
-    out.joint_refreshes = joint_refinement(views, out.pairs, x, o, frame.diagonal, out.poses, progress);
+    // Refined as they came (refine_so_far) up to the last view: its pairs are what is new.
+    MultiviewOptions last = o;
+    if (o.warm_refreshes > 0 && !warm.empty() && warm.size() + 1 >= views.size()) last.global_iterations = std::min(o.global_iterations, o.warm_refreshes);
+    out.joint_refreshes = joint_refinement(views, out.pairs, x, last, frame.diagonal, out.poses, progress);
     out.joint_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t1).count();
     Eigen::Isometry3d to_centre = Eigen::Isometry3d::Identity(), from_centre = Eigen::Isometry3d::Identity();
     to_centre.translation() = -frame.centre;
@@ -610,6 +639,12 @@ void IncrementalRegistration::add(const PointCloud& view, const Eigen::Isometry3
   // views (and so every view's largest overlaps) are known.
   if (s_->o.max_pairs_per_view == 0) s_->align_pending({});
   s_->incremental = true;
+  s_->setup_seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+void IncrementalRegistration::refine_so_far() {
+  const auto t0 = std::chrono::steady_clock::now();
+  if (s_->o.max_pairs_per_view == 0) s_->warm_up();
   s_->setup_seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
 

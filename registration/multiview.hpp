@@ -36,6 +36,12 @@ struct MultiviewOptions {
   // need polishing, and with noisy views their error is mostly the noise the samples
   // happen to carry: more samples at the end average it down (docs/registration.md).
   std::size_t final_samples = 20000;
+  // IncrementalRegistration::refine_so_far: the views so far refined jointly with this
+  // many refreshes while the next view is captured; finish() then takes at most this many
+  // too, the last view's pairs being all that is new (0: none, finish() starts from the
+  // pairs' motions alone).
+  int warm_refreshes = 3;
+  std::size_t warm_samples = 2000;    // ... with this many samples per edge direction (the pace: docs/registration.md)
   std::size_t fixed_view = 0;         // the view whose pose is held
 };
 
@@ -96,6 +102,10 @@ class IncrementalRegistration {
   // Throws Error naming the view when it has no normals or too few points.
   void add(const PointCloud& view, const Eigen::Isometry3d& prior);
   std::size_t views() const;
+  // The views so far refined together (warm_refreshes refreshes), so that finish() starts
+  // near its end: for the time between two views, not after the last (finish() refines).
+  // Does nothing while a view is not connected to the fixed one yet, or with a cap per view.
+  void refine_so_far();
   MultiviewResult finish(const Progress& progress = {});
   struct State;
 

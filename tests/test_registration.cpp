@@ -258,6 +258,34 @@ TEST(Multiview, AcceleratedRefreshesEndSoonerAtPosesAsGood) {
   EXPECT_LT(mean_error(b), 1.25 * mean_error(a) + 0.002);
 }
 
+TEST(Multiview, ViewsRefinedBetweenArrivalsLeaveTheEndAFewRefreshes) {
+  // A scan refines the views so far while the next is captured (refine_so_far); after the
+  // last view the joint refinement then takes at most warm_refreshes refreshes, where from
+  // the pairs' motions alone it takes up to global_iterations, and ends as near the truth.
+  const Turntable t = turntable(read_mesh(data_file("meshes/fandisk.off")), 6, 0.0005, 3);
+  const std::vector<Eigen::Isometry3d> priors = perturbed(t, 7);
+  const RegistrationFrame frame = registration_frame(t.views[0], priors[0]);
+  MultiviewOptions o;
+  o.final_samples = 0;  // as in a scan (its refreshes would be one more)
+  IncrementalRegistration cold(o, frame), warm(o, frame);
+  for (std::size_t v = 0; v < t.views.size(); ++v) {
+    cold.add(t.views[v], priors[v]);
+    warm.add(t.views[v], priors[v]);
+    if (v + 1 < t.views.size()) warm.refine_so_far();
+  }
+  const MultiviewResult a = cold.finish(), b = warm.finish();
+  double mean_cold = 0, mean_warm = 0;
+  for (std::size_t v = 1; v < t.views.size(); ++v) {
+    mean_cold += rotation_between_deg(t.truth[v], a.poses[v].world_from_view) / 5;
+    mean_warm += rotation_between_deg(t.truth[v], b.poses[v].world_from_view) / 5;
+  }
+  std::printf("refined between arrivals: %d refreshes at the end, mean %.4f deg; from the pairs alone %d, mean %.4f deg\n", b.joint_refreshes,
+              mean_warm, a.joint_refreshes, mean_cold);
+  EXPECT_LE(b.joint_refreshes, o.warm_refreshes);
+  EXPECT_GT(a.joint_refreshes, b.joint_refreshes);
+  EXPECT_LT(mean_warm, 1.25 * mean_cold + 0.002);
+}
+
 TEST(Multiview, ViewsRegisteredAsTheyArriveEndWhereTheWholeSetDoes) {
   // A scan registers each view as it comes; over the same views, priors and frame the
   // result is the whole set's. From the first view's frame alone it is near it.
