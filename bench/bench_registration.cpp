@@ -62,6 +62,13 @@ Errors errors(const std::vector<Eigen::Isometry3d>& truth, const std::vector<Eig
   return e;
 }
 
+// A 4 x 4 matrix written row by row (the Open3D script's JSON).
+Eigen::Isometry3d row_major(const nlohmann::json& rows) {
+  Eigen::Matrix4d M;
+  for (int i = 0; i < 16; ++i) M(i / 4, i % 4) = rows[static_cast<std::size_t>(i)].get<double>();
+  return Eigen::Isometry3d(M);
+}
+
 struct PairCounts {
   std::size_t placed = 0, refused = 0, misplaced = 0;
 };
@@ -104,9 +111,7 @@ void no_prior(const std::vector<PointCloud>& views, const std::vector<Eigen::Iso
   const auto o3d = nlohmann::json::parse(std::ifstream(dir + "/open3d_pairs.json"));
   for (std::size_t v = 0; v < n; ++v) {
     const auto& p = o3d["pairs"][v];
-    Eigen::Matrix4d M;
-    for (int i = 0; i < 16; ++i) M(i / 4, i % 4) = p["target_from_source"][static_cast<std::size_t>(i)].get<double>();
-    count(theirs, p["accepted"].get<bool>(), truth[(v + 1) % n].inverse() * truth[v], Eigen::Isometry3d(M));
+    count(theirs, p["accepted"].get<bool>(), truth[(v + 1) % n].inverse() * truth[v], row_major(p["target_from_source"]));
   }
   const double o3d_s = o3d["seconds"].get<double>();
   std::printf("%-22s no prior, %zu neighbouring pairs: scanpipe placed %zu, refused %zu, misplaced %zu (%.2f s, %.2fx); "
@@ -164,11 +169,7 @@ std::vector<Eigen::Isometry3d> open3d_poses(const std::vector<PointCloud>& views
   if (std::system(cmd.c_str()) != 0) throw std::runtime_error("the Open3D script failed");
   const auto o3d = nlohmann::json::parse(std::ifstream(dir + "/open3d.json"));
   std::vector<Eigen::Isometry3d> theirs;
-  for (const auto& p : o3d["poses"]) {
-    Eigen::Matrix4d M;
-    for (int i = 0; i < 16; ++i) M(i / 4, i % 4) = p[static_cast<std::size_t>(i)].get<double>();
-    theirs.emplace_back(M);
-  }
+  for (const auto& p : o3d["poses"]) theirs.push_back(row_major(p));
   seconds = o3d["seconds"].get<double>();
   return theirs;
 }
