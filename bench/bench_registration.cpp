@@ -204,8 +204,17 @@ int main(int argc, char** argv) {
   std::vector<std::string> args;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
-    if (a.rfind("--seeds=", 0) == 0) seeds = std::max(1, std::atoi(a.c_str() + 8));
-    else args.push_back(a);
+    if (a.rfind("--seeds=", 0) == 0) {
+      char* end = nullptr;
+      const long s = std::strtol(a.c_str() + 8, &end, 10);
+      if (*end != '\0' || s < 1 || s > 1000) {
+        std::fprintf(stderr, "bench_registration: --seeds: '%s' is not a count from 1 to 1000\n", a.c_str() + 8);
+        return 2;
+      }
+      seeds = static_cast<int>(s);
+    } else {
+      args.push_back(a);
+    }
   }
   const int n = args.size() > 0 ? std::atoi(args[0].c_str()) : 8;
   const double noise = args.size() > 1 ? std::atof(args[1].c_str()) : 0.0005;
