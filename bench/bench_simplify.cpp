@@ -15,6 +15,7 @@
 #include <limits>
 #include <map>
 #include <memory>
+#include <tuple>
 #include <omp.h>
 
 #include <nlohmann/json.hpp>
@@ -245,6 +246,81 @@ void compare(const Cloud& cl, double share, double nt, const SimplifyOptions& tr
   }
 }
 
+// --samplings=N: the default mode, and the default with the --try knobs changed, scored by
+// the umbrella instrument on N samplings of each model (seeds 1..N), against the voxel grid
+// and CGAL's grid (best uniform, Delta_avg), the voxel grid (Delta_max) and Lee's 3D grid
+// (sigma/mean), the means over the samplings per model and share, then over the set. One
+// sampling's Delta_max moves with where its DT happens to land; a choice of default is
+// made on these means over the tuning set (docs/simplification.md).
+struct Model {
+  std::string name, kind, set, mesh;
+  std::size_t points;
+};
+// What a sampling's k-means result is measured against: the best uniform method's
+// Delta_avg (voxel grid or CGAL's grid), the voxel grid's Delta_max, Lee's sigma/mean
+// (NaN when Lee's method jumps over the count), all at the target count within 2%.
+struct Reference {
+  double avg, max, lee_sigma;
+};
+Reference reference(const PointCloud& c, std::size_t target) {
+  auto score = [&](auto run) {
+    std::vector<std::uint32_t> out;
+    search_parameter_for_count([&](double x) { return (out = run(x)).size(); }, target, 0.02, length0(c, target), -2);
+    return simplification_error(c, select(c, out));
+  };
+  const SimplificationError voxel = score([&](double x) { return voxel_grid(c, x); });
+  const SimplificationError grid = score([&](double x) { return cgal_grid(c, x); });
+  Reference r{std::min(voxel.delta_avg, grid.delta_avg), voxel.delta_max, std::numeric_limits<double>::quiet_NaN()};
+  try {
+    const SimplificationError e = score([&](double x) { return grid3d_lee(c, {x, 0.3, 8}); });
+    r.lee_sigma = e.sigma / e.edge_mean;
+  } catch (const Error&) {
+  }
+  return r;
+}
+
+int compare_samplings(const std::vector<Model>& models, int samplings, double nt, const SimplifyOptions& tried, bool changed) {
+  std::vector<std::pair<std::string, SimplifyOptions>> variants{{"default", SimplifyOptions{}}};
+  if (changed) variants.emplace_back("tried", tried);
+  for (auto& [name, o] : variants) o.normal_tolerance = nt;
+  std::printf("Means over %d samplings per model (umbrella instrument): Delta_avg / best uniform | Delta_max / voxel grid (worst "
+              "sampling) | sigma/mean / Lee 3D grid\n", samplings);
+  struct Sum { double avg = 0, max = 0, worst = 0, lee = 0; int n = 0, lee_n = 0; };
+  std::map<std::tuple<std::string, std::string, double>, Sum> set_means;  // (set, variant, share)
+  for (const auto& md : models) {
+    const Mesh mesh = read_mesh(bench::data_file(md.mesh));
+    for (double share : {0.10, 0.03}) {
+      std::vector<Sum> sums(variants.size());
+      for (int seed = 1; seed <= samplings; ++seed) {
+        const PointCloud c = sample_mesh(mesh, {md.points, static_cast<std::uint64_t>(seed), 0.0});
+        const std::size_t target = static_cast<std::size_t>(std::lround(share * static_cast<double>(c.size())));
+        const Reference ref = reference(c, target);
+        for (std::size_t v = 0; v < variants.size(); ++v) {
+          const SimplificationError e = simplification_error(c, select(c, simplify_kmeans_to_count(c, variants[v].second, target, 0.01).kept));
+          Sum& s = sums[v];
+          s.avg += e.delta_avg / ref.avg;
+          s.max += e.delta_max / ref.max;
+          s.worst = std::max(s.worst, e.delta_max / ref.max);
+          if (!std::isnan(ref.lee_sigma)) s.lee += e.sigma / e.edge_mean / ref.lee_sigma, ++s.lee_n;
+          ++s.n;
+        }
+      }
+      for (std::size_t v = 0; v < variants.size(); ++v) {
+        const Sum& s = sums[v];
+        std::printf("  %-10s %-13s %3.0f%% %-8s | %5.3f | %5.3f (%4.2f) | %5.3f\n", md.set.c_str(), md.name.c_str(), share * 100,
+                    variants[v].first.c_str(), s.avg / s.n, s.max / s.n, s.worst, s.lee_n ? s.lee / s.lee_n : std::nan(""));
+        Sum& m = set_means[{md.set, variants[v].first, -share}];
+        m.avg += s.avg / s.n, m.max += s.max / s.n, ++m.n;
+      }
+      std::fflush(stdout);
+    }
+  }
+  for (const auto& [key, m] : set_means)
+    std::printf("  mean over the %-10s set, %3.0f%% %-8s | %5.3f | %5.3f\n", std::get<0>(key).c_str(), -std::get<2>(key) * 100,
+                std::get<1>(key).c_str(), m.avg / m.n, m.max / m.n);
+  return 0;
+}
+
 int write_report(const json& out) {
   const std::string text = out.dump(2) + "\n";
   detail::write_file_atomically("bench_simplify.json", [&](std::FILE* f) { detail::write_all(f, text.data(), text.size(), "bench_simplify.json"); });
@@ -256,44 +332,50 @@ int write_report(const json& out) {
 
 int main(int argc, char** argv) {
   scanpipe::keep_freed_memory();  // as the scanpipe command does
-  bool quick = false, speed_only = false, tuning = true, validation = true;
+  bool quick = false, speed_only = false, tuning = true, validation = true, changed = false;
+  int samplings = 0;
   double nt = 0.3;
   SimplifyOptions tried;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
+    const std::string value = a.substr(a.rfind('=') + 1);
     if (a == "--quick") quick = true;
     else if (a == "--speed") speed_only = true;
     else if (a == "--tuning") validation = false;
     else if (a == "--validation") tuning = false;
     else if (a.starts_with("--nt=")) nt = std::stod(a.substr(5));
-    else if (a.starts_with("--try=coverage_spacing=")) tried.coverage_spacing = std::stod(a.substr(a.rfind('=') + 1));
-    else if (a.starts_with("--try=count_fill=")) tried.count_fill = std::stod(a.substr(a.rfind('=') + 1));
+    else if (a.starts_with("--samplings=") && (samplings = std::atoi(value.c_str())) >= 1 && samplings <= 100) {
+    }  // a count out of range is a usage error, below
+    else if (a.starts_with("--try=coverage_spacing=")) tried.coverage_spacing = std::stod(value), changed = true;
+    else if (a.starts_with("--try=count_fill=")) tried.count_fill = std::stod(value), changed = true;
+    else if (a.starts_with("--try=refine_min_depth=")) tried.refine_min_depth = std::stoi(value), changed = true;
     else {
-      std::fprintf(stderr, "usage: bench_simplify [--quick] [--speed | --tuning | --validation] [--nt=RADIANS] [--try=KNOB=VALUE]\n"
-                           "  knobs: coverage_spacing, count_fill (the default mode's, changed)\n");
+      std::fprintf(stderr, "usage: bench_simplify [--quick] [--speed | --tuning | --validation] [--nt=RADIANS] [--try=KNOB=VALUE]...\n"
+                           "                      [--samplings=N (1-100): the default and the tried knobs, umbrella only, N samplings]\n"
+                           "  knobs: coverage_spacing, count_fill, refine_min_depth (the default mode's, changed)\n");
       return 2;
     }
   }
   omp_set_num_threads(2);
-  auto sampled = [](const char* mesh, std::size_t n) { return sample_mesh(read_mesh(bench::data_file(mesh)), {n, 1, 0.0}); };
-  const std::size_t dragon_n = quick ? 100000 : 435545;
-  std::vector<Cloud> clouds;
+  // No default was chosen on the validation models (docs/simplification.md, "Tuning and validation").
+  const std::size_t dragon_n = quick ? 100000 : 435545, validation_n = quick ? 60000 : 150000;
+  std::vector<Model> models;
   if (tuning || speed_only) {
-    clouds.push_back({"fandisk", "CAD", "tuning", sampled("meshes/fandisk.off", 103570)});
-    clouds.push_back({"couplingdown", "CAD", "tuning", sampled("meshes/couplingdown.off", 200000)});
-    clouds.push_back({"bunny", "organic", "tuning", sampled("meshes/bunny00.off", 34834)});
-    clouds.push_back({"dragon", "organic", "tuning", sampled("meshes/ChineseDragon-10kv.off", dragon_n)});
+    models.push_back({"fandisk", "CAD", "tuning", "meshes/fandisk.off", 103570});
+    models.push_back({"couplingdown", "CAD", "tuning", "meshes/couplingdown.off", 200000});
+    models.push_back({"bunny", "organic", "tuning", "meshes/bunny00.off", 34834});
+    models.push_back({"dragon", "organic", "tuning", "meshes/ChineseDragon-10kv.off", dragon_n});
   }
-  if (validation && !speed_only) {
-    // No default was chosen on these (docs/simplification.md, "Tuning and validation").
-    const std::size_t n = quick ? 60000 : 150000;
-    clouds.push_back({"anchor", "CAD", "validation", sampled("meshes/anchor_dense.off", n)});
-    clouds.push_back({"blade", "CAD", "validation", sampled("meshes/blade.off", n)});
-    clouds.push_back({"pinion", "CAD", "validation", sampled("meshes/pinion.off", n)});
-    clouds.push_back({"mech-shark", "CAD", "validation", sampled("meshes/mech-holes-shark.off", n)});
-    clouds.push_back({"armadillo", "organic", "validation", sampled("meshes/armadillo.off", n)});
-    clouds.push_back({"camel", "organic", "validation", sampled("meshes/camel.off", n)});
-  }
+  if (validation && !speed_only)
+    for (const char* m : {"anchor:CAD:anchor_dense", "blade:CAD:blade", "pinion:CAD:pinion", "mech-shark:CAD:mech-holes-shark",
+                          "armadillo:organic:armadillo", "camel:organic:camel"}) {
+      const std::string spec = m;
+      const auto a = spec.find(':'), b = spec.rfind(':');
+      models.push_back({spec.substr(0, a), spec.substr(a + 1, b - a - 1), "validation", "meshes/" + spec.substr(b + 1) + ".off", validation_n});
+    }
+  if (samplings > 0) return compare_samplings(models, samplings, nt, tried, changed);
+  std::vector<Cloud> clouds;
+  for (const auto& m : models) clouds.push_back({m.name, m.kind, m.set, sample_mesh(read_mesh(bench::data_file(m.mesh)), {m.points, 1, 0.0})});
   json out = json::array();
   std::vector<std::string> summary;
   if (!speed_only) {
@@ -308,7 +390,7 @@ int main(int argc, char** argv) {
   // Table 2 columns and speed, at about 10% kept, on the dragon-like cloud and a 2M cloud.
   if (!speed_only && !(tuning && validation)) return write_report(out);  // one set: its quality only
   std::vector<Cloud> speed{{"dragon", "organic", "tuning", clouds[3].points},
-                           {"fandisk 2M", "CAD", "tuning", sampled("meshes/fandisk.off", quick ? 400000 : 2000000)}};
+                           {"fandisk 2M", "CAD", "tuning", sample_mesh(read_mesh(bench::data_file("meshes/fandisk.off")), {quick ? 400000u : 2000000u, 1, 0.0})}};
   std::printf("\nTable 2 columns (seconds, 2 threads; normals excluded), about 10%% kept\n");
   std::printf("  %-12s %-8s %9s %9s %9s %9s %9s %10s %8s %10s %10s %9s\n", "cloud", "mode", "points", "init", "boundary", "subdiv",
               "refine", "kept", "Mpts/s", "vs CGAL-h", "vs voxel", "search x");
