@@ -144,7 +144,7 @@ void reject_conflicts(const CLI::App& sub, const std::string& method) {
   const std::pair<const char*, const char*> owner[] = {
       {"--normal-std", "grid3d"}, {"--max-size", "hierarchy"}, {"--max-variation", "hierarchy"}, {"--seed", "random"},
       {"--mode", "kmeans"}, {"--init", "kmeans"}, {"--boundary", "kmeans"}, {"--refine", "kmeans"},
-      {"--coverage-spacing", "kmeans"}, {"--repeat-split", "kmeans"}, {"--normal-tol", "kmeans"}, {"--count-fill", "kmeans"}};
+      {"--coverage-spacing", "kmeans"}, {"--repeat-split", "kmeans"}, {"--normal-tol", "kmeans"}, {"--count-fill", "kmeans"}, {"--refine-depth", "kmeans"}};
   for (const auto& [name, m] : owner)
     if (given(name) && method != m) throw CLI::ValidationError(name, fmt::format("applies to --method {} only (this run: {})", m, method));
   if (given("--interval") && (method == "hierarchy" || method == "random"))
@@ -160,7 +160,8 @@ struct SimplifyArgs {
   double interval = 0, normal_tol = SimplifyOptions{}.normal_tolerance, ratio = 0;
   std::size_t target = 0;
   bool repeat_split = false;
-  double coverage_spacing = 0.7;
+  double coverage_spacing = SimplifyOptions{}.coverage_spacing;
+  int refine_depth = 0;  // unset: the mode's
   double count_fill = -1;  // unset: the mode's
   std::size_t k = 16;
   std::string method = "kmeans";
@@ -357,11 +358,17 @@ void add_simplify(CLI::App& app, Context& ctx) {
       ->check(CLI::IsMember({"paper", "coverage"}));
   sub->add_option("--coverage-spacing", a->coverage_spacing, "Coverage refinement: kept leaves at least this times DT apart")
       ->check(number_in(0.01, 1.99))->capture_default_str();
+  sub->add_option("--refine-depth", a->refine_depth,
+                  fmt::format("Refine the initial clusters subdivided at least this deep; shallower ones keep every leaf (default "
+                              "mode {}, paper mode 3: depth > 2)",
+                              SimplifyOptions{}.refine_min_depth))
+      ->check(number_in(1, 64));
   sub->add_flag("--repeat-split", a->repeat_split, "Repeat the boundary split while Eq. 13 holds (paper: once)");
   sub->add_option("--count-fill", a->count_fill,
                   fmt::format("With --target or --ratio: accept a run that keeps down to (1 - this) times the target and add the "
-                              "missing points, each the member farthest from its cluster's kept points; 0: DT alone sets the count "
-                              "(default mode {:g}, paper mode 0)",
+                              "missing points, each the member farthest from its cluster's kept points, or up to (1 + this / 3) "
+                              "times and remove the surplus, each one of the closest pair in a cluster; 0: DT alone sets the "
+                              "count (default mode {:g}, paper mode 0)",
                               SimplifyOptions{}.count_fill))
       ->check(number_in(0, 0.99));
   sub->add_option("--k", a->k, "Neighbours for normal estimation when the input has none")->check(number_in(3, 1000))->capture_default_str();
@@ -440,6 +447,7 @@ void add_simplify(CLI::App& app, Context& ctx) {
       if (a->refine == "coverage") o.refine = RefineMode::Coverage;
       o.repeat_boundary_split = a->repeat_split;
       o.coverage_spacing = a->coverage_spacing;
+      if (a->refine_depth > 0) o.refine_min_depth = a->refine_depth;
       if (a->count_fill >= 0) o.count_fill = a->count_fill;
       TargetSearch search;
       const SimplifyResult r = about(a->in, [&] {
@@ -464,6 +472,7 @@ void add_simplify(CLI::App& app, Context& ctx) {
                {"alpha", o.alpha},
                {"delta", o.delta},
                {"coverage_spacing", o.coverage_spacing},
+               {"refine_min_depth", o.refine_min_depth},
                {"count_fill", o.count_fill}}},
              {"table1",
               {{"input_points", s.input_points},
@@ -473,8 +482,9 @@ void add_simplify(CLI::App& app, Context& ctx) {
                {"clusters_after_boundary", s.clusters},
                {"leaves_after_subdivision", s.leaves},
                {"refined_clusters", s.refined_clusters},
-               {"kept_after_refinement", s.kept - s.filled},
+               {"kept_after_refinement", s.kept - s.filled + s.trimmed},
                {"added_by_count_fill", s.filled},
+               {"removed_by_count_fill", s.trimmed},
                {"max_depth", s.max_depth}}},
              {"table2_seconds",
               {{"normals", normal_seconds},
@@ -484,7 +494,7 @@ void add_simplify(CLI::App& app, Context& ctx) {
                {"refinement", s.seconds_refinement},
                {"total", s.seconds_total()}}},
              {"points_per_second", s.seconds_total() > 0 ? static_cast<double>(s.input_points) / s.seconds_total() : 0.0}};
-      if (a->target > 0) j["target"] = {{"points", a->target}, {"evaluations", search.evaluations}, {"filled", s.filled}};
+      if (a->target > 0) j["target"] = {{"points", a->target}, {"evaluations", search.evaluations}, {"filled", s.filled}, {"trimmed", s.trimmed}};
       if (!pre.empty()) j["preprocessing"] = pre;
       WriteOptions wo = a->format.options();
       wo.comments = {"scanpipe simplify of " + a->in + " (" + a->mode + " mode)", "parameters " + j["options"].dump()};
@@ -495,7 +505,7 @@ void add_simplify(CLI::App& app, Context& ctx) {
           "  time: initialization {:.3f} s, boundary {:.3f} s, subdivision {:.3f} s, refinement {:.3f} s{}",
           s.input_points, s.kept, 100.0 * static_cast<double>(s.kept) / static_cast<double>(s.input_points),
           o.space_interval, o.normal_tolerance, a->mode, s.initial_centroids, s.boundary_clusters, s.boundary_splits,
-          s.leaves, s.kept, s.filled > 0 ? fmt::format(" ({} of them by the count fill)", s.filled) : "", s.seconds_initialization, s.seconds_boundary, s.seconds_subdivision, s.seconds_refinement,
+          s.leaves, s.kept, s.filled > 0 ? fmt::format(" ({} of them by the count fill)", s.filled) : s.trimmed > 0 ? fmt::format(" (the count fill removed {})", s.trimmed) : "", s.seconds_initialization, s.seconds_boundary, s.seconds_subdivision, s.seconds_refinement,
           normal_seconds > 0 ? fmt::format(" (+ normals {:.3f} s)", normal_seconds) : "");
       write_report(report_path, j);
       outs.commit();

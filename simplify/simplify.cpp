@@ -31,6 +31,7 @@ SimplifyOptions paper_options(double dt, double nt) {
   o.init = InitMode::Marking;
   o.boundary = BoundaryMode::Paper;
   o.refine = RefineMode::Paper;
+  o.refine_min_depth = 3;
   o.exact_deviation_limit = 16384;
   o.count_fill = 0;
   return o;
@@ -40,8 +41,9 @@ SimplifyOptions default_options(double dt, double nt) {
   // The defaults were chosen from bench/bench_simplify (see the README): the grid start is
   // order-independent and spaces centroids evenly, the angle-gap detector does not misfire
   // in the interior, and the coverage refinement does not collapse deep clusters on
-  // organic shapes; its spacing of 0.7 DT (measured against 1/3, 0.5, 0.6, 0.8, 0.9) kept
-  // Delta_max at or below the voxel grid's on CAD parts at equal count.
+  // organic shapes. It thins every cluster subdivided twice or more to leaves 0.5 DT
+  // apart: chosen on the tuning models over 4 samplings each, against depth 1 and 3 and
+  // spacings 0.3-0.8, and held on the validation models (docs/simplification.md).
   SimplifyOptions o;
   o.space_interval = dt;
   o.normal_tolerance = nt;
@@ -843,6 +845,48 @@ void fill_to_count(std::span<const Eigen::Vector3d> pts, const Clusters& init, S
   res.stats.kept = res.kept.size();
 }
 
+// The count fill's counterpart above the target: removes `surplus` kept points, each one
+// of the closest pair of kept points within an initial cluster (where the run put its
+// points densest; of the two, the later in the input), never a cluster's last point.
+void trim_to_count(std::span<const Eigen::Vector3d> pts, std::size_t clusters, SimplifyResult& res, std::size_t surplus) {
+  std::vector<std::vector<std::uint32_t>> kept(clusters);
+  for (std::size_t i = 0; i < res.kept.size(); ++i) kept[res.diagnostics.cluster_of_kept[i]].push_back(res.kept[i]);
+  struct Closest {
+    double d2;
+    std::uint32_t cluster, point;  // point: the one of the pair to remove
+    bool operator<(const Closest& o) const { return d2 != o.d2 ? d2 > o.d2 : cluster > o.cluster; }  // the closest on top
+  };
+  const auto closest = [&](std::uint32_t c) {
+    Closest best{std::numeric_limits<double>::infinity(), c, UINT32_MAX};
+    const auto& k = kept[c];
+    for (std::size_t a = 0; a < k.size(); ++a)
+      for (std::size_t b = a + 1; b < k.size(); ++b) {
+        const double d2 = (pts[k[a]] - pts[k[b]]).squaredNorm();
+        if (d2 < best.d2) best = {d2, c, std::max(k[a], k[b])};
+      }
+    return best;
+  };
+  std::vector<Closest> start;
+  for (std::uint32_t c = 0; c < clusters; ++c)
+    if (kept[c].size() > 1) start.push_back(closest(c));
+  std::priority_queue<Closest> queue(std::less<Closest>{}, std::move(start));
+  std::size_t removed = 0;
+  while (removed < surplus && !queue.empty()) {
+    const Closest f = queue.top();
+    queue.pop();
+    auto& k = kept[f.cluster];
+    k.erase(std::find(k.begin(), k.end(), f.point));
+    ++removed;
+    if (k.size() > 1) queue.push(closest(f.cluster));
+  }
+  std::vector<std::pair<std::uint32_t, std::uint32_t>> all;  // (point, initial cluster)
+  for (std::uint32_t c = 0; c < clusters; ++c)
+    for (const auto p : kept[c]) all.emplace_back(p, c);
+  store_kept(std::move(all), res);
+  res.stats.trimmed = removed;
+  res.stats.kept = res.kept.size();
+}
+
 }  // namespace
 
 SimplifyResult simplify_kmeans_filled(const PointCloud& cloud, const SimplifyOptions& o, std::size_t count, const Progress& progress) {
@@ -851,6 +895,7 @@ SimplifyResult simplify_kmeans_filled(const PointCloud& cloud, const SimplifyOpt
   Clusters init;
   SimplifyResult r = run_kmeans(cloud, o, progress, init);
   if (r.kept.size() < count) fill_to_count(cloud.positions, init, r, count - r.kept.size());
+  if (r.kept.size() > count) trim_to_count(cloud.positions, init.size(), r, r.kept.size() - count);
   return r;
 }
 
@@ -910,14 +955,15 @@ struct CountSearch {
     return r;
   }
   // With the count fill, runs aim a third of the fill below the target, and any run that
-  // keeps between (1 - count_fill) and (1 + tol) times the target is accepted: the fill
-  // brings it up to the target. Without it, a run must land within tol.
+  // keeps between (1 - count_fill) and (1 + count_fill / 3) times the target is accepted:
+  // the fill brings it up to the target, the trim down. Without it, a run must land
+  // within tol.
   std::size_t aim() const {
     return std::max<std::size_t>(1, static_cast<std::size_t>(std::lround(static_cast<double>(target) * (1 - o.count_fill / 3))));
   }
   bool accepted(std::size_t kept) const {
     const double k = static_cast<double>(kept), t = static_cast<double>(target);
-    return std::abs(k - t) <= tol * t || (o.count_fill > 0 && k < t && k >= (1 - o.count_fill) * t);
+    return std::abs(k - t) <= tol * t || (o.count_fill > 0 && k >= (1 - o.count_fill) * t && k <= (1 + o.count_fill / 3) * t);
   }
   // The cube counts' DT for the aim, given rho; the fill absorbs a count a few percent off,
   // so the prediction need not be finer than that.
@@ -970,6 +1016,7 @@ struct CountSearch {
   }
   SimplifyResult finish(double x, TargetSearch* search) {
     if (o.count_fill > 0 && last.kept.size() < target) fill_to_count(cloud.positions, init, last, target - last.kept.size());
+    if (o.count_fill > 0 && last.kept.size() > target) trim_to_count(cloud.positions, init.size(), last, last.kept.size() - target);
     if (search) *search = {x, evals};
     report(progress, "target search", 1.0);
     return std::move(last);

@@ -50,13 +50,18 @@ struct SimplifyOptions {
 
   RefineMode refine = RefineMode::Coverage;      // paper: Paper
   double delta = 1.0 / 3.0;                      // Eqs. 15-16
-  double coverage_spacing = 0.7;                 // coverage refinement: kept leaves of a deep
+  double coverage_spacing = 0.5;                 // coverage refinement: kept leaves of a deep
                                                  // cluster at least this times DT apart
-  int refine_min_depth = 3;                      // refine initial clusters of depth > 2
+  // Refine initial clusters subdivided at least this deep; shallower ones keep every leaf
+  // (a cluster split once across a sharp edge keeps a point on each face). Paper: 3
+  // (depth > 2, section 3.4).
+  int refine_min_depth = 2;
 
   // Target search only (simplify_kmeans_to_count): a run that keeps at least
   // (1 - count_fill) times the target is brought up to it by farthest-member insertion,
-  // instead of another run at another DT. 0 = DT alone decides the count (paper: 0).
+  // and one that keeps up to (1 + count_fill / 3) times it down by removing one of the
+  // closest pair of kept points in a cluster, instead of another run at another DT. 0 =
+  // DT alone decides the count (paper: 0).
   double count_fill = 0.2;
 };
 
@@ -79,6 +84,7 @@ struct SimplifyStats {
   std::size_t refined_clusters = 0;      // initial clusters of depth > 2
   std::size_t kept = 0;                  // after refinement (and the count fill)
   std::size_t filled = 0;                // added by the target search's count fill
+  std::size_t trimmed = 0;               // removed by it (a run a little over the target)
   int max_depth = 0;
   double seconds_initialization = 0;     // Table 2 columns
   double seconds_boundary = 0;
@@ -113,8 +119,10 @@ SimplifyResult simplify_kmeans(const PointCloud& cloud, const SimplifyOptions& o
 // points: each added point is the member farthest from the kept points of its own
 // initial cluster, from the cluster whose farthest member is farthest (ties: the cluster
 // whose centroid comes first in the input, then the member first in position order, x
-// then y then z). Nothing is added when the run keeps `count`
-// or more; stats.filled says how many were.
+// then y then z); stats.filled says how many were. A run that keeps more than `count`
+// loses the surplus instead: each removed point is one of the closest pair of kept points
+// within an initial cluster (the closest pair first; of the two, the later in the input),
+// and no cluster loses its last point, so fewer may go; stats.trimmed says how many did.
 SimplifyResult simplify_kmeans_filled(const PointCloud& cloud, const SimplifyOptions& options, std::size_t count,
                                       const Progress& progress = {});
 
@@ -130,8 +138,10 @@ std::uint32_t boundary_split_member(std::span<const Eigen::Vector3d> points, con
 // Target-count mode: searches DT so the result has `target` points within `tolerance`
 // (relative); NT and every other option stay as given. With options.count_fill > 0 the
 // search accepts a run that keeps a little less (down to 1 - count_fill times the target)
-// and adds the missing points, each the member farthest from its cluster's kept points:
-// one full run instead of two or three, most of the time. Throws Error when the target
+// and adds the missing points, each the member farthest from its cluster's kept points,
+// or a little more (up to 1 + count_fill / 3 times) and removes the surplus, each one of
+// the closest pair in a cluster: exactly `target` points, from one full run instead of
+// two or three, most of the time. Throws Error when the target
 // cannot be reached (more than the input, or not within the search's range).
 struct TargetSearch {
   double space_interval = 0;

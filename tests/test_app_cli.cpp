@@ -64,7 +64,9 @@ TEST(Cli, SimplifyToACountOrAShareWithTheDefaultNormalTolerance) {
     const json j = json::parse(r.out);
     const std::size_t filled = j["target"]["filled"].get<std::size_t>();
     EXPECT_EQ(filled, j["table1"]["added_by_count_fill"].get<std::size_t>());
-    EXPECT_EQ(read_cloud(s.path("f.ply")).size(), j["table1"]["kept_after_refinement"].get<std::size_t>() + filled);
+    const std::size_t trimmed = j["target"]["trimmed"].get<std::size_t>();
+    EXPECT_EQ(trimmed, j["table1"]["removed_by_count_fill"].get<std::size_t>());
+    EXPECT_EQ(read_cloud(s.path("f.ply")).size() + trimmed, j["table1"]["kept_after_refinement"].get<std::size_t>() + filled);
     if (*fill) {
       EXPECT_EQ(filled, 0u);
       EXPECT_EQ(j["options"]["count_fill"].get<double>(), 0.0);
@@ -72,6 +74,26 @@ TEST(Cli, SimplifyToACountOrAShareWithTheDefaultNormalTolerance) {
       EXPECT_GT(j["options"]["count_fill"].get<double>(), 0.0);  // the default mode fills
     }
   }
+}
+
+// --refine-depth chooses which clusters the refinement thins: the default mode's 2, the
+// paper's 3 (depth > 2) keeping every leaf of a cluster split twice, so more points at
+// the same DT; the report names the depth used.
+TEST(Cli, RefineDepthSetsWhichClustersAreThinned) {
+  Scratch s;
+  const std::string in = data_file("points_3/kitten.xyz");
+  auto kept = [&](const std::string& extra, int depth) {
+    const RunResult r = run_scanpipe("--json simplify " + in + " -o " + s.path("d.ply") + " --interval 0.05" + extra);
+    EXPECT_EQ(r.exit_code, 0) << r.err;
+    const json j = json::parse(r.out);
+    EXPECT_EQ(j["options"]["refine_min_depth"].get<int>(), depth) << extra;
+    return read_cloud(s.path("d.ply")).size();
+  };
+  const std::size_t two = kept("", 2), three = kept(" --refine-depth 3", 3);
+  EXPECT_GT(three, two);
+  EXPECT_EQ(kept(" --mode paper", 3), kept(" --mode paper --refine-depth 3", 3));
+  EXPECT_EQ(run_scanpipe("simplify " + in + " -o " + s.path("d.ply") + " --interval 0.05 --refine-depth 0").exit_code, 2);
+  EXPECT_EQ(run_scanpipe("simplify " + in + " -o " + s.path("d.ply") + " --interval 0.05 --method voxel --refine-depth 3").exit_code, 2);
 }
 
 TEST(Cli, BadFileExitsOneNamingTheFile) {

@@ -173,6 +173,46 @@ TEST(Simplify, PaperRefinementKeepsAtMostFourLeavesDeltaDtApart) {
   EXPECT_GT(cov.kept.size(), r.kept.size());
 }
 
+// The default mode refines clusters subdivided twice (refine_min_depth 2): their kept
+// leaves lie coverage_spacing DT apart, where the paper's depth > 2 keeps them all; a
+// cluster split once (across an edge) keeps both faces' points in either mode.
+TEST(Simplify, DefaultRefinementThinsClustersSplitTwiceAndKeepsBothSidesOfOneSplit) {
+  const PointCloud& c = fandisk();
+  const SimplifyOptions o = default_options(0.04, 0.3);
+  ASSERT_EQ(o.refine_min_depth, 2);
+  ASSERT_EQ(paper_options(0.04, 0.3).refine_min_depth, 3);
+  auto kept_by_cluster = [](const SimplifyResult& r) {
+    std::map<std::uint32_t, std::vector<std::uint32_t>> by;
+    for (std::size_t i = 0; i < r.kept.size(); ++i) by[r.diagnostics.cluster_of_kept[i]].push_back(r.kept[i]);
+    return by;
+  };
+  // The closest pair of kept points among the clusters of exactly depth 2, and the
+  // fewest kept in a cluster of depth 1.
+  auto closest_at_depth_two = [&](const SimplifyResult& r, std::size_t& fewest_at_one) {
+    double closest = std::numeric_limits<double>::infinity();
+    fewest_at_one = std::numeric_limits<std::size_t>::max();
+    for (const auto& [k, pts] : kept_by_cluster(r)) {
+      if (r.diagnostics.depth[k] == 1) fewest_at_one = std::min(fewest_at_one, pts.size());
+      if (r.diagnostics.depth[k] != 2) continue;
+      for (std::size_t a = 0; a < pts.size(); ++a)
+        for (std::size_t b = a + 1; b < pts.size(); ++b) closest = std::min(closest, (c.positions[pts[a]] - c.positions[pts[b]]).norm());
+    }
+    return closest;
+  };
+  const SimplifyResult r = simplify_kmeans(c, o);
+  std::size_t fewest = 0;
+  EXPECT_GT(closest_at_depth_two(r, fewest), o.coverage_spacing * o.space_interval);
+  EXPECT_GE(fewest, 2u);
+  SimplifyOptions deeper = o;
+  deeper.refine_min_depth = 3;
+  const SimplifyResult whole = simplify_kmeans(c, deeper);
+  EXPECT_LT(closest_at_depth_two(whole, fewest), o.coverage_spacing * o.space_interval);  // the thinning had work to do
+  EXPECT_GE(fewest, 2u);
+  EXPECT_GT(whole.kept.size(), r.kept.size());
+  EXPECT_LT(r.stats.refined_clusters, r.stats.initial_centroids);
+  EXPECT_GT(r.stats.refined_clusters, whole.stats.refined_clusters);
+}
+
 TEST(Simplify, CountFallsAsIntervalOrToleranceGrows) {
   const PointCloud& c = fandisk();
   for (bool paper : {false, true}) {
@@ -272,8 +312,48 @@ TEST(Simplify, CountFillAddsTheMembersFarthestFromTheKeptPoints) {
   EXPECT_EQ(simplify_kmeans_filled(c, o, 1).stats.filled, 0u);
 }
 
+// The count fill's removal on a known answer: two right-angle corners far apart, each one
+// initial cluster split once into its two faces, a kept point on each face at the
+// crease. Corner A's pair lies 0.014 apart, corner B's 0.042: the first point removed is
+// the later of A's pair, the second one of B's, and no cluster loses its last point.
+TEST(Simplify, CountFillRemovesFromTheClosestPairAndKeepsEveryCluster) {
+  PointCloud c;
+  const auto corner = [&](double x0, double gap) {
+    for (int i = 0; i < 20; ++i)
+      for (int j = 0; j < 20; ++j) {
+        c.positions.emplace_back(x0 + gap + i * 0.05, j * 0.05, 0);  // floor, normal +z
+        c.normals.emplace_back(0, 0, 1);
+        c.positions.emplace_back(x0, j * 0.05, gap + i * 0.05);  // wall, normal +x
+        c.normals.emplace_back(1, 0, 0);
+      }
+  };
+  corner(0, 0.01);
+  corner(100, 0.03);
+  SimplifyOptions o = default_options(5.0, 0.3);
+  o.boundary = BoundaryMode::None;
+  const SimplifyResult run = simplify_kmeans(c, o);
+  ASSERT_EQ(run.stats.initial_centroids, 2u);
+  ASSERT_EQ(run.kept.size(), 4u);
+  ASSERT_NEAR((c.positions[run.kept[0]] - c.positions[run.kept[1]]).norm(), 0.01 * std::sqrt(2.0), 1e-12);  // A's pair
+  const auto on_a = [&](const SimplifyResult& r) {
+    return std::count_if(r.kept.begin(), r.kept.end(), [&](std::uint32_t i) { return c.positions[i].x() < 50; });
+  };
+  const SimplifyResult three = simplify_kmeans_filled(c, o, 3);
+  EXPECT_EQ(three.stats.trimmed, 1u);
+  EXPECT_EQ(three.stats.filled, 0u);
+  EXPECT_EQ(three.kept, (std::vector<std::uint32_t>{run.kept[0], run.kept[2], run.kept[3]}));
+  const SimplifyResult two = simplify_kmeans_filled(c, o, 2);
+  EXPECT_EQ(two.kept.size(), 2u);
+  EXPECT_EQ(on_a(two), 1);
+  const SimplifyResult one = simplify_kmeans_filled(c, o, 1);  // each cluster keeps a point
+  EXPECT_EQ(one.stats.trimmed, 2u);
+  EXPECT_EQ(one.kept, two.kept);
+  EXPECT_EQ(one.stats.kept, one.kept.size());
+}
+
 // With the count fill the search accepts its first full run when it keeps a little less
-// than the target, and lands on the target exactly; paper mode (no fill) needs more runs.
+// or a little more than the target, and lands on the target exactly; paper mode (no fill)
+// needs more runs.
 TEST(Simplify, CountFillLandsOnTheTargetAfterOneFullRun) {
   const PointCloud& c = fandisk();
   for (const std::size_t target : {10357u, 3107u}) {
@@ -282,10 +362,8 @@ TEST(Simplify, CountFillLandsOnTheTargetAfterOneFullRun) {
     const SimplifyResult r = simplify_kmeans_to_count(c, default_options(0, 0.3), target, 0.01, &s);
     EXPECT_EQ(s.evaluations, 2);  // the block sample, then one full run
     EXPECT_LE(static_cast<double>(r.stats.filled), SimplifyOptions{}.count_fill * static_cast<double>(target));
-    if (r.stats.filled > 0) {
-      EXPECT_EQ(r.kept.size(), target);
-    }
-    EXPECT_NEAR(static_cast<double>(r.kept.size()), static_cast<double>(target), 0.01 * static_cast<double>(target));
+    EXPECT_LE(static_cast<double>(r.stats.trimmed), SimplifyOptions{}.count_fill / 3 * static_cast<double>(target));
+    EXPECT_EQ(r.kept.size(), target);
     EXPECT_TRUE(std::is_sorted(r.kept.begin(), r.kept.end()));
     EXPECT_EQ(std::adjacent_find(r.kept.begin(), r.kept.end()), r.kept.end());  // no point twice
   }
@@ -298,7 +376,8 @@ TEST(Simplify, CountFillLandsOnTheTargetAfterOneFullRun) {
 // first two clouds the sample of every 4th point thinned each cluster and put rho 10-12%
 // low, so the first full run kept too many and a second was needed; on the small bunny,
 // blocks of 4 x 4 x 4 cubes were too few (about 40 in the sample). The sample of 2 x 2 x 2
-// blocks lands the first full run in the fill's range on all three.
+// blocks lands the first full run in the fill's range on all four; on the small bunny at
+// 5% that run keeps 6.5% too many, and the fill removes them.
 TEST(Simplify, TheBlockSampleLandsTheFirstFullRunOnOrganicClouds) {
   struct Case {
     const char* mesh;
@@ -306,17 +385,14 @@ TEST(Simplify, TheBlockSampleLandsTheFirstFullRunOnOrganicClouds) {
     double share;
   };
   for (const auto& [mesh, points, share] : {Case{"meshes/bunny00.off", 150000, 0.075}, Case{"meshes/camel.off", 150000, 0.10},
-                                            Case{"meshes/bunny00.off", 34834, 0.10}}) {
+                                            Case{"meshes/bunny00.off", 34834, 0.10}, Case{"meshes/bunny00.off", 34834, 0.05}}) {
     SCOPED_TRACE(mesh);
     const PointCloud c = sample_mesh(read_mesh(data_file(mesh)), {points, 1, 0.0});
     const auto target = static_cast<std::size_t>(share * static_cast<double>(c.size()));
     TargetSearch s;
     const SimplifyResult r = simplify_kmeans_to_count(c, SimplifyOptions{}, target, 0.01, &s);
     EXPECT_EQ(s.evaluations, 2);  // the sample, then one full run
-    EXPECT_NEAR(static_cast<double>(r.kept.size()), static_cast<double>(target), 0.01 * static_cast<double>(target));
-    if (r.stats.filled > 0) {
-      EXPECT_EQ(r.kept.size(), target);
-    }
+    EXPECT_EQ(r.kept.size(), target);
     EXPECT_LT(static_cast<double>(r.stats.filled), SimplifyOptions{}.count_fill * static_cast<double>(target));
   }
 }
