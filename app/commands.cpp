@@ -144,7 +144,8 @@ void reject_conflicts(const CLI::App& sub, const std::string& method) {
   const std::pair<const char*, const char*> owner[] = {
       {"--normal-std", "grid3d"}, {"--max-size", "hierarchy"}, {"--max-variation", "hierarchy"}, {"--seed", "random"},
       {"--mode", "kmeans"}, {"--init", "kmeans"}, {"--boundary", "kmeans"}, {"--refine", "kmeans"},
-      {"--coverage-spacing", "kmeans"}, {"--repeat-split", "kmeans"}, {"--normal-tol", "kmeans"}, {"--count-fill", "kmeans"}, {"--refine-depth", "kmeans"}};
+      {"--coverage-spacing", "kmeans"}, {"--repeat-split", "kmeans"}, {"--normal-tol", "kmeans"}, {"--count-fill", "kmeans"}, {"--refine-depth", "kmeans"},
+      {"--coverage-grading", "kmeans"}};
   for (const auto& [name, m] : owner)
     if (given(name) && method != m) throw CLI::ValidationError(name, fmt::format("applies to --method {} only (this run: {})", m, method));
   if (given("--interval") && (method == "hierarchy" || method == "random"))
@@ -160,7 +161,7 @@ struct SimplifyArgs {
   double interval = 0, normal_tol = SimplifyOptions{}.normal_tolerance, ratio = 0;
   std::size_t target = 0;
   bool repeat_split = false;
-  double coverage_spacing = SimplifyOptions{}.coverage_spacing;
+  double coverage_spacing = SimplifyOptions{}.coverage_spacing, coverage_grading = SimplifyOptions{}.coverage_grading;
   int refine_depth = 0;  // unset: the mode's
   double count_fill = -1;  // unset: the mode's
   std::size_t k = 16;
@@ -356,8 +357,13 @@ void add_simplify(CLI::App& app, Context& ctx) {
       ->check(CLI::IsMember({"paper", "angle", "none"}));
   sub->add_option("--refine", a->refine, "Refinement: paper (at most 4 leaves per deep cluster) or coverage")
       ->check(CLI::IsMember({"paper", "coverage"}));
-  sub->add_option("--coverage-spacing", a->coverage_spacing, "Coverage refinement: kept leaves at least this times DT apart")
+  sub->add_option("--coverage-spacing", a->coverage_spacing,
+                  "Coverage refinement: kept leaves of a refined cluster at least this times DT apart where its normals spread most")
       ->check(number_in(0.01, 1.99))->capture_default_str();
+  sub->add_option("--coverage-grading", a->coverage_grading,
+                  "Coverage refinement: a cluster whose leaves' normals spread by theta keeps them DT (NT / theta)^this apart, "
+                  "within [--coverage-spacing, 1] DT; 0: --coverage-spacing throughout")
+      ->check(number_in(0, 4))->capture_default_str();
   sub->add_option("--refine-depth", a->refine_depth,
                   fmt::format("Refine the initial clusters subdivided at least this deep; shallower ones keep every leaf (default "
                               "mode {}, paper mode 3: depth > 2)",
@@ -447,6 +453,7 @@ void add_simplify(CLI::App& app, Context& ctx) {
       if (a->refine == "coverage") o.refine = RefineMode::Coverage;
       o.repeat_boundary_split = a->repeat_split;
       o.coverage_spacing = a->coverage_spacing;
+      o.coverage_grading = a->coverage_grading;
       if (a->refine_depth > 0) o.refine_min_depth = a->refine_depth;
       if (a->count_fill >= 0) o.count_fill = a->count_fill;
       TargetSearch search;
@@ -472,6 +479,7 @@ void add_simplify(CLI::App& app, Context& ctx) {
                {"alpha", o.alpha},
                {"delta", o.delta},
                {"coverage_spacing", o.coverage_spacing},
+               {"coverage_grading", o.coverage_grading},
                {"refine_min_depth", o.refine_min_depth},
                {"count_fill", o.count_fill}}},
              {"table1",

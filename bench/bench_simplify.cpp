@@ -349,10 +349,11 @@ int main(int argc, char** argv) {
     else if (a.starts_with("--try=coverage_spacing=")) tried.coverage_spacing = std::stod(value), changed = true;
     else if (a.starts_with("--try=count_fill=")) tried.count_fill = std::stod(value), changed = true;
     else if (a.starts_with("--try=refine_min_depth=")) tried.refine_min_depth = std::stoi(value), changed = true;
+    else if (a.starts_with("--try=coverage_grading=")) tried.coverage_grading = std::stod(value), changed = true;
     else {
       std::fprintf(stderr, "usage: bench_simplify [--quick] [--speed | --tuning | --validation] [--nt=RADIANS] [--try=KNOB=VALUE]...\n"
                            "                      [--samplings=N (1-100): the default and the tried knobs, umbrella only, N samplings]\n"
-                           "  knobs: coverage_spacing, count_fill, refine_min_depth (the default mode's, changed)\n");
+                           "  knobs: coverage_spacing, coverage_grading, count_fill, refine_min_depth (the default mode's, changed)\n");
       return 2;
     }
   }

@@ -59,6 +59,7 @@ void validate(const SimplifyOptions& o) {
   if (!(o.alpha > 0)) throw Error("", "alpha", "must be positive");
   if (!(o.delta > 0 && o.delta < 1)) throw Error("", "delta", "must lie in (0, 1)");
   if (!(o.coverage_spacing > 0 && o.coverage_spacing < 2)) throw Error("", "coverage_spacing", "must lie in (0, 2)");
+  if (!(o.coverage_grading >= 0 && o.coverage_grading <= 4)) throw Error("", "coverage_grading", "must lie in [0, 4]");
   if (!(o.angle_gap > 0 && o.angle_gap < 2 * std::numbers::pi)) throw Error("", "angle_gap", "must lie in (0, 2 pi)");
   if (!(o.angle_radius_factor > 0)) throw Error("", "angle_radius_factor", "must be positive");
   if (o.refine_min_depth < 1) throw Error("", "refine_min_depth", "must be at least 1");
@@ -490,12 +491,27 @@ void subdivide(std::span<const Eigen::Vector3d> pts, std::span<const Eigen::Vect
   }
 }
 
+// The coverage refinement's spacing for one initial cluster, in DT: graded by the widest
+// angle theta between its leaves' normals, (NT / theta)^coverage_grading within
+// [coverage_spacing, 1]. A piecewise-linear surface strays from the true one by about its
+// curvature times the spacing squared, so the mean error at a given count is least when
+// the spacing shrinks as the square root of the curvature (theta over DT); grading 0
+// spaces every refined cluster's leaves coverage_spacing DT apart.
+double coverage_factor(std::span<const Eigen::Vector3d> nrm, const std::vector<Leaf>& leaves, const SimplifyOptions& o) {
+  if (o.coverage_grading == 0) return o.coverage_spacing;
+  double min_dot = 1;
+  for (std::size_t i = 0; i < leaves.size(); ++i)
+    for (std::size_t j = i + 1; j < leaves.size(); ++j) min_dot = std::min(min_dot, nrm[leaves[i].seed].dot(nrm[leaves[j].seed]));
+  const double theta = std::acos(std::clamp(min_dot, -1.0, 1.0));
+  return std::clamp(std::pow(o.normal_tolerance / std::max(theta, 1e-12), o.coverage_grading), o.coverage_spacing, 1.0);
+}
+
 // 3.4, Eqs. 14-16, for one initial cluster of depth > 2. `near_other_centroid(seed)` says
 // whether a leaf's seed lies within delta DT of a neighbouring centroid (Eq. 15).
 template <typename NearOther>
-void refine(std::span<const Eigen::Vector3d> pts, std::vector<Leaf>& leaves, const SimplifyOptions& o,
+void refine(std::span<const Eigen::Vector3d> pts, std::span<const Eigen::Vector3d> nrm, std::vector<Leaf>& leaves, const SimplifyOptions& o,
             NearOther near_other_centroid, std::vector<std::uint32_t>& kept) {
-  const double lim = (o.refine == RefineMode::Coverage ? o.coverage_spacing : o.delta) * o.space_interval;
+  const double lim = (o.refine == RefineMode::Coverage ? coverage_factor(nrm, leaves, o) : o.delta) * o.space_interval;
   const double lim2 = lim * lim;
   auto weight = [](const Leaf& l) { return static_cast<double>(l.depth) / static_cast<double>(l.size); };  // Eq. 14
   std::stable_sort(leaves.begin(), leaves.end(), [&](const Leaf& x, const Leaf& y) {
@@ -720,7 +736,7 @@ SimplifyResult run_kmeans(const PointCloud& cloud, const SimplifyOptions& o, con
           if (b.origin[h.first] != c) return true;
         return false;
       };
-      refine(pts, lv, o, near_other, kept[c]);
+      refine(pts, nrm, lv, o, near_other, kept[c]);
     }
   }
   std::vector<std::pair<std::uint32_t, std::uint32_t>> kept_cluster;  // (point, initial cluster)

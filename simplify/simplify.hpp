@@ -50,8 +50,13 @@ struct SimplifyOptions {
 
   RefineMode refine = RefineMode::Coverage;      // paper: Paper
   double delta = 1.0 / 3.0;                      // Eqs. 15-16
-  double coverage_spacing = 0.5;                 // coverage refinement: kept leaves of a deep
-                                                 // cluster at least this times DT apart
+  // Coverage refinement: a refined cluster's kept leaves lie at least coverage_spacing DT
+  // apart. With coverage_grading g > 0, DT (NT / theta)^g apart instead, theta the widest
+  // angle between its leaves' normals, within [coverage_spacing, 1] DT: on sampled meshes
+  // g = 0.5 (floor 0.4) lowered the errors by 2-5%, on a scan's merge (noisy normals) it
+  // put the cloud farther from the part (docs/simplification.md), so it is off.
+  double coverage_spacing = 0.5;
+  double coverage_grading = 0;
   // Refine initial clusters subdivided at least this deep; shallower ones keep every leaf
   // (a cluster split once across a sharp edge keeps a point on each face). Paper: 3
   // (depth > 2, section 3.4).

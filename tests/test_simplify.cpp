@@ -213,6 +213,41 @@ TEST(Simplify, DefaultRefinementThinsClustersSplitTwiceAndKeepsBothSidesOfOneSpl
   EXPECT_GT(r.stats.refined_clusters, whole.stats.refined_clusters);
 }
 
+// The graded coverage spacing (an option): on a sphere every cluster's normals spread by
+// about DT over the radius, so its leaves are spaced DT (NT / theta)^0.5, between the
+// fixed spacing's floor (more points) and DT (fewer), and never nearer than the floor.
+TEST(Simplify, GradedCoverageSpacesLeavesByTheirNormalsSpread) {
+  PointCloud c;
+  const int n = 20000;
+  for (int i = 0; i < n; ++i) {  // a Fibonacci sphere of radius 1, normals outward
+    const double z = 1 - (2 * i + 1.0) / n, r = std::sqrt(1 - z * z), phi = i * std::numbers::pi * (3 - std::sqrt(5.0));
+    c.positions.emplace_back(r * std::cos(phi), r * std::sin(phi), z);
+    c.normals.push_back(c.positions.back());
+  }
+  SimplifyOptions graded = default_options(0.6, 0.3);
+  graded.coverage_grading = 0.5;
+  graded.coverage_spacing = 0.4;
+  SimplifyOptions floor = graded, one = graded;
+  floor.coverage_grading = 0;  // coverage_spacing DT throughout
+  one.coverage_grading = 0;
+  one.coverage_spacing = 0.999;
+  const SimplifyResult g = simplify_kmeans(c, graded), f = simplify_kmeans(c, floor), o = simplify_kmeans(c, one);
+  ASSERT_GT(g.stats.refined_clusters, 0u);
+  EXPECT_LT(g.kept.size(), f.kept.size());
+  EXPECT_GT(g.kept.size(), o.kept.size());
+  std::map<std::uint32_t, std::vector<std::uint32_t>> by_cluster;
+  for (std::size_t i = 0; i < g.kept.size(); ++i) by_cluster[g.diagnostics.cluster_of_kept[i]].push_back(g.kept[i]);
+  for (const auto& [k, pts] : by_cluster) {
+    if (g.diagnostics.depth[k] < graded.refine_min_depth) continue;
+    for (std::size_t a = 0; a < pts.size(); ++a)
+      for (std::size_t b = a + 1; b < pts.size(); ++b)
+        EXPECT_GT((c.positions[pts[a]] - c.positions[pts[b]]).norm(), graded.coverage_spacing * graded.space_interval);
+  }
+  SimplifyOptions bad = graded;
+  bad.coverage_grading = -1;
+  expect_error([&] { simplify_kmeans(c, bad); }, {"coverage_grading", "[0, 4]"});
+}
+
 TEST(Simplify, CountFallsAsIntervalOrToleranceGrows) {
   const PointCloud& c = fandisk();
   for (bool paper : {false, true}) {
