@@ -506,7 +506,7 @@ double coverage_factor(std::span<const Eigen::Vector3d> nrm, const std::vector<L
   return std::clamp(std::pow(o.normal_tolerance / std::max(theta, 1e-12), o.coverage_grading), o.coverage_spacing, 1.0);
 }
 
-// 3.4, Eqs. 14-16, for one initial cluster of depth > 2. `near_other_centroid(seed)` says
+// 3.4, Eqs. 14-16, for one initial cluster of depth >= refine_min_depth (paper: > 2). `near_other_centroid(seed)` says
 // whether a leaf's seed lies within delta DT of a neighbouring centroid (Eq. 15).
 template <typename NearOther>
 void refine(std::span<const Eigen::Vector3d> pts, std::span<const Eigen::Vector3d> nrm, std::vector<Leaf>& leaves, const SimplifyOptions& o,
@@ -814,14 +814,20 @@ double predicted_interval(const CubeCount& cubes, double rho, std::size_t target
   return best_x;
 }
 
+// A result's kept points grouped by their initial cluster (of `clusters`).
+std::vector<std::vector<std::uint32_t>> kept_by_cluster(const SimplifyResult& res, std::size_t clusters) {
+  std::vector<std::vector<std::uint32_t>> kept(clusters);
+  for (std::size_t i = 0; i < res.kept.size(); ++i) kept[res.diagnostics.cluster_of_kept[i]].push_back(res.kept[i]);
+  return kept;
+}
+
 // The count fill of the target search: adds `extra` points to a run's result, one at a
 // time, each the member farthest from the kept points of its own initial cluster, taken
 // from the cluster that covers its members worst (farthest-point insertion per cluster).
 // The run's adaptive density stays; the points close the gap where coverage is thinnest.
 void fill_to_count(std::span<const Eigen::Vector3d> pts, const Clusters& init, SimplifyResult& res, std::size_t extra) {
   const std::size_t nc = init.size();
-  std::vector<std::vector<std::uint32_t>> kept(nc);
-  for (std::size_t i = 0; i < res.kept.size(); ++i) kept[res.diagnostics.cluster_of_kept[i]].push_back(res.kept[i]);
+  const std::vector<std::vector<std::uint32_t>> kept = kept_by_cluster(res, nc);
   struct Farthest {
     double d2;
     std::uint32_t cluster, slot;  // slot: the member's place in init.members
@@ -865,8 +871,7 @@ void fill_to_count(std::span<const Eigen::Vector3d> pts, const Clusters& init, S
 // of the closest pair of kept points within an initial cluster (where the run put its
 // points densest; of the two, the later in the input), never a cluster's last point.
 void trim_to_count(std::span<const Eigen::Vector3d> pts, std::size_t clusters, SimplifyResult& res, std::size_t surplus) {
-  std::vector<std::vector<std::uint32_t>> kept(clusters);
-  for (std::size_t i = 0; i < res.kept.size(); ++i) kept[res.diagnostics.cluster_of_kept[i]].push_back(res.kept[i]);
+  std::vector<std::vector<std::uint32_t>> kept = kept_by_cluster(res, clusters);
   struct Closest {
     double d2;
     std::uint32_t cluster, point;  // point: the one of the pair to remove
@@ -903,6 +908,12 @@ void trim_to_count(std::span<const Eigen::Vector3d> pts, std::size_t clusters, S
   res.stats.kept = res.kept.size();
 }
 
+// The count fill either way: a run below `count` filled up to it, one above trimmed down.
+void fill_or_trim(std::span<const Eigen::Vector3d> pts, const Clusters& init, SimplifyResult& res, std::size_t count) {
+  if (res.kept.size() < count) fill_to_count(pts, init, res, count - res.kept.size());
+  if (res.kept.size() > count) trim_to_count(pts, init.size(), res, res.kept.size() - count);
+}
+
 }  // namespace
 
 SimplifyResult simplify_kmeans_filled(const PointCloud& cloud, const SimplifyOptions& o, std::size_t count, const Progress& progress) {
@@ -910,8 +921,7 @@ SimplifyResult simplify_kmeans_filled(const PointCloud& cloud, const SimplifyOpt
   check_input(cloud);
   Clusters init;
   SimplifyResult r = run_kmeans(cloud, o, progress, init);
-  if (r.kept.size() < count) fill_to_count(cloud.positions, init, r, count - r.kept.size());
-  if (r.kept.size() > count) trim_to_count(cloud.positions, init.size(), r, r.kept.size() - count);
+  fill_or_trim(cloud.positions, init, r, count);
   return r;
 }
 
@@ -1031,8 +1041,7 @@ struct CountSearch {
     }
   }
   SimplifyResult finish(double x, TargetSearch* search) {
-    if (o.count_fill > 0 && last.kept.size() < target) fill_to_count(cloud.positions, init, last, target - last.kept.size());
-    if (o.count_fill > 0 && last.kept.size() > target) trim_to_count(cloud.positions, init.size(), last, last.kept.size() - target);
+    if (o.count_fill > 0) fill_or_trim(cloud.positions, init, last, target);
     if (search) *search = {x, evals};
     report(progress, "target search", 1.0);
     return std::move(last);

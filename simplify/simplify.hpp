@@ -86,7 +86,7 @@ struct SimplifyStats {
   std::size_t boundary_splits = 0;       // Eq. 13 fired (once per new cluster)
   std::size_t clusters = 0;              // after the boundary step
   std::size_t leaves = 0;                // after recursive subdivision
-  std::size_t refined_clusters = 0;      // initial clusters of depth > 2
+  std::size_t refined_clusters = 0;      // initial clusters of depth >= refine_min_depth
   std::size_t kept = 0;                  // after refinement (and the count fill)
   std::size_t filled = 0;                // added by the target search's count fill
   std::size_t trimmed = 0;               // removed by it (a run a little over the target)

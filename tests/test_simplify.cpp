@@ -52,6 +52,13 @@ const PointCloud& fandisk() {
 double border_distance(const Eigen::Vector3d& p) {
   return std::min({p.x(), p.y(), 1 - p.x(), 1 - p.y()});
 }
+// A result's kept points by their initial cluster (diagnostics.cluster_of_kept).
+std::map<std::uint32_t, std::vector<std::uint32_t>> kept_by_cluster(const SimplifyResult& r) {
+  std::map<std::uint32_t, std::vector<std::uint32_t>> by;
+  for (std::size_t i = 0; i < r.kept.size(); ++i) by[r.diagnostics.cluster_of_kept[i]].push_back(r.kept[i]);
+  return by;
+}
+
 }  // namespace
 
 TEST(Simplify, FlatSquareNoSubdivisionAndBoundaryAlongTheBorder) {
@@ -147,10 +154,8 @@ TEST(Simplify, PaperRefinementKeepsAtMostFourLeavesDeltaDtApart) {
   SimplifyOptions o = paper_options(0.04, 0.2);
   const SimplifyResult r = simplify_kmeans(c, o);
   ASSERT_GT(r.stats.refined_clusters, 0u);
-  std::map<std::uint32_t, std::vector<std::uint32_t>> by_cluster;
-  for (std::size_t i = 0; i < r.kept.size(); ++i) by_cluster[r.diagnostics.cluster_of_kept[i]].push_back(r.kept[i]);
   std::size_t refined = 0;
-  for (const auto& [k, pts] : by_cluster) {
+  for (const auto& [k, pts] : kept_by_cluster(r)) {
     if (r.diagnostics.depth[k] <= 2) continue;
     ++refined;
     EXPECT_LE(pts.size(), 4u);
@@ -162,9 +167,7 @@ TEST(Simplify, PaperRefinementKeepsAtMostFourLeavesDeltaDtApart) {
   // The coverage refinement keeps Eq. 16 too (at its own spacing), without the cap of four.
   o.refine = RefineMode::Coverage;
   const SimplifyResult cov = simplify_kmeans(c, o);
-  by_cluster.clear();
-  for (std::size_t i = 0; i < cov.kept.size(); ++i) by_cluster[cov.diagnostics.cluster_of_kept[i]].push_back(cov.kept[i]);
-  for (const auto& [k, pts] : by_cluster) {
+  for (const auto& [k, pts] : kept_by_cluster(cov)) {
     if (cov.diagnostics.depth[k] <= 2) continue;
     for (std::size_t a = 0; a < pts.size(); ++a)
       for (std::size_t b = a + 1; b < pts.size(); ++b)
@@ -181,11 +184,6 @@ TEST(Simplify, DefaultRefinementThinsClustersSplitTwiceAndKeepsBothSidesOfOneSpl
   const SimplifyOptions o = default_options(0.04, 0.3);
   ASSERT_EQ(o.refine_min_depth, 2);
   ASSERT_EQ(paper_options(0.04, 0.3).refine_min_depth, 3);
-  auto kept_by_cluster = [](const SimplifyResult& r) {
-    std::map<std::uint32_t, std::vector<std::uint32_t>> by;
-    for (std::size_t i = 0; i < r.kept.size(); ++i) by[r.diagnostics.cluster_of_kept[i]].push_back(r.kept[i]);
-    return by;
-  };
   // The closest pair of kept points among the clusters of exactly depth 2, and the
   // fewest kept in a cluster of depth 1.
   auto closest_at_depth_two = [&](const SimplifyResult& r, std::size_t& fewest_at_one) {
@@ -235,9 +233,7 @@ TEST(Simplify, GradedCoverageSpacesLeavesByTheirNormalsSpread) {
   ASSERT_GT(g.stats.refined_clusters, 0u);
   EXPECT_LT(g.kept.size(), f.kept.size());
   EXPECT_GT(g.kept.size(), o.kept.size());
-  std::map<std::uint32_t, std::vector<std::uint32_t>> by_cluster;
-  for (std::size_t i = 0; i < g.kept.size(); ++i) by_cluster[g.diagnostics.cluster_of_kept[i]].push_back(g.kept[i]);
-  for (const auto& [k, pts] : by_cluster) {
+  for (const auto& [k, pts] : kept_by_cluster(g)) {
     if (g.diagnostics.depth[k] < graded.refine_min_depth) continue;
     for (std::size_t a = 0; a < pts.size(); ++a)
       for (std::size_t b = a + 1; b < pts.size(); ++b)
