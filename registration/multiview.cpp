@@ -70,7 +70,7 @@ struct Edge {
   std::size_t i = 0, j = 0;
   std::size_t stride = 1;    // sample k is point k * stride of view i
   std::vector<Pair> pairs;   // per sample
-  std::vector<TrackedNearest> nearest;  // each sample's last search
+  std::vector<TrackedNearest> nearest;  // each sample's last search (empty: not tracked, searched once)
   pair_form::Matrix16 A = pair_form::Matrix16::Zero();  // the pairs' cost as a form (pair_form.hpp),
   pair_form::Matrix16 F = pair_form::Matrix16::Zero();  // ... and its square root, which Ceres reads
 };
@@ -247,13 +247,17 @@ double refresh(Edge& e, const std::vector<View>& views, const std::vector<Pose6>
     pr.weight = 0;
     energy += saturated;
     const Eigen::Vector3d p = Ti * source.positions[k * e.stride];
-    if (!nearest_within(views[e.j].full_tree(), Tj_inv * p, reach, search_bound * reach, e.nearest[k], pr.target)) continue;
+    const Eigen::Vector3d q = Tj_inv * p;
+    double d2;
+    const bool found = e.nearest.empty() ? views[e.j].full_tree().nearest_within(q, reach, pr.target, d2)
+                                         : nearest_within(views[e.j].full_tree(), q, reach, search_bound * reach, e.nearest[k], pr.target);
+    if (!found) continue;
     // Tukey's biweight, w = (1 - (r/c)^2)^2 for |r| < c, as the square root on the residual.
     const double res = (Tj.linear() * target.normals[pr.target]).dot(p - Tj * target.positions[pr.target]);
     const double u2 = (res / tukey_c) * (res / tukey_c);
     if (u2 >= 1) continue;
     pr.weight = 1 - u2;
-    energy -= saturated * std::pow(1 - u2, 3);
+    energy -= saturated * pr.weight * pr.weight * pr.weight;
   }
   e.A = pair_form::sum_of_outer_products(e.pairs.size(), [&](std::size_t k, pair_form::Vector16& a) {
     const Pair& pr = e.pairs[k];
@@ -315,19 +319,20 @@ void covariances(const std::vector<Edge>& edges, const std::vector<Pose6>& x, st
 // outside the overlap find no pair and add nothing; an edge's weight therefore goes with
 // its overlap. (Keeping only the samples paired at the start, or spreading a fixed count
 // over the overlap, both measured worse on the CAD parts: docs/registration.md.)
-Edge edge_samples(std::size_t size, std::size_t i, std::size_t j, std::size_t samples) {
+// `tracked`: the samples keep their last search, for refreshes to come.
+Edge edge_samples(std::size_t size, std::size_t i, std::size_t j, std::size_t samples, bool tracked) {
   Edge e;
   e.i = i;
   e.j = j;
   e.stride = std::max<std::size_t>(1, size / std::max<std::size_t>(1, samples));
   e.pairs.resize((size + e.stride - 1) / e.stride);
-  e.nearest.resize(e.pairs.size());
+  if (tracked) e.nearest.resize(e.pairs.size());
   return e;
 }
 
 // Every accepted pair as two edges (both directions), each with `samples` samples.
 std::vector<Edge> joint_edges(const std::vector<View>& views, const std::vector<PairReport>& pairs, std::size_t samples,
-                              std::vector<std::size_t>& edge_pair) {
+                              std::vector<std::size_t>& edge_pair, bool tracked = true) {
   std::vector<std::array<std::size_t, 2>> ends;
   edge_pair.clear();
   for (std::size_t k = 0; k < pairs.size(); ++k) {
@@ -338,7 +343,7 @@ std::vector<Edge> joint_edges(const std::vector<View>& views, const std::vector<
   }
   std::vector<Edge> edges(ends.size());
 #pragma omp parallel for schedule(dynamic)
-  for (std::size_t k = 0; k < ends.size(); ++k) edges[k] = edge_samples(views[ends[k][0]].full().size(), ends[k][0], ends[k][1], samples);
+  for (std::size_t k = 0; k < ends.size(); ++k) edges[k] = edge_samples(views[ends[k][0]].full().size(), ends[k][0], ends[k][1], samples, tracked);
   return edges;
 }
 
@@ -478,7 +483,9 @@ int joint_refinement(const std::vector<View>& views, std::vector<PairReport>& pa
     MultiviewOptions last = o;
     last.global_iterations = 1;
     last.global_acceleration = 0;
-    edges = joint_edges(views, pairs, o.final_samples, edge_pair);
+    // Searched once: a plain nearest within the reach, no second nearest, no state kept
+    // (fresh pages cost more than the searches here).
+    edges = joint_edges(views, pairs, o.final_samples, edge_pair, false);
     refreshes += refine_jointly(edges, views, x, last, reach, diagonal, cost, progress);
   }
   std::size_t active = 0;
