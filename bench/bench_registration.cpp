@@ -2,8 +2,8 @@
 // in the same run: turntable sets rendered by the simulator (CGAL meshes scaled to a
 // 145-160 mm diagonal), decoded, with point noise of a share of the diagonal added, and a
 // prior off by 2-5 degrees and 1-2% of the diagonal per view (about the part). Prints each
-// method's mean and worst rotation error per view, worst translation (as a share of the
-// diagonal, at the view's points), seconds, and the time ratio. Then the same views with
+// method's mean and worst rotation error per view, mean and worst translation error (as a
+// share of the diagonal, at the view's points' centroid), seconds, and the time ratio. Then the same views with
 // no prior: neighbouring pairs placed by features (ours: FPFH, mutual matches, RANSAC,
 // ICP; Open3D's FPFH and RANSAC with its mutual filter, then ICP), each pair counted as
 // placed (within 1 degree of the truth), refused (a failure reported as one), or
@@ -45,7 +45,7 @@ namespace fs = std::filesystem;
 namespace {
 
 struct Errors {
-  double mean_deg = 0, worst_deg = 0, worst_translation = 0;
+  double mean_deg = 0, worst_deg = 0, mean_translation = 0, worst_translation = 0;
 };
 
 Errors errors(const std::vector<Eigen::Isometry3d>& truth, const std::vector<Eigen::Isometry3d>& est, const std::vector<PointCloud>& views,
@@ -57,7 +57,9 @@ Errors errors(const std::vector<Eigen::Isometry3d>& truth, const std::vector<Eig
     e.worst_deg = std::max(e.worst_deg, deg);
     Eigen::Vector3d c = Eigen::Vector3d::Zero();
     for (const auto& p : views[v].positions) c += p / static_cast<double>(views[v].size());
-    e.worst_translation = std::max(e.worst_translation, (est[v] * c - truth[v] * c).norm() / diag);
+    const double t = (est[v] * c - truth[v] * c).norm() / diag;
+    e.mean_translation += t / static_cast<double>(truth.size() - 1);
+    e.worst_translation = std::max(e.worst_translation, t);
   }
   return e;
 }
@@ -129,8 +131,8 @@ void no_prior(const std::vector<PointCloud>& views, const std::vector<Eigen::Iso
       rel.push_back(truth[0].inverse() * truth[v]);
     }
     const Errors e = errors(rel, est, views, diag);
-    std::printf("%-22s no prior, then registered: mean %.4f deg, worst %.4f deg, worst t %.4f%%, %.2f s in all\n", "", e.mean_deg, e.worst_deg,
-                100 * e.worst_translation, c.seconds + r.seconds);
+    std::printf("%-22s no prior, then registered: mean %.4f deg, worst %.4f deg, mean t %.4f%%, worst t %.4f%%, %.2f s in all\n", "", e.mean_deg,
+                e.worst_deg, 100 * e.mean_translation, 100 * e.worst_translation, c.seconds + r.seconds);
   } catch (const Error& e) {
     std::printf("%-22s no prior, then registered: failed: %s\n", "", e.what());
   }
@@ -139,18 +141,20 @@ void no_prior(const std::vector<PointCloud>& views, const std::vector<Eigen::Iso
 // Mean over the seeds of each seed's mean rotation error, the worst seed's mean, the worst
 // view of any seed, and the mean seconds.
 struct Summary {
-  double mean_deg = 0, worst_seed_deg = 0, worst_deg = 0, worst_translation = 0, seconds = 0;
+  double mean_deg = 0, worst_seed_deg = 0, worst_deg = 0, mean_translation = 0, worst_translation = 0, seconds = 0;
   void add(const Errors& e, double seconds, int seeds) {
     mean_deg += e.mean_deg / seeds;
     worst_seed_deg = std::max(worst_seed_deg, e.mean_deg);
     worst_deg = std::max(worst_deg, e.worst_deg);
+    mean_translation += e.mean_translation / seeds;
     worst_translation = std::max(worst_translation, e.worst_translation);
     this->seconds += seconds / seeds;
   }
 };
 
 void print(const char* mesh, const char* method, const Summary& s, double o3d_seconds) {
-  std::printf("%-22s %-15s %10.4f %10.4f %10.4f %12.4f %8.2f %7.2fx\n", mesh, method, s.mean_deg, s.worst_seed_deg, s.worst_deg, 100 * s.worst_translation,
+  std::printf("%-22s %-15s %10.4f %10.4f %10.4f %10.4f %12.4f %8.2f %7.2fx\n", mesh, method, s.mean_deg, s.worst_seed_deg, s.worst_deg,
+              100 * s.mean_translation, 100 * s.worst_translation,
               s.seconds, s.seconds / o3d_seconds);
 }
 
@@ -222,7 +226,8 @@ int main(int argc, char** argv) {
   if (meshes.empty()) meshes = {"meshes/fandisk.off", "meshes/bunny00.off", "meshes/couplingdown.off"};
   std::printf("%d views, point noise %.3g%% of the diagonal, priors 2-5 deg and 1-2%% off, %d seeds of noise and priors; "
               "Open3D 0.16 multiway (tuned) in the same run\n", n, 100 * noise, seeds);
-  std::printf("%-22s %-15s %10s %10s %10s %12s %8s %8s\n", "mesh", "method", "mean deg", "worst seed", "worst view", "worst t %", "seconds", "time/o3d");
+  std::printf("%-22s %-15s %10s %10s %10s %10s %12s %8s %8s\n", "mesh", "method", "mean deg", "worst seed", "worst view", "mean t %", "worst t %", "seconds",
+              "time/o3d");
   for (const std::string& mesh : meshes) {
     sim::Rig rig = sim::load_rig(sim::default_rig_path());
     rig.camera.width = 640;

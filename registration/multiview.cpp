@@ -142,13 +142,13 @@ View centred_view(const PointCloud& view, const Eigen::Isometry3d& prior, const 
   return w;
 }
 
-// The candidates among each view's `per_view` largest prior overlaps (a pair stays when
-// it is among either view's): views seen from all round (a tilted turntable) overlap
+// Which candidates are among each view's `per_view` largest prior overlaps (a pair stays
+// when it is among either view's): views seen from all round (a tilted turntable) overlap
 // every other, and all to all grows as the square of the views while the far pairs add
-// little that the near ones do not already hold.
-std::vector<PairReport> best_pairs_per_view(std::vector<PairReport> pairs, std::size_t views, std::size_t per_view) {
-  if (per_view == 0) return pairs;
-  std::vector<char> keep(pairs.size(), 0);
+// little that the near ones do not already hold (docs/registration.md has the figures).
+std::vector<char> best_pairs_per_view(const std::vector<PairReport>& pairs, std::size_t views, std::size_t per_view) {
+  std::vector<char> keep(pairs.size(), per_view == 0);
+  if (per_view == 0) return keep;
   for (std::size_t v = 0; v < views; ++v) {
     std::vector<std::size_t> mine;
     for (std::size_t k = 0; k < pairs.size(); ++k)
@@ -156,10 +156,7 @@ std::vector<PairReport> best_pairs_per_view(std::vector<PairReport> pairs, std::
     std::stable_sort(mine.begin(), mine.end(), [&](std::size_t a, std::size_t b) { return pairs[a].prior_overlap > pairs[b].prior_overlap; });
     for (std::size_t i = 0; i < std::min(per_view, mine.size()); ++i) keep[mine[i]] = 1;
   }
-  std::vector<PairReport> out;
-  for (std::size_t k = 0; k < pairs.size(); ++k)
-    if (keep[k]) out.push_back(pairs[k]);
-  return out;
+  return keep;
 }
 
 // Pairwise ICP of one candidate pair from the priors, judged; returns its motion.
@@ -479,13 +476,14 @@ int joint_refinement(const std::vector<View>& views, std::vector<PairReport>& pa
   double cost = 0;
   int refreshes = refine_jointly(edges, views, x, o, reach, diagonal, cost, progress);
   if (o.final_samples > o.global_samples) {
-    // The final pass: new samples, so plain (nothing to extrapolate from), one refresh.
+    // The final pass: new samples, so plain (nothing to extrapolate from), at most
+    // final_refreshes refreshes. Searched only once, the samples are not tracked: a plain
+    // nearest within the reach, no second nearest, no state kept (fresh pages cost more
+    // than the searches there).
     MultiviewOptions last = o;
-    last.global_iterations = 1;
+    last.global_iterations = o.final_refreshes;
     last.global_acceleration = 0;
-    // Searched once: a plain nearest within the reach, no second nearest, no state kept
-    // (fresh pages cost more than the searches here).
-    edges = joint_edges(views, pairs, o.final_samples, edge_pair, false);
+    edges = joint_edges(views, pairs, o.final_samples, edge_pair, o.final_refreshes > 1);
     refreshes += refine_jointly(edges, views, x, last, reach, diagonal, cost, progress);
   }
   std::size_t active = 0;
@@ -574,8 +572,8 @@ struct IncrementalRegistration::State {
     }
   }
 
-  // Candidates among each view's largest overlaps only (max_pairs_per_view), before any
-  // is aligned; then the pairs in the order of their views (i < j), as a set at once.
+  // The pairs in the order of their views (i < j), as a set at once; then only those
+  // among each view's largest overlaps (max_pairs_per_view), which needs every view.
   void keep_best_pairs() {
     std::vector<std::size_t> order(pairs.size());
     std::iota(order.begin(), order.end(), std::size_t{0});
@@ -586,17 +584,25 @@ struct IncrementalRegistration::State {
     std::vector<char> al;
     for (const std::size_t k : order) p.push_back(pairs[k]), m.push_back(motion[k]), al.push_back(aligned[k]);
     pairs = std::move(p), motion = std::move(m), aligned = std::move(al);
-    if (o.max_pairs_per_view == 0) return;
-    const std::vector<PairReport> kept = best_pairs_per_view(pairs, views.size(), o.max_pairs_per_view);
-    pairs = kept;
-    motion.assign(pairs.size(), Eigen::Isometry3d::Identity());
-    aligned.assign(pairs.size(), 0);
+    const std::size_t others = views.size() - 1;
+    const std::size_t per_view =
+        o.max_pairs_per_view ? o.max_pairs_per_view : static_cast<std::size_t>(std::ceil(o.candidate_share * static_cast<double>(others) - 1e-9));
+    if (per_view >= others) return;
+    // A pair's ICP depends on its two views alone: those aligned as the views came keep
+    // their motions, and the set is the one register_views aligns.
+    const std::vector<char> keep = best_pairs_per_view(pairs, views.size(), per_view);
+    std::size_t n = 0;
+    for (std::size_t k = 0; k < pairs.size(); ++k)
+      if (keep[k]) pairs[n] = pairs[k], motion[n] = motion[k], aligned[n] = aligned[k], ++n;
+    pairs.resize(n), motion.resize(n), aligned.resize(n);
   }
 
   MultiviewResult finish(const Progress& progress) {
     const auto t0 = std::chrono::steady_clock::now();
     if (views.size() < 2) throw Error("", "views", fmt::format("{} view(s): registration needs at least two", views.size()));
     if (o.fixed_view >= views.size()) throw Error("", "fixed_view", fmt::format("{} is not a view (there are {})", o.fixed_view, views.size()));
+    if (!(o.candidate_share > 0 && o.candidate_share <= 1))
+      throw Error("", "candidate_share", fmt::format("{} is not a share in (0, 1]", o.candidate_share));
     keep_best_pairs();
     align_pending(progress);
     MultiviewResult out;
@@ -642,16 +648,17 @@ void IncrementalRegistration::add(const PointCloud& view, const Eigen::Isometry3
   s_->views.push_back(centred_view(view, prior, s_->frame.centre, s_->levels, s_->coarse_voxel));
   s_->priors.push_back(prior);
   for (std::size_t i = 0; i < k; ++i) s_->consider(i, k);
-  // Each view's pairs while the next is captured; with a cap per view, only once all
-  // views (and so every view's largest overlaps) are known.
-  if (s_->o.max_pairs_per_view == 0) s_->align_pending({});
+  // Each view's pairs while the next is captured. With a cap per view, those the cap
+  // leaves out at the end (it needs every view's overlaps) were aligned for nothing, but
+  // in time the capture left idle.
+  s_->align_pending({});
   s_->incremental = true;
   s_->setup_seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
 
 void IncrementalRegistration::refine_so_far() {
   const auto t0 = std::chrono::steady_clock::now();
-  if (s_->o.max_pairs_per_view == 0) s_->warm_up();
+  s_->warm_up();
   s_->setup_seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
 

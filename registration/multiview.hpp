@@ -20,7 +20,12 @@ namespace scanpipe {
 struct MultiviewOptions {
   IcpOptions pairwise;                // levels empty: default_levels of the part's diagonal
   double min_overlap = 0.25;          // a pair needs this share of the smaller view's samples paired
-  std::size_t max_pairs_per_view = 0; // candidates: only each view's this many largest prior overlaps (0: every pair)
+  // Candidates: only each view's largest prior overlaps, up to this share of the other
+  // views (rounded up; 1: every pair). On a turntable, a half is the views within a quarter
+  // turn either way: as accurate as every pair, in a half to three quarters of the time
+  // (docs/registration.md).
+  double candidate_share = 0.5;
+  std::size_t max_pairs_per_view = 0; // when not 0: this many per view instead of the share
   double max_prior_rotation_deg = 10; // a pair's correction beyond this disagrees with the priors
   double max_prior_translation = 0.05;  // ... or beyond this share of the diagonal
   double max_rms = 0.004;             // a pair's point-to-plane rms beyond this share of the diagonal is not trusted
@@ -36,6 +41,7 @@ struct MultiviewOptions {
   // need polishing, and with noisy views their error is mostly the noise the samples
   // happen to carry: more samples at the end average it down (docs/registration.md).
   std::size_t final_samples = 20000;
+  int final_refreshes = 3;            // ... at most this many refreshes (one left it short of converged)
   // IncrementalRegistration::refine_so_far: the views so far refined jointly with this
   // many refreshes while the next view is captured; finish() then takes at most this many
   // too, the last view's pairs being all that is new (0: none, finish() starts from the

@@ -1,6 +1,7 @@
 // Point-to-plane ICP recovers known rigid motions of a real mesh's samples.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cstdio>
 #include <cstdlib>
 #include <numbers>
@@ -197,7 +198,7 @@ TEST(Multiview, EightViewsOfTheFandiskFromAnOffPrior) {
   }
   std::printf("fandisk, 8 views, 0.05%% noise: mean %.4f deg, worst %.4f deg, worst translation %.5f%% of the diagonal, %.2f s\n", mean_deg,
               worst_deg, 100 * worst_t, r.seconds);
-  // Measured: mean 0.0085 deg, worst 0.0118 deg, worst 0.021% of the diagonal. The issue's
+  // Measured: mean 0.0079 deg, worst 0.0114 deg, worst 0.019% of the diagonal. The issue's
   // target (0.01 deg mean, 0.005% of the diagonal) holds for the mean here, not for the
   // translation.
   EXPECT_LT(mean_deg, 0.025);
@@ -214,26 +215,70 @@ TEST(Multiview, EightViewsOfTheFandiskFromAnOffPrior) {
 }
 
 // The final pass over more samples: with noisy views, the converged poses' error is mostly
-// the noise their samples carry, and one last refresh with 20,000 samples per edge averages
-// it down. Over three sets of noise and priors (one set alone moves by a third); these
+// the noise their samples carry, and a last few refreshes with 20,000 samples per edge
+// average it down. Over three sets of noise and priors (one set alone moves by a third); these
 // views are samples of the mesh (fewer points than rendered ones), so the gain is smaller.
 TEST(Multiview, TheFinalPassOverMoreSamplesAveragesTheNoiseDown) {
   const Mesh m = read_mesh(data_file("meshes/fandisk.off"));
-  MultiviewOptions no_final;
+  // Every pair: these views are small (60,000 points sampled on the whole part), and over
+  // the default candidates alone the gain was 3% (0.0100 against 0.0103 deg).
+  MultiviewOptions every;
+  every.candidate_share = 1;
+  MultiviewOptions no_final = every;
   no_final.final_samples = 0;
   double with = 0, without = 0;
   for (std::uint64_t seed = 0; seed < 3; ++seed) {
     const Turntable t = turntable(m, 8, 0.0005, 11 + seed);
     const auto priors = perturbed(t, 21 + seed);
-    const MultiviewResult a = register_views(t.views, priors), b = register_views(t.views, priors, no_final);
-    EXPECT_EQ(a.joint_refreshes, b.joint_refreshes + 1) << "one more refresh, the final one";
+    const MultiviewResult a = register_views(t.views, priors, every), b = register_views(t.views, priors, no_final);
+    EXPECT_GE(a.joint_refreshes, b.joint_refreshes + 1) << "the final refreshes come after the others";
+    EXPECT_LE(a.joint_refreshes, b.joint_refreshes + MultiviewOptions{}.final_refreshes);
     for (std::size_t v = 1; v < 8; ++v) {
       with += rotation_between_deg(t.truth[v], a.poses[v].world_from_view) / 21;
       without += rotation_between_deg(t.truth[v], b.poses[v].world_from_view) / 21;
     }
   }
   std::printf("fandisk, 8 views, 0.05%% noise, 3 seeds: mean %.4f deg with the final pass, %.4f without\n", with, without);
-  EXPECT_LT(with, 0.95 * without);  // measured 0.0109 against 0.0122 (rendered views: docs/registration.md)
+  EXPECT_LT(with, 0.95 * without);  // measured 0.0107 against 0.0122 (rendered views: docs/registration.md)
+}
+
+// The candidates: each view's largest prior overlaps, up to half the other views (on a
+// turntable of 8, the ring and the skip-one pairs), not every overlapping pair; a share of
+// 1 keeps every pair, and a share out of (0, 1] is an error that names it.
+TEST(Multiview, CandidatesAreEachViewsLargestOverlapsUpToTheShare) {
+  const Turntable t = turntable(read_mesh(data_file("meshes/fandisk.off")), 8, 0.0005, 3);
+  const auto priors = perturbed(t, 5);
+  MultiviewOptions every;
+  every.candidate_share = 1;
+  every.final_samples = 0;
+  MultiviewOptions half = every;
+  half.candidate_share = 0.5;
+  const MultiviewResult a = register_views(t.views, priors, half), b = register_views(t.views, priors, every);
+  const auto has = [](const MultiviewResult& r, std::size_t i, std::size_t j) {
+    return std::any_of(r.pairs.begin(), r.pairs.end(), [&](const PairReport& p) { return std::minmax(p.source, p.target) == std::minmax(i, j); });
+  };
+  std::printf("candidates: %zu of a half share, %zu of every pair\n", a.pairs.size(), b.pairs.size());
+  // Each view's 4 largest prior overlaps (a half of 7, rounded up) among every pair's, and
+  // no pair that is not among either of its views'.
+  std::vector<std::vector<std::pair<double, std::size_t>>> by_view(8);
+  for (std::size_t k = 0; k < b.pairs.size(); ++k)
+    for (const std::size_t v : {b.pairs[k].source, b.pairs[k].target}) by_view[v].emplace_back(-b.pairs[k].prior_overlap, k);
+  std::vector<char> top(b.pairs.size(), 0);
+  for (auto& mine : by_view) {
+    std::sort(mine.begin(), mine.end());
+    for (std::size_t i = 0; i < std::min<std::size_t>(4, mine.size()); ++i) top[mine[i].second] = 1;
+  }
+  for (std::size_t k = 0; k < b.pairs.size(); ++k)
+    EXPECT_EQ(has(a, b.pairs[k].source, b.pairs[k].target), top[k] == 1) << "pair " << b.pairs[k].source << "-" << b.pairs[k].target;
+  for (std::size_t v = 0; v < 8; ++v) EXPECT_TRUE(has(a, v, (v + 1) % 8)) << "ring pair " << v;
+  EXPECT_LT(a.pairs.size(), b.pairs.size());
+  EXPECT_TRUE(std::any_of(b.pairs.begin(), b.pairs.end(), [](const PairReport& p) { return (p.target + 8 - p.source) % 8 == 4; }))
+      << "every pair: the views opposite each other overlap too (seen from above)";
+  for (const double bad : {0.0, 1.5}) {
+    MultiviewOptions o;
+    o.candidate_share = bad;
+    expect_error([&] { register_views(t.views, priors, o); }, {"candidate_share"});
+  }
 }
 
 // Anderson acceleration of the joint refreshes: on noisy views (0.2% of the diagonal, where
