@@ -135,7 +135,7 @@ DecodeMapFiles stage_maps(OutputSet& outs, const std::string& dir) {
 
 // Options that belong to another method, or to a step not asked for, are refused:
 // silently ignoring them would run something other than what was asked.
-void reject_conflicts(const CLI::App& sub, const std::string& method) {
+void reject_conflicts(const CLI::App& sub, const std::string& method, const std::string& mode, const std::string& refine) {
   auto given = [&](const char* name) { return sub.get_option(name)->count() > 0; };
   const int counts = given("--target") + given("--ratio") + given("--interval");
   if (counts > 1)
@@ -148,6 +148,13 @@ void reject_conflicts(const CLI::App& sub, const std::string& method) {
       {"--coverage-grading", "kmeans"}};
   for (const auto& [name, m] : owner)
     if (given(name) && method != m) throw CLI::ValidationError(name, fmt::format("applies to --method {} only (this run: {})", m, method));
+  // The coverage spacing and grading shape the coverage refinement only: the paper's
+  // keeps at most four leaves whatever they say.
+  const bool paper_refine = refine == "paper" || (refine.empty() && mode == "paper");
+  for (const char* name : {"--coverage-spacing", "--coverage-grading"})
+    if (given(name) && paper_refine)
+      throw CLI::ValidationError(name, refine.empty() ? "applies to the coverage refinement, and --mode paper refines as the paper does: add --refine coverage"
+                                                      : "applies to the coverage refinement only (this run: --refine paper)");
   if (given("--interval") && (method == "hierarchy" || method == "random"))
     throw CLI::ValidationError("--interval", fmt::format("the {} method takes no space interval", method));
   if ((given("--sigma-c") || given("--sigma-s")) && !given("--denoise"))
@@ -397,7 +404,7 @@ void add_simplify(CLI::App& app, Context& ctx) {
   add_output_format(sub, a->format);
   sub->callback([&ctx, a, sub] {
     ctx.check = [a, sub] {
-      reject_conflicts(*sub, a->method);
+      reject_conflicts(*sub, a->method, a->mode, a->refine);
       const bool count = a->target > 0 || a->ratio > 0;
       if (sub->count("--count-fill") > 0 && !count)
         throw CLI::ValidationError("--count-fill", "applies to a target search: add --target N or --ratio SHARE");

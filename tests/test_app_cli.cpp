@@ -96,6 +96,22 @@ TEST(Cli, RefineDepthSetsWhichClustersAreThinned) {
   EXPECT_EQ(run_scanpipe("simplify " + in + " -o " + s.path("d.ply") + " --interval 0.05 --method voxel --refine-depth 3").exit_code, 2);
 }
 
+TEST(Cli, CoverageOptionsWithThePapersRefinementAreRefused) {
+  // The paper's refinement keeps at most four leaves: a coverage spacing or grading given
+  // with it would be silently ignored, so it is a usage error naming the option.
+  Scratch s;
+  const std::string run = "simplify " + data_file("points_3/kitten.xyz") + " -o " + s.path("d.ply") + " --interval 0.05";
+  for (const std::string extra : {" --mode paper --coverage-spacing 0.4", " --refine paper --coverage-grading 0.5", " --mode paper --coverage-grading 0.5"}) {
+    const RunResult r = run_scanpipe(run + extra);
+    EXPECT_EQ(r.exit_code, 2) << extra;
+    EXPECT_NE(r.err.find(extra.find("grading") != std::string::npos ? "--coverage-grading" : "--coverage-spacing"), std::string::npos) << r.err;
+    EXPECT_NE(r.err.find("coverage refinement"), std::string::npos) << r.err;
+    EXPECT_FALSE(std::filesystem::exists(s.path("d.ply")));
+  }
+  const RunResult ok = run_scanpipe(run + " --mode paper --refine coverage --coverage-spacing 0.4");
+  EXPECT_EQ(ok.exit_code, 0) << ok.err;
+}
+
 TEST(Cli, BadFileExitsOneNamingTheFile) {
   Scratch s;
   write_text(s.path("bad.ply"), "ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nend_header\n1\n");
