@@ -22,8 +22,8 @@ struct MultiviewOptions {
   double min_overlap = 0.25;          // a pair needs this share of the smaller view's samples paired
   // Candidates: only each view's largest prior overlaps, up to this share of the other
   // views (rounded up; 1: every pair). On a turntable, a half is the views within a quarter
-  // turn either way: as accurate as every pair, in a half to three quarters of the time
-  // (docs/registration.md).
+  // turn either way; on the bench's sets it was more accurate than every pair, in less time
+  // (docs/registration.md has the figures, and the one set where it was less accurate).
   double candidate_share = 0.5;
   std::size_t max_pairs_per_view = 0; // when not 0: this many per view instead of the share
   double max_prior_rotation_deg = 10; // a pair's correction beyond this disagrees with the priors
