@@ -147,8 +147,7 @@ View centred_view(const PointCloud& view, const Eigen::Isometry3d& prior, const 
 // every other, and all to all grows as the square of the views while the far pairs add
 // little that the near ones do not already hold (docs/registration.md has the figures).
 std::vector<char> best_pairs_per_view(const std::vector<PairReport>& pairs, std::size_t views, std::size_t per_view) {
-  std::vector<char> keep(pairs.size(), per_view == 0);
-  if (per_view == 0) return keep;
+  std::vector<char> keep(pairs.size(), 0);
   for (std::size_t v = 0; v < views; ++v) {
     std::vector<std::size_t> mine;
     for (std::size_t k = 0; k < pairs.size(); ++k)
@@ -477,9 +476,9 @@ int joint_refinement(const std::vector<View>& views, std::vector<PairReport>& pa
   int refreshes = refine_jointly(edges, views, x, o, reach, diagonal, cost, progress);
   if (o.final_samples > o.global_samples) {
     // The final pass: new samples, so plain (nothing to extrapolate from), at most
-    // final_refreshes refreshes. Searched only once, the samples are not tracked: a plain
-    // nearest within the reach, no second nearest, no state kept (fresh pages cost more
-    // than the searches there).
+    // final_refreshes refreshes. With one refresh the samples are searched once and not
+    // tracked: a plain nearest within the reach, no second nearest, no state kept (fresh
+    // pages cost more than the searches then).
     MultiviewOptions last = o;
     last.global_iterations = o.final_refreshes;
     last.global_acceleration = 0;
@@ -515,7 +514,11 @@ struct IncrementalRegistration::State {
   bool incremental = false;  // the views came one by one (add)
 
   State(const MultiviewOptions& options, const RegistrationFrame& f)
-      : o(options), frame(f), levels(o.pairwise.levels.empty() ? default_levels(f.diagonal) : o.pairwise.levels), coarse_voxel(0.013 * f.diagonal) {}
+      : o(options), frame(f), levels(o.pairwise.levels.empty() ? default_levels(f.diagonal) : o.pairwise.levels), coarse_voxel(0.013 * f.diagonal) {
+    // Before any view is set up: a bad share is an error, not minutes of work first.
+    if (!(o.candidate_share > 0 && o.candidate_share <= 1))
+      throw Error("", "candidate_share", fmt::format("{} is not a share in (0, 1]", o.candidate_share));
+  }
 
   // Within reach of a prior off by 5 degrees and 2% of the diagonal (the turntable's
   // typical error) at the part's rim: candidates only, ICP and its checks decide.
@@ -585,8 +588,9 @@ struct IncrementalRegistration::State {
     for (const std::size_t k : order) p.push_back(pairs[k]), m.push_back(motion[k]), al.push_back(aligned[k]);
     pairs = std::move(p), motion = std::move(m), aligned = std::move(al);
     const std::size_t others = views.size() - 1;
-    const std::size_t per_view =
-        o.max_pairs_per_view ? o.max_pairs_per_view : static_cast<std::size_t>(std::ceil(o.candidate_share * static_cast<double>(others) - 1e-9));
+    // At least one pair per view, however small the share.
+    const std::size_t per_view = o.max_pairs_per_view ? o.max_pairs_per_view
+                                                      : std::max<std::size_t>(1, static_cast<std::size_t>(std::ceil(o.candidate_share * static_cast<double>(others) - 1e-9)));
     if (per_view >= others) return;
     // A pair's ICP depends on its two views alone: those aligned as the views came keep
     // their motions, and the set is the one register_views aligns.
@@ -601,8 +605,6 @@ struct IncrementalRegistration::State {
     const auto t0 = std::chrono::steady_clock::now();
     if (views.size() < 2) throw Error("", "views", fmt::format("{} view(s): registration needs at least two", views.size()));
     if (o.fixed_view >= views.size()) throw Error("", "fixed_view", fmt::format("{} is not a view (there are {})", o.fixed_view, views.size()));
-    if (!(o.candidate_share > 0 && o.candidate_share <= 1))
-      throw Error("", "candidate_share", fmt::format("{} is not a share in (0, 1]", o.candidate_share));
     keep_best_pairs();
     align_pending(progress);
     MultiviewResult out;
