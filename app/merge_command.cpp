@@ -35,6 +35,10 @@ void add_reduce_options(CLI::App* sub, MergeOptions& o) {
   sub->add_option("--normal-tol", o.normal_tolerance, "Normal tolerance NT (radians)")->capture_default_str()->check(number_in(0, 3.14159));
   sub->add_flag_callback("--no-fuse", [&o] { o.fuse_kept = false; },
                 "Keep the kept points as the views measured them, instead of projecting them onto the views' mean surface around them");
+  sub->add_option("--min-quality", o.min_quality,
+                  "Leave out merged points of decoder quality (fringe modulation over noise) below this where a better point lies within "
+                  "about 4 view spacings; 0 keeps every point")
+      ->capture_default_str()->check(non_negative_number());
   sub->add_option("--min-overlap", o.registration.min_overlap, "A pair needs this share of its samples paired")
       ->capture_default_str()->check(number_in(0, 1));
 }
@@ -104,14 +108,14 @@ void add_merge(CLI::App& app, Context& ctx) {
       const json parameters{{"normal_tolerance", a->opt.normal_tolerance}, {"ratio", a->opt.ratio},      {"target", a->opt.target},
                             {"space_interval", r.space_interval},         {"register", a->opt.register_views},
                             {"no_prior", a->opt.without_prior},            {"min_overlap", a->opt.registration.min_overlap},
-                            {"fuse_kept", a->opt.fuse_kept}};
+                            {"fuse_kept", a->opt.fuse_kept},               {"min_quality", a->opt.min_quality}};
       WriteOptions header;
       header.comments = {fmt::format("scanpipe merge of {} views{}", r.registration.poses.size(), a->recording.empty() ? "" : " from " + a->recording),
                          "parameters " + parameters.dump()};
       write_cloud(out, r.reduced, header);
       write_poses(poses_out, r.registration);
       json j{{"output", a->out},        {"parameters", parameters},           {"views", r.registration.poses.size()},
-             {"merged_points", r.merged.size()}, {"kept", r.reduced.size()}, {"space_interval", r.space_interval},
+             {"merged_points", r.merged.size()}, {"low_quality_left_out", r.left_out.size()}, {"kept", r.reduced.size()}, {"space_interval", r.space_interval},
              {"fuse_seconds", r.fuse_seconds}, {"registration", registration_report(r.registration)}};
       if (a->opt.without_prior) {
         json coarse = json::array();

@@ -8,6 +8,7 @@
 #include <future>
 #include <memory>
 #include <numbers>
+#include <unordered_set>
 
 #include <fmt/format.h>
 
@@ -65,11 +66,48 @@ struct FusionReference {
   std::unique_ptr<KdTree> tree;
   double spacing = 0;
 };
-std::future<FusionReference> fusion_reference(const PointCloud& merged, const std::vector<PointCloud>& views) {
-  return std::async(std::launch::async, [&merged, &views] {
-    const auto largest = std::max_element(views.begin(), views.end(), [](const PointCloud& a, const PointCloud& b) { return a.size() < b.size(); });
-    return FusionReference{std::make_unique<KdTree>(merged.positions), median_spacing(*largest)};
-  });
+std::future<FusionReference> fusion_reference(const PointCloud& merged, double spacing) {
+  return std::async(std::launch::async, [&merged, spacing] { return FusionReference{std::make_unique<KdTree>(merged.positions), spacing}; });
+}
+
+double largest_view_spacing(const std::vector<PointCloud>& views) {
+  const auto largest = std::max_element(views.begin(), views.end(), [](const PointCloud& a, const PointCloud& b) { return a.size() < b.size(); });
+  return median_spacing(*largest);
+}
+
+// MergeOptions::min_quality: the cubes of side `cover` that hold a point at or above the
+// quality, then every point below it in or next to such a cube moved to r.left_out.
+void leave_out_low_quality(MergeResult& r, double min_quality, double cover) {
+  PointCloud& m = r.merged;
+  if (min_quality <= 0 || m.quality.size() != m.size() || m.empty()) return;
+  const BoundingBox box = bounding_box(m.positions);
+  check_grid_cells(box, cover, "quality_cover");
+  // Cells offset by one, so that the neighbours of the first are not negative.
+  const auto cell = [&](const Eigen::Vector3d& p) { return ((p - box.min) / cover).array().floor().cast<std::int64_t>() + 1; };
+  const auto key = [](std::int64_t x, std::int64_t y, std::int64_t z) { return static_cast<std::uint64_t>(x | y << 21 | z << 42); };
+  std::unordered_set<std::uint64_t> good;
+  for (std::size_t i = 0; i < m.size(); ++i)
+    if (m.quality[i] >= min_quality) {
+      const auto c = cell(m.positions[i]);
+      good.insert(key(c.x(), c.y(), c.z()));
+    }
+  const auto covered = [&](const Eigen::Vector3d& p) {
+    const auto c = cell(p);
+    for (std::int64_t dz = -1; dz <= 1; ++dz)
+      for (std::int64_t dy = -1; dy <= 1; ++dy)
+        for (std::int64_t dx = -1; dx <= 1; ++dx)
+          if (good.count(key(c.x() + dx, c.y() + dy, c.z() + dz))) return true;
+    return false;
+  };
+  std::vector<std::uint32_t> kept, dropped;
+  for (std::size_t i = 0; i < m.size(); ++i)
+    (m.quality[i] < min_quality && covered(m.positions[i]) ? dropped : kept).push_back(static_cast<std::uint32_t>(i));
+  if (dropped.empty()) return;
+  for (const std::uint32_t i : dropped) {
+    r.left_out.positions.push_back(m.positions[i]);
+    r.left_out.view_ids.push_back(m.view_ids[i]);
+  }
+  m = select(m, kept);
 }
 
 // The kept points onto the views' mean surface: sigma_c one spacing, so that the mean is
@@ -105,9 +143,15 @@ void simplify_merged(MergeResult& r, const MergeOptions& o, const Progress& prog
 
 // The views fused into one cloud at their poses, simplified, and the kept points fused.
 void merge_and_reduce(MergeResult& r, const std::vector<PointCloud>& views, const MergeOptions& o, const Progress& progress) {
+  if (!(o.min_quality >= 0) || !std::isfinite(o.min_quality))
+    throw Error("", "min_quality", fmt::format("must be a finite quality of 0 or more, got {:g}", o.min_quality));
+  if (!(o.quality_cover > 0) || !std::isfinite(o.quality_cover))
+    throw Error("", "quality_cover", fmt::format("must be a positive number of spacings, got {:g}", o.quality_cover));
   r.merged = fuse(views, r.registration.poses);
+  const double spacing = largest_view_spacing(views);
+  leave_out_low_quality(r, o.min_quality, o.quality_cover * spacing);
   std::future<FusionReference> reference;
-  if (o.fuse_kept) reference = fusion_reference(r.merged, views);
+  if (o.fuse_kept) reference = fusion_reference(r.merged, spacing);
   simplify_merged(r, o, progress);
   if (o.fuse_kept) fuse_kept(r, reference);
 }

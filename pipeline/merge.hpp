@@ -31,10 +31,19 @@ struct MergeOptions {
   // them (bilateral, simplify/denoise.hpp), widths from the views' point spacing. false:
   // the kept points are the views' own, untouched (the simplification's subset).
   bool fuse_kept = true;
+  // Low-quality measurements: a merged point whose decoder quality (fringe modulation over
+  // noise) is below min_quality is left out where a point at or above it lies within about
+  // quality_cover view spacings (the same grid cube of that side or one of the 26 around
+  // it): the surface there is measured better, by another view or the same one. Where no
+  // better point is near, the low-quality points are the only measurement and stay, so the
+  // merge keeps its coverage. 0: every point stays; views without quality keep theirs.
+  // The registration uses every point. docs/registration.md has the figures.
+  double min_quality = 10;
+  double quality_cover = 4;
 };
 
 struct MergeResult {
-  PointCloud merged;            // every view's points in the world frame, view ids set
+  PointCloud merged;            // every view's points in the world frame (but those left_out), view ids set
   PointCloud reduced;           // the simplified merge (fused: fuse_kept)
   std::vector<std::uint32_t> kept;  // which of the merged points it keeps
   MultiviewResult registration; // poses (given or refined) and the pairs' reports
@@ -42,6 +51,7 @@ struct MergeResult {
   SimplifyStats simplify;
   double space_interval = 0;
   double fuse_seconds = 0;      // of the kept points' fusion
+  PointCloud left_out;          // the merged points left out for low quality (positions, view ids)
 };
 
 // `views` in their own frames (normals estimated toward the camera origin where missing);

@@ -215,12 +215,13 @@ void conclude(ScanResult& r, ViewPipeline& p, const std::vector<Eigen::Isometry3
   // simulator's true pose), taken back out of the merge by its view id.
   r.accuracy = distance_to_mesh(r.merge.reduced, *truth);
   if (o.merge.fuse_kept) r.unfused_accuracy = distance_to_mesh(select(r.merge.merged, r.merge.kept), *truth);
-  const PointCloud& merged = r.merge.merged;
+  // Each view whole, as it was decoded: its points left out of the merge for low quality too.
   for (std::size_t v = 0; v < priors.size(); ++v) {
     const Eigen::Isometry3d prior_from_world = priors[v] * r.merge.registration.poses[v].world_from_view.inverse();
     PointCloud placed;
-    for (std::size_t i = 0; i < merged.size(); ++i)
-      if (merged.view_ids[i] == static_cast<int>(v)) placed.positions.push_back(prior_from_world * merged.positions[i]);
+    for (const PointCloud* part : {&r.merge.merged, &r.merge.left_out})
+      for (std::size_t i = 0; i < part->size(); ++i)
+        if (part->view_ids[i] == static_cast<int>(v)) placed.positions.push_back(prior_from_world * part->positions[i]);
     const MeshDistance d = distance_to_mesh(placed, *truth);
     if (!r.best_view_accuracy || d.mean < r.best_view_accuracy->mean) r.best_view_accuracy = d;
   }
@@ -321,7 +322,7 @@ nlohmann::json scan_report(const ScanResult& r, const ScanOptions& o) {
   const SimplifyStats& s = r.merge.simplify;
   json j{{"parameters",
           {{"denoise", o.denoise}, {"normal_tolerance", o.merge.normal_tolerance}, {"ratio", o.merge.ratio}, {"target", o.merge.target},
-           {"space_interval", r.merge.space_interval}, {"fuse_kept", o.merge.fuse_kept}, {"frame_queue", o.frame_queue}, {"view_queue", o.view_queue}}},
+           {"space_interval", r.merge.space_interval}, {"fuse_kept", o.merge.fuse_kept}, {"min_quality", o.merge.min_quality}, {"frame_queue", o.frame_queue}, {"view_queue", o.view_queue}}},
          {"views", views},
          {"frames", r.frames},
          {"max_frames_queued", r.max_frames_queued},
@@ -329,6 +330,7 @@ nlohmann::json scan_report(const ScanResult& r, const ScanOptions& o) {
                       {"last_view", r.last_view_seconds}, {"register", r.register_seconds}, {"merge_and_simplify", r.merge_simplify_seconds}, {"fuse_kept", r.merge.fuse_seconds}}},
          {"registration", registration_report(r.merge.registration)},
          {"merged_points", r.merge.merged.size()},
+         {"low_quality_left_out", r.merge.left_out.size()},
          {"kept", r.merge.reduced.size()},
          // The paper's Table 1 for the final simplification.
          {"simplification", {{"input_points", s.input_points}, {"initial_centroids", s.initial_centroids}, {"boundary_clusters", s.boundary_clusters},

@@ -217,6 +217,67 @@ TEST(Merge, FusedKeptPointsLieCloserToThePartThanTheViewsOwn) {
   EXPECT_EQ(fused.reduced.view_ids, own.reduced.view_ids);
 }
 
+TEST(Merge, LowQualityPointsAreLeftOutOnlyWhereBetterOnesAreNear) {
+  // A plane: view 0 measured it well over x in [0, 2], view 1 poorly over [1, 3]. View 1's
+  // points where view 0's lie are left out; beyond x = 2 they are the only measurement and
+  // stay (the cubes of 4 spacings reach at most two cubes past the last good point).
+  std::vector<PointCloud> views(2);
+  const double h = 0.01;
+  for (int v = 0; v < 2; ++v)
+    for (int i = 0; i <= 200; ++i)
+      for (int j = 0; j <= 100; ++j) {
+        views[static_cast<std::size_t>(v)].positions.emplace_back(v + i * h, j * h, 0);
+        views[static_cast<std::size_t>(v)].normals.emplace_back(0, 0, 1);
+        views[static_cast<std::size_t>(v)].quality.push_back(v == 0 ? 30.0 : 5.0);
+      }
+  MergeOptions o;
+  o.register_views = false;
+  o.fuse_kept = false;
+  const std::vector<Eigen::Isometry3d> poses(2, Eigen::Isometry3d::Identity());
+  const MergeResult r = merge_views(views, poses, o);
+  ASSERT_FALSE(r.left_out.empty());
+  std::size_t far_kept = 0;
+  for (std::size_t i = 0; i < r.left_out.size(); ++i) {
+    EXPECT_EQ(r.left_out.view_ids[i], 1);
+    EXPECT_LT(r.left_out.positions[i].x(), 2 + 8 * h + 1e-9);
+  }
+  for (std::size_t i = 0; i < r.merged.size(); ++i) {
+    if (r.merged.view_ids[i] != 1) continue;
+    EXPECT_GT(r.merged.positions[i].x(), 2 - 1e-9) << "a poor point where a good one lies was kept";
+    far_kept += r.merged.positions[i].x() > 2 + 8 * h + 1e-9;
+  }
+  EXPECT_EQ(far_kept, 92u * 101u) << "every poor point beyond the good ones' reach stays";
+  EXPECT_EQ(r.merged.size() + r.left_out.size(), 2u * 201u * 101u);
+  o.min_quality = 0;
+  EXPECT_TRUE(merge_views(views, poses, o).left_out.empty());
+  o.min_quality = -1;
+  expect_error([&] { merge_views(views, poses, o); }, {"min_quality", "-1"});
+  o.min_quality = 10;
+  o.quality_cover = 0;
+  expect_error([&] { merge_views(views, poses, o); }, {"quality_cover", "positive"});
+}
+
+TEST(Merge, LeavingOutCoveredLowQualityPointsBringsTheMergeCloserToThePart) {
+  // The fandisk run's views at their true poses, reduced to 10% with every point and with
+  // the default min_quality; measured against the true part.
+  const std::string rec = fandisk_run() + "/rec";
+  std::vector<PointCloud> views;
+  std::vector<Eigen::Isometry3d> poses;
+  recording_views(rec, views, poses);
+  MergeOptions o;
+  o.register_views = false;
+  const MergeResult filtered = merge_views(views, poses, o);
+  o.min_quality = 0;
+  const MergeResult every = merge_views(views, poses, o);
+  const Mesh part = read_mesh(rec + "/" + read_manifest(rec).scene);
+  const double d_filtered = distance_to_mesh(filtered.reduced, part).mean, d_every = distance_to_mesh(every.reduced, part).mean;
+  std::printf("left out %zu of %zu merged points; mean distance to the part %.4f mm, every point %.4f mm\n", filtered.left_out.size(),
+              every.merged.size(), d_filtered, d_every);
+  EXPECT_GT(filtered.left_out.size(), 0u);
+  EXPECT_LT(filtered.left_out.size(), every.merged.size() / 5);
+  EXPECT_LT(d_filtered, d_every);
+}
+
 TEST(Merge, BadPoseFilesAndUnplaceableViewsAreClearErrors) {
   Scratch s;
   write_text(s.path("few.yaml"), "views:\n  - id: 0\n    world_from_view: [1,0,0,0, 0,1,0,0, 0,0,1,0, 0,0,0,1]\n");
