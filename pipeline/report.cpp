@@ -73,8 +73,9 @@ void write_scan_html(const std::string& path, const nlohmann::json& j, const Sca
                   "td,th{border:1px solid #bbb;padding:3px 8px;text-align:right}figure{display:inline-block;margin:0 1em 1em 0}"
                   "img{max-width:460px;border:1px solid #ddd}</style></head><body>\n";
   h += "<h1>Scan report</h1>\n";
-  h += fmt::format("<p>{} views, {} frames; {} points merged, {} kept; {:.2f} s in all, {:.2f} s after the last frame.</p>\n", j["views"].size(),
-                   number(j["frames"]), number(j["merged_points"]), number(j["kept"]), j["seconds"]["total"].get<double>(),
+  h += fmt::format("<p>{} views, {} frames; {} points merged ({} of low quality left out where better ones are near), {} kept; {:.2f} s in all, "
+                   "{:.2f} s after the last frame.</p>\n", j["views"].size(), number(j["frames"]), number(j["merged_points"]),
+                   number(j.value("low_quality_left_out", 0)), number(j["kept"]), j["seconds"]["total"].get<double>(),
                    j["seconds"]["after_last_frame"].get<double>());
   h += fmt::format("<figure><img src=\"{}\" alt=\"the simplified cloud\"><figcaption>The simplified cloud ({} points), shaded.</figcaption></figure>\n",
                    escape(name_of(p.part)), number(j["kept"]));
