@@ -76,6 +76,9 @@ TEST(Pipeline, AScanThroughTheFakeCameraIsRecordedAndReplayedToTheSameCloud) {
   for (const char* key : {"parameters", "views", "seconds", "registration", "simplification", "accuracy", "best_single_view_accuracy", "unfused_accuracy"})
     EXPECT_TRUE(j.contains(key)) << key;
   EXPECT_EQ(j["simplification"]["kept"], back.merge.reduced.size());
+  EXPECT_EQ(j["low_quality_left_out"], back.merge.left_out.size());
+  EXPECT_EQ(j["parameters"]["min_quality"], ScanOptions{}.merge.min_quality);
+  EXPECT_EQ(back.merge.left_out.size(), back.merge.left_out.view_ids.size());
 }
 
 TEST(Pipeline, AScanRegistersWithoutTheFinalPassAMergeWithIt) {
