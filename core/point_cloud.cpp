@@ -149,4 +149,12 @@ void check_grid_cells(const BoundingBox& box, double side, const std::string& wh
                                       side, (box.max - box.min).maxCoeff()));
 }
 
+Eigen::Array3i grid_cell(const Eigen::Vector3d& p, const Eigen::Vector3d& origin, double side) {
+  return ((p - origin) / side).array().floor().cast<int>();
+}
+
+std::uint64_t cell_key(const Eigen::Array3i& c) {
+  return (static_cast<std::uint64_t>(c.x()) << 42) | (static_cast<std::uint64_t>(c.y()) << 21) | static_cast<std::uint64_t>(c.z());
+}
+
 }  // namespace scanpipe

@@ -80,6 +80,11 @@ void check_coordinates(std::span<const Eigen::Vector3d> points, const std::strin
 // Cubes of side `side` over `box`, keyed by 21 bits an axis: throws Error naming `what`
 // when an axis would need 2^21 cells or more, or `side` is no positive length.
 void check_grid_cells(const BoundingBox& box, double side, const std::string& what);
+// The integer coordinates of the cube of side `side` that holds `p`, counted from `origin`,
+// and such coordinates packed 21 bits an axis (x highest) into one key.
+Eigen::Array3i grid_cell(const Eigen::Vector3d& p, const Eigen::Vector3d& origin, double side);
+std::uint64_t cell_key(const Eigen::Array3i& cell);
+inline std::uint64_t cell_key(const Eigen::Vector3d& p, const Eigen::Vector3d& origin, double side) { return cell_key(grid_cell(p, origin, side)); }
 
 // A triangle mesh: vertices (with their attributes) and faces as vertex indices.
 struct Mesh {

@@ -83,20 +83,16 @@ void leave_out_low_quality(MergeResult& r, double min_quality, double cover) {
   const BoundingBox box = bounding_box(m.positions);
   check_grid_cells(box, cover, "quality_cover");
   // Cells offset by one, so that the neighbours of the first are not negative.
-  const auto cell = [&](const Eigen::Vector3d& p) { return ((p - box.min) / cover).array().floor().cast<std::int64_t>() + 1; };
-  const auto key = [](std::int64_t x, std::int64_t y, std::int64_t z) { return static_cast<std::uint64_t>(x | y << 21 | z << 42); };
+  const auto cell = [&](const Eigen::Vector3d& p) { return Eigen::Array3i(grid_cell(p, box.min, cover) + 1); };
   std::unordered_set<std::uint64_t> good;
   for (std::size_t i = 0; i < m.size(); ++i)
-    if (m.quality[i] >= min_quality) {
-      const auto c = cell(m.positions[i]);
-      good.insert(key(c.x(), c.y(), c.z()));
-    }
+    if (m.quality[i] >= min_quality) good.insert(cell_key(cell(m.positions[i])));
   const auto covered = [&](const Eigen::Vector3d& p) {
-    const auto c = cell(p);
-    for (std::int64_t dz = -1; dz <= 1; ++dz)
-      for (std::int64_t dy = -1; dy <= 1; ++dy)
-        for (std::int64_t dx = -1; dx <= 1; ++dx)
-          if (good.count(key(c.x() + dx, c.y() + dy, c.z() + dz))) return true;
+    const Eigen::Array3i c = cell(p);
+    for (int dz = -1; dz <= 1; ++dz)
+      for (int dy = -1; dy <= 1; ++dy)
+        for (int dx = -1; dx <= 1; ++dx)
+          if (good.count(cell_key(c + Eigen::Array3i(dx, dy, dz)))) return true;
     return false;
   };
   std::vector<std::uint32_t> kept, dropped;

@@ -14,12 +14,6 @@
 namespace scanpipe {
 namespace {
 
-// Integer cell coordinates packed in 63 bits (21 per axis).
-std::uint64_t cell_key(const Eigen::Vector3d& p, const Eigen::Vector3d& origin, double side) {
-  const Eigen::Vector3d c = ((p - origin) / side).array().floor();
-  return (static_cast<std::uint64_t>(c.x()) << 42) | (static_cast<std::uint64_t>(c.y()) << 21) | static_cast<std::uint64_t>(c.z());
-}
-
 void check_cell_count(const BoundingBox& box, double side, const char* what) { check_grid_cells(box, side, what); }
 
 // The member of `idx` nearest the centroid of `idx`.
