@@ -41,6 +41,24 @@ const std::string& fandisk_run() {
   return dir;
 }
 
+// The fandisk run's views (decoded, grid normals), their true poses and the true part,
+// read once per test process.
+struct TrueViews {
+  std::vector<PointCloud> views;
+  std::vector<Eigen::Isometry3d> poses;
+  Mesh part;
+};
+const TrueViews& fandisk_true_views() {
+  static const TrueViews t = [] {
+    const std::string rec = fandisk_run() + "/rec";
+    TrueViews v;
+    recording_views(rec, v.views, v.poses);
+    v.part = read_mesh(rec + "/" + read_manifest(rec).scene);
+    return v;
+  }();
+  return t;
+}
+
 std::string write_poses_file(const std::string& path, const std::vector<Eigen::Isometry3d>& poses) {
   std::string text = "views:\n";
   for (std::size_t v = 0; v < poses.size(); ++v) {
@@ -200,18 +218,14 @@ TEST(Merge, AnOverlapIsNoDenserThanASingleView) {
 TEST(Merge, FusedKeptPointsLieCloserToThePartThanTheViewsOwn) {
   // The fandisk run's views at their true poses, reduced to 10% with and without the
   // fusion of the kept points; measured against the true part.
-  const std::string rec = fandisk_run() + "/rec";
-  std::vector<PointCloud> views;
-  std::vector<Eigen::Isometry3d> poses;
-  recording_views(rec, views, poses);
+  const TrueViews& t = fandisk_true_views();
   MergeOptions o;
   o.register_views = false;
-  const MergeResult fused = merge_views(views, poses, o);
+  const MergeResult fused = merge_views(t.views, t.poses, o);
   o.fuse_kept = false;
-  const MergeResult own = merge_views(views, poses, o);
+  const MergeResult own = merge_views(t.views, t.poses, o);
   ASSERT_EQ(fused.kept, own.kept) << "fusion moves the kept points, it does not choose them";
-  const Mesh part = read_mesh(rec + "/" + read_manifest(rec).scene);
-  const double d_fused = distance_to_mesh(fused.reduced, part).mean, d_own = distance_to_mesh(own.reduced, part).mean;
+  const double d_fused = distance_to_mesh(fused.reduced, t.part).mean, d_own = distance_to_mesh(own.reduced, t.part).mean;
   std::printf("kept points' mean distance to the part: %.4f mm as measured, %.4f mm fused (%.0f ms)\n", d_own, d_fused, 1000 * fused.fuse_seconds);
   EXPECT_LT(d_fused, 0.85 * d_own);
   EXPECT_EQ(fused.reduced.view_ids, own.reduced.view_ids);
@@ -260,17 +274,13 @@ TEST(Merge, LowQualityPointsAreLeftOutOnlyWhereBetterOnesAreNear) {
 TEST(Merge, LeavingOutCoveredLowQualityPointsBringsTheMergeCloserToThePart) {
   // The fandisk run's views at their true poses, reduced to 10% with every point and with
   // the default min_quality; measured against the true part.
-  const std::string rec = fandisk_run() + "/rec";
-  std::vector<PointCloud> views;
-  std::vector<Eigen::Isometry3d> poses;
-  recording_views(rec, views, poses);
+  const TrueViews& t = fandisk_true_views();
   MergeOptions o;
   o.register_views = false;
-  const MergeResult filtered = merge_views(views, poses, o);
+  const MergeResult filtered = merge_views(t.views, t.poses, o);
   o.min_quality = 0;
-  const MergeResult every = merge_views(views, poses, o);
-  const Mesh part = read_mesh(rec + "/" + read_manifest(rec).scene);
-  const double d_filtered = distance_to_mesh(filtered.reduced, part).mean, d_every = distance_to_mesh(every.reduced, part).mean;
+  const MergeResult every = merge_views(t.views, t.poses, o);
+  const double d_filtered = distance_to_mesh(filtered.reduced, t.part).mean, d_every = distance_to_mesh(every.reduced, t.part).mean;
   std::printf("left out %zu of %zu merged points; mean distance to the part %.4f mm, every point %.4f mm\n", filtered.left_out.size(),
               every.merged.size(), d_filtered, d_every);
   EXPECT_GT(filtered.left_out.size(), 0u);
