@@ -6,6 +6,7 @@
 #include "simplify/cube_grid.hpp"
 
 #include <algorithm>
+#include <atomic>
 #include <array>
 #include <bit>
 #include <chrono>
@@ -770,7 +771,9 @@ namespace {
 
 // Occupied cubes of side x over a cloud: the grid start's initial clusters, without
 // running anything else. A grid of up to 2^27 cubes is counted on a bitmap (16 MB at
-// most) that the counter keeps zeroed between counts; a larger one by sorting the keys.
+// most) that the counter keeps zeroed between counts, both threads setting its bits (a
+// bit is new to exactly one of them, so the count does not depend on the order); a larger
+// grid by sorting the keys.
 struct CubeCounter {
   std::vector<std::uint64_t> key, bits;
   std::size_t count(std::span<const Eigen::Vector3d> pts, const BoundingBox& box, double x) {
@@ -782,12 +785,14 @@ struct CubeCounter {
     }
     bits.resize(std::max(bits.size(), (std::size_t{1} << grid.key_bits()) / 64 + 1), 0);
     std::size_t n = 0;
-    for (const auto k : key) {
-      const std::uint64_t bit = std::uint64_t{1} << (k & 63);
-      n += (bits[k >> 6] & bit) == 0;
-      bits[k >> 6] |= bit;
+#pragma omp parallel for reduction(+ : n) schedule(static)
+    for (std::size_t i = 0; i < key.size(); ++i) {
+      const std::uint64_t bit = std::uint64_t{1} << (key[i] & 63);
+      std::atomic_ref<std::uint64_t> word(bits[key[i] >> 6]);
+      if ((word.load(std::memory_order_relaxed) & bit) == 0) n += (word.fetch_or(bit, std::memory_order_relaxed) & bit) == 0;
     }
-    for (const auto k : key) bits[k >> 6] = 0;
+#pragma omp parallel for schedule(static)
+    for (std::size_t i = 0; i < key.size(); ++i) std::atomic_ref<std::uint64_t>(bits[key[i] >> 6]).store(0, std::memory_order_relaxed);
     return n;
   }
 };
@@ -927,17 +932,18 @@ SimplifyResult simplify_kmeans_filled(const PointCloud& cloud, const SimplifyOpt
 
 namespace {
 
-// The points of one block of 2 x 2 x 2 cubes of `grid` in four, the blocks chosen by a
-// hash of their index (not a regular pattern, which could miss or take every face aligned
-// with an axis). Blocks of whole cubes: no cube is cut at a block's edge.
-PointCloud block_sample(std::span<const Eigen::Vector3d> pts, std::span<const Eigen::Vector3d> normals, const CubeGrid& grid) {
+// The points of one block of 2 x 2 x 2 cubes of `grid` in `one_in` (a power of two), the
+// blocks chosen by a hash of their index (not a regular pattern, which could miss or take
+// every face aligned with an axis). Blocks of whole cubes: no cube is cut at a block's edge.
+PointCloud block_sample(std::span<const Eigen::Vector3d> pts, std::span<const Eigen::Vector3d> normals, const CubeGrid& grid,
+                        std::uint64_t one_in) {
   const std::uint64_t by = (grid.ny + 1) / 2, bz = (grid.nz + 1) / 2;
   std::vector<std::uint8_t> taken(pts.size());
 #pragma omp parallel for schedule(static)
   for (std::size_t i = 0; i < pts.size(); ++i) {
     const Eigen::Array3d cell = cube_cell(pts[i], grid);
     const auto b = [&](int axis) { return static_cast<std::uint64_t>(cell[axis]) / 2; };
-    taken[i] = (Random((b(0) * by + b(1)) * bz + b(2)).next() & 3) == 0;  // splitmix64 of the block's index
+    taken[i] = (Random((b(0) * by + b(1)) * bz + b(2)).next() & (one_in - 1)) == 0;  // splitmix64 of the block's index
   }
   const auto n = static_cast<std::size_t>(std::count(taken.begin(), taken.end(), 1));
   PointCloud sample;
@@ -1002,21 +1008,29 @@ struct CountSearch {
     return last_cubes.second;
   }
   double precision() const { return o.count_fill > 0 ? o.count_fill / 8 : 0.002; }
-  // rho from a run on a quarter of the cloud's space at full density, at a DT near the
+  // rho from a run on a sample of the cloud's space at full density, at a DT near the
   // aim (any will do: rho is what it measures); `x` becomes the full run's first guess. The
   // sample is one block of 2 x 2 x 2 cubes in four, laid on the same cubes as a full run
   // (no cluster is cut at a block's edge), and its run skips the boundary step (a block's
-  // edges would read as the part's border; boundary splits move rho by under 0.5%).
-  // docs/simplification.md, "Target counts", says what the other samples did.
+  // edges would read as the part's border; boundary splits move rho by under 0.5%). A
+  // large cloud is sampled thinner, one block in 8 or 16, as long as the sample holds
+  // 2,048 cubes: a sixteenth measured rho within 1.5% of a quarter on a noisy 1.5 M-point
+  // cloud. docs/simplification.md, "Target counts", says what the other samples did.
   // Returns 0 when the cloud is too small for a sample to say anything (under 256 cubes).
   double sample_rho(double& x) {
     x = predicted(1.5, x, 0.05);
     if (cubes(x) < 256) return 0;
-    const PointCloud sample = block_sample(cloud.positions, cloud.normals, cube_grid(box, x));
+    const PointCloud sample = block_sample(cloud.positions, cloud.normals, cube_grid(box, x), sample_share(x));
     const SimplifyResult r = run(sample, x, BoundaryMode::None, &box);
     const double sampled = o.init == InitMode::Grid ? static_cast<double>(r.stats.initial_centroids)
                                                     : static_cast<double>(counter.count(sample.positions, box, x));
     return sampled > 0 && !r.kept.empty() ? static_cast<double>(r.kept.size()) / sampled : 0;
+  }
+  // One block in 4, 8 or 16: the thinnest that holds 2,048 cubes at x.
+  std::uint64_t sample_share(double x) {
+    std::uint64_t one_in = 4;
+    while (one_in < 16 && cubes(x) >= 2 * one_in * 2048) one_in *= 2;
+    return one_in;
   }
   // A secant search over full runs, from the run at x (`last`), for a count the search
   // accepts; `last` becomes the run at the DT returned.
@@ -1051,7 +1065,7 @@ struct CountSearch {
 }  // namespace
 
 // Kept points per occupied cube (rho) changes slowly with DT, and the cube count is cheap:
-// rho from a run on a quarter of the cloud (a quarter of the work, the same clusters
+// rho from a run on a quarter of the cloud or less (a fraction of the work, the same clusters
 // where it runs), then full runs at the DT the cube counts predict, rho corrected by each,
 // until a run is accepted; a count that jumps with DT falls back to a search over full
 // runs (docs/simplification.md, "Target counts").

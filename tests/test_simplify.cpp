@@ -1,5 +1,6 @@
 // The k-means simplification: each test asserts a property the paper claims.
 #include <gtest/gtest.h>
+#include <fmt/format.h>
 
 #include <algorithm>
 #include <array>
@@ -7,6 +8,7 @@
 #include <map>
 #include <numbers>
 #include <set>
+#include <string>
 
 #ifdef _OPENMP
 #include <omp.h>
@@ -448,6 +450,38 @@ TEST(Simplify, TargetSearchNamesEachRunAndItsSteps) {
   EXPECT_TRUE(has("target search, run 2 (103570 points): subdivision"));
   EXPECT_EQ(seen.back(), (std::pair<std::string, double>{"target search", 1.0}));
   for (std::size_t i = 1; i < seen.size(); ++i) EXPECT_GE(seen[i].second, seen[i - 1].second) << seen[i].first;
+}
+
+// A large cloud's sample is thinner than a quarter: one block in 16 when that still holds
+// 2,048 cubes. On 1.2 M points of fandisk at 10% the first guess has about 80,000 cubes,
+// so the sample run is about a sixteenth of the points; the full run that follows still
+// lands in the fill's range, and the search (whose cube counts run on both threads)
+// gives the same points on one thread as on two.
+TEST(Simplify, ALargeCloudsSampleIsASixteenthAndTheSearchDoesNotDependOnThreads) {
+  const PointCloud c = sample_mesh(read_mesh(data_file("meshes/fandisk.off")), {1200000, 3, 0.0});
+  const std::size_t target = c.size() / 10;
+  std::vector<std::string> runs;
+  const auto search = [&](int threads) {
+#ifdef _OPENMP
+    omp_set_num_threads(threads);
+#endif
+    runs.clear();
+    TargetSearch s;
+    SimplifyResult r = simplify_kmeans_to_count(c, SimplifyOptions{}, target, 0.01, &s, [&](std::string_view step, double) {
+      if (step.starts_with("target search, run ") && step.ends_with(": initialization")) runs.emplace_back(step);
+    });
+    EXPECT_EQ(s.evaluations, 2);  // the sample, then one full run
+    return r;
+  };
+  const SimplifyResult one = search(1);
+  const SimplifyResult two = search(2);
+  EXPECT_EQ(one.kept, two.kept);
+  EXPECT_EQ(two.kept.size(), target);
+  ASSERT_EQ(runs.size(), 2u);
+  const double sampled = std::stod(runs[0].substr(std::string("target search, run 1 (").size()));
+  EXPECT_GT(sampled, 0.03 * static_cast<double>(c.size())) << runs[0];
+  EXPECT_LT(sampled, 0.10 * static_cast<double>(c.size()));
+  EXPECT_EQ(runs[1], fmt::format("target search, run 2 ({} points): initialization", c.size()));
 }
 
 TEST(Simplify, BadParametersAndInputs) {
