@@ -799,13 +799,15 @@ struct CubeCounter {
 
 // The DT whose cube count times `rho` is the target: secant steps in log-log space over
 // the cheap count (about DT^-2 on a surface), stopping within `precision` (relative) or
-// after 8 counts.
+// after 3 counts. On CAD parts the count jumps with DT (cube layers snap onto faces
+// aligned with the axes), so further steps only chase that jitter, and on a 150,000-point
+// cloud 12 counts cost as much as two thirds of a run (docs/simplification.md).
 template <typename CubeCount>
 double predicted_interval(const CubeCount& cubes, double rho, std::size_t target, double x, double x_min, double x_max,
                           double precision) {
   const double goal = std::max(1.0, static_cast<double>(target) / rho);
   double prev_x = 0, prev_c = 0, best_x = x, best_err = std::numeric_limits<double>::infinity();
-  for (int k = 0; k < 8; ++k) {
+  for (int k = 0; k < 3; ++k) {
     const double c = static_cast<double>(std::max<std::size_t>(1, cubes(x)));
     const double err = std::abs(c - goal) / goal;
     if (err < best_err) best_err = err, best_x = x;
