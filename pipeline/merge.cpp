@@ -84,18 +84,32 @@ void leave_out_low_quality(MergeResult& r, double min_quality, double cover) {
   check_grid_cells(box, cover, "quality_cover");
   // Cells offset by one, so that the neighbours of the first are not negative.
   const auto cell = [&](const Eigen::Vector3d& p) { return Eigen::Array3i(grid_cell(p, box.min, cover) + 1); };
+  // A view's points come in pixel order, so neighbours in the list mostly share a cube:
+  // each run of one cube is inserted once.
   std::unordered_set<std::uint64_t> good;
+  std::uint64_t last = UINT64_MAX;
   for (std::size_t i = 0; i < m.size(); ++i)
-    if (m.quality[i] >= min_quality) good.insert(cell_key(cell(m.positions[i])));
+    if (m.quality[i] >= min_quality) {
+      const std::uint64_t k = cell_key(cell(m.positions[i]));
+      if (k != last) good.insert(k), last = k;
+    }
+  // Covered: a good point in the point's own cube (looked at first) or one of the 26 around
+  // it; the answer is kept for the next point in the same cube.
+  std::uint64_t asked = UINT64_MAX;
+  bool answer = false;
   const auto covered = [&](const Eigen::Vector3d& p) {
     const Eigen::Array3i c = cell(p);
-    for (int dz = -1; dz <= 1; ++dz)
-      for (int dy = -1; dy <= 1; ++dy)
-        for (int dx = -1; dx <= 1; ++dx)
-          if (good.count(cell_key(c + Eigen::Array3i(dx, dy, dz)))) return true;
-    return false;
+    const std::uint64_t k = cell_key(c);
+    if (k == asked) return answer;
+    asked = k;
+    answer = good.count(k) > 0;
+    for (int dz = -1; dz <= 1 && !answer; ++dz)
+      for (int dy = -1; dy <= 1 && !answer; ++dy)
+        for (int dx = -1; dx <= 1 && !answer; ++dx) answer = good.count(cell_key(c + Eigen::Array3i(dx, dy, dz))) > 0;
+    return answer;
   };
   std::vector<std::uint32_t> kept, dropped;
+  kept.reserve(m.size());
   for (std::size_t i = 0; i < m.size(); ++i)
     (m.quality[i] < min_quality && covered(m.positions[i]) ? dropped : kept).push_back(static_cast<std::uint32_t>(i));
   if (dropped.empty()) return;
