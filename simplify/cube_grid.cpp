@@ -29,20 +29,12 @@ CubeGrid cube_grid(const BoundingBox& box, double dt) {
   return g;
 }
 
-// A point's cube (ix, iy, iz), the far faces' points in the last cube.
-Eigen::Array3d cube_cell(const Eigen::Vector3d& p, const CubeGrid& g) {
-  const Eigen::Array3d last(double(g.nx - 1), double(g.ny - 1), double(g.nz - 1));
-  return ((p - g.origin) / g.side).array().floor().min(last).max(0.0);
-}
-
 // Each point's cube key.
-void cube_keys(std::span<const Eigen::Vector3d> pts, const CubeGrid& g, std::vector<std::uint64_t>& key) {
+void cube_keys(std::span<const Eigen::Vector3d> pts, const CubeGrid& grid, std::vector<std::uint64_t>& key) {
   key.resize(pts.size());
+  const CubeGrid g = grid;  // a local copy: the keys written cannot alias its sizes, which stay in registers
 #pragma omp parallel for schedule(static)
-  for (std::size_t i = 0; i < pts.size(); ++i) {
-    const Eigen::Array3d cell = cube_cell(pts[i], g);
-    key[i] = g.key(static_cast<std::uint64_t>(cell.x()), static_cast<std::uint64_t>(cell.y()), static_cast<std::uint64_t>(cell.z()));
-  }
+  for (std::size_t i = 0; i < pts.size(); ++i) key[i] = cube_key(pts[i], g);
 }
 
 namespace {

@@ -38,8 +38,22 @@ struct CubeGrid {
 // The cubes of side dt over `box`, centred on it (no sliver of cells holds only the points
 // on its far faces). Throws Error for a grid of over 2^62 cubes.
 CubeGrid cube_grid(const BoundingBox& box, double dt);
-// A point's cube (ix, iy, iz), the far faces' points in the last cube.
-Eigen::Array3d cube_cell(const Eigen::Vector3d& p, const CubeGrid& g);
+// A point's cube (ix, iy, iz), the far faces' points in the last cube. Each coordinate is
+// clamped to the grid first, then truncated: the cube floor() then a clamp would give,
+// without floor's library call (half the time of a cube count's keys).
+inline std::array<std::uint64_t, 3> cube_cell(const Eigen::Vector3d& p, const CubeGrid& g) {
+  // (Through signed integers: one instruction each way, where unsigned ones take several.)
+  const auto index = [](double rel, std::uint64_t cubes) {
+    const double last = static_cast<double>(static_cast<std::int64_t>(cubes - 1));
+    return static_cast<std::uint64_t>(static_cast<std::int64_t>(std::clamp(rel, 0.0, last)));
+  };
+  return {index((p.x() - g.origin.x()) / g.side, g.nx), index((p.y() - g.origin.y()) / g.side, g.ny),
+          index((p.z() - g.origin.z()) / g.side, g.nz)};
+}
+inline std::uint64_t cube_key(const Eigen::Vector3d& p, const CubeGrid& g) {
+  const auto [ix, iy, iz] = cube_cell(p, g);
+  return g.key(ix, iy, iz);
+}
 // Each point's cube key.
 void cube_keys(std::span<const Eigen::Vector3d> pts, const CubeGrid& g, std::vector<std::uint64_t>& key);
 // Stable LSD radix sort of `v` by its bits [from, to), 11 bits a pass.
@@ -75,8 +89,7 @@ struct RadiusGrid {
   // The points within r of `q`, as (index, squared distance), cube by cube (the same order
   // for the same set: results do not depend on the thread count).
   void radius(const Eigen::Vector3d& q, std::vector<std::pair<std::uint32_t, double>>& out, std::vector<std::uint32_t>& near) const {
-    const Eigen::Array3d cell = cube_cell(q, cells.grid);
-    neighbour_cubes(cells, dense, {static_cast<std::uint64_t>(cell.x()), static_cast<std::uint64_t>(cell.y()), static_cast<std::uint64_t>(cell.z())}, near);
+    neighbour_cubes(cells, dense, cube_cell(q, cells.grid), near);
     out.clear();
     for (const auto c : near)
       for (std::uint32_t j = cells.offsets[c]; j < cells.offsets[c + 1]; ++j)

@@ -90,7 +90,7 @@ std::uint32_t boundary_split_member(std::span<const Eigen::Vector3d> pts, const 
 }
 
 namespace {
-using detail::CubeGrid, detail::GridCells, detail::RadiusGrid, detail::cube_grid, detail::cube_cell, detail::cube_keys,
+using detail::CubeGrid, detail::GridCells, detail::RadiusGrid, detail::cube_grid, detail::cube_cell, detail::cube_key, detail::cube_keys,
     detail::radix_sort, detail::grid_cells, detail::dense_index, detail::neighbour_cubes;
 using Clock = std::chrono::steady_clock;
 double seconds_since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
@@ -778,18 +778,27 @@ struct CubeCounter {
   std::vector<std::uint64_t> key, bits;
   std::size_t count(std::span<const Eigen::Vector3d> pts, const BoundingBox& box, double x) {
     const CubeGrid grid = cube_grid(box, x);
-    cube_keys(pts, grid, key);
     if (grid.key_bits() > 27) {
+      cube_keys(pts, grid, key);
       radix_sort(key, 0, grid.key_bits());
       return static_cast<std::size_t>(std::unique(key.begin(), key.end()) - key.begin());
     }
-    bits.resize(std::max(bits.size(), (std::size_t{1} << grid.key_bits()) / 64 + 1), 0);
+    const std::size_t words = grid.cells() / 64 + 1;
+    bits.resize(std::max(bits.size(), words), 0);
+    // A bitmap of fewer words than points is cleared whole; a larger one by the keys set.
+    const bool keep_keys = words > pts.size();
+    key.resize(keep_keys ? pts.size() : 0);
     std::size_t n = 0;
 #pragma omp parallel for reduction(+ : n) schedule(static)
-    for (std::size_t i = 0; i < key.size(); ++i) {
-      const std::uint64_t bit = std::uint64_t{1} << (key[i] & 63);
-      std::atomic_ref<std::uint64_t> word(bits[key[i] >> 6]);
+    for (std::size_t i = 0; i < pts.size(); ++i) {
+      const std::uint64_t k = cube_key(pts[i], grid), bit = std::uint64_t{1} << (k & 63);
+      if (keep_keys) key[i] = k;
+      std::atomic_ref<std::uint64_t> word(bits[k >> 6]);
       if ((word.load(std::memory_order_relaxed) & bit) == 0) n += (word.fetch_or(bit, std::memory_order_relaxed) & bit) == 0;
+    }
+    if (!keep_keys) {
+      std::fill_n(bits.begin(), words, 0);
+      return n;
     }
 #pragma omp parallel for schedule(static)
     for (std::size_t i = 0; i < key.size(); ++i) std::atomic_ref<std::uint64_t>(bits[key[i] >> 6]).store(0, std::memory_order_relaxed);
@@ -943,9 +952,8 @@ PointCloud block_sample(std::span<const Eigen::Vector3d> pts, std::span<const Ei
   std::vector<std::uint8_t> taken(pts.size());
 #pragma omp parallel for schedule(static)
   for (std::size_t i = 0; i < pts.size(); ++i) {
-    const Eigen::Array3d cell = cube_cell(pts[i], grid);
-    const auto b = [&](int axis) { return static_cast<std::uint64_t>(cell[axis]) / 2; };
-    taken[i] = (Random((b(0) * by + b(1)) * bz + b(2)).next() & (one_in - 1)) == 0;  // splitmix64 of the block's index
+    const auto [ix, iy, iz] = cube_cell(pts[i], grid);
+    taken[i] = (Random((ix / 2 * by + iy / 2) * bz + iz / 2).next() & (one_in - 1)) == 0;  // splitmix64 of the block's index
   }
   const auto n = static_cast<std::size_t>(std::count(taken.begin(), taken.end(), 1));
   PointCloud sample;

@@ -18,6 +18,7 @@
 #include "core/kdtree.hpp"
 #include "core/random.hpp"
 #include "core/sampling.hpp"
+#include "simplify/cube_grid.hpp"
 #include "simplify/simplify.hpp"
 #include "support.hpp"
 
@@ -612,4 +613,27 @@ TEST(Simplify, GridKeysHaveNoLimitPerAxisAndRefuseOver2To62Cubes) {
   c.normals.assign(4, Eigen::Vector3d(0, 0, 1));
   EXPECT_EQ(simplify_kmeans(c, default_options(1e-5, 0.3)).stats.initial_centroids, 4u);  // 8e15 cubes
   expect_error([&] { simplify_kmeans(c, default_options(1e-7, 0.3)); }, {"interval", "2^62 cubes"});
+}
+
+// A point's cube is clamped, then truncated (no floor call): it must be the cube that
+// floor and a clamp give, at the grid's faces, beyond them, and exactly on cube borders.
+TEST(Simplify, CubeCellIsTheFlooredCubeClampedToTheGrid) {
+  const BoundingBox box{{0, 0, 0}, {1, 2, 3}};
+  const detail::CubeGrid g = detail::cube_grid(box, 0.25);
+  ASSERT_EQ(g.nx, 5u);
+  ASSERT_EQ(g.nz, 13u);
+  const auto reference = [&](double v, int axis, std::uint64_t cubes) {
+    return static_cast<std::uint64_t>(std::clamp(std::floor((v - g.origin[axis]) / g.side), 0.0, double(cubes - 1)));
+  };
+  Random rng(5);
+  std::vector<Eigen::Vector3d> pts;
+  for (int i = 0; i < 2000; ++i) pts.emplace_back(rng.uniform() * 3 - 1, rng.uniform() * 4 - 1, rng.uniform() * 5 - 1);
+  for (int k = -8; k <= 24; ++k) pts.emplace_back(g.origin + Eigen::Vector3d::Constant(k * g.side));  // on the borders
+  for (const auto& p : pts) {
+    const auto cell = detail::cube_cell(p, g);
+    ASSERT_EQ(cell[0], reference(p.x(), 0, g.nx)) << p.transpose();
+    ASSERT_EQ(cell[1], reference(p.y(), 1, g.ny)) << p.transpose();
+    ASSERT_EQ(cell[2], reference(p.z(), 2, g.nz)) << p.transpose();
+    EXPECT_EQ(detail::cube_key(p, g), g.key(cell[0], cell[1], cell[2]));
+  }
 }
