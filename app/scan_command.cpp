@@ -26,25 +26,35 @@ void add_job_options(CLI::App* sub, JobArgs& a) {
   sub->add_flag("--no-denoise", a.no_denoise, "Keep each view as decoded (no bilateral filter along the normals)");
 }
 
+// A job's outputs, registered before the work starts (a missing folder is found before
+// the scan, not after it): the staged names to write, the pictures' final names for the page.
+struct JobFiles {
+  std::string cloud, report, poses, html;
+  ScanPictures final_names, staged;
+};
+
+JobFiles stage_job(const JobArgs& a, OutputSet& outs) {
+  format_from_path(a.out);  // an unknown extension fails here too
+  JobFiles f{outs.file(a.out), outs.file(beside(a.out, ".report.json")), outs.file(beside(a.out, ".poses.yaml")),
+             outs.file(beside(a.out, ".html")), {beside(a.out, ".png"), beside(a.out, "_views.png"), beside(a.out, "_error.png")}, {}};
+  f.staged = {outs.file(f.final_names.part), outs.file(f.final_names.views), outs.file(f.final_names.error)};
+  return f;
+}
+
 // Writes the cloud, its report and poses under their final names together.
 // `what`: the job and its input ("scan of config/sim.yaml"), for the cloud's header.
-json write_job(const ScanResult& r, JobArgs& a, OutputSet& outs, const std::string& what) {
-  const std::string out = outs.file(a.out), report_out = outs.file(beside(a.out, ".report.json")),
-                    poses_out = outs.file(beside(a.out, ".poses.yaml")), html_out = outs.file(beside(a.out, ".html"));
-  // The pictures' staged names for writing, their final names for the page.
-  const ScanPictures final_names{beside(a.out, ".png"), beside(a.out, "_views.png"), beside(a.out, "_error.png")};
-  const ScanPictures staged{outs.file(final_names.part), outs.file(final_names.views), outs.file(final_names.error)};
+json write_job(const ScanResult& r, JobArgs& a, const JobFiles& f, OutputSet& outs, const std::string& what) {
   json j = scan_report(r, a.opt);
   WriteOptions header;
   header.comments = {"scanpipe " + what, "parameters " + j["parameters"].dump()};
-  write_cloud(out, r.merge.reduced, header);
-  write_poses(poses_out, r.merge.registration);
+  write_cloud(f.cloud, r.merge.reduced, header);
+  write_poses(f.poses, r.merge.registration);
   j["output"] = a.out;
-  j["pictures"] = write_scan_pictures(r, staged);
-  j["pictures"]["files"] = {final_names.part, final_names.views, final_names.error};
+  j["pictures"] = write_scan_pictures(r, f.staged);
+  j["pictures"]["files"] = {f.final_names.part, f.final_names.views, f.final_names.error};
   j["html"] = beside(a.out, ".html");
-  write_scan_html(html_out, j, final_names, j["pictures"]);
-  write_report(report_out, j);
+  write_scan_html(f.html, j, f.final_names, j["pictures"]);
+  write_report(f.report, j);
   outs.commit();
   std::size_t accepted = 0;
   for (const auto& p : r.merge.registration.pairs) accepted += p.accepted;
@@ -79,13 +89,14 @@ void add_scan(CLI::App& app, Context& ctx) {
     ctx.check = [a, sub] { check_reduce_options(sub, a->opt.merge); };
     ctx.action = [&ctx, a] {
       OutputSet outs({a->rig});
+      const JobFiles files = stage_job(*a, outs);
       const sim::Rig rig = sim::load_rig(a->rig);
       a->opt.denoise = !a->no_denoise;
       a->opt.record = a->record;
       a->opt.record_format = frame_format_from_name(a->format);
       a->opt.capture.sim_address = a->address;
       const ScanResult r = scan(rig, a->rig, a->opt, ctx.progress);
-      json j = write_job(r, *a, outs, "scan of " + a->rig);
+      json j = write_job(r, *a, files, outs, "scan of " + a->rig);
       j["rig"] = a->rig;
       return j;
     };
@@ -104,9 +115,10 @@ void add_replay(CLI::App& app, Context& ctx) {
     ctx.check = [a, sub] { check_reduce_options(sub, a->opt.merge); };
     ctx.action = [&ctx, a] {
       OutputSet outs({a->dir});
+      const JobFiles files = stage_job(*a, outs);
       a->opt.denoise = !a->no_denoise;
       const ScanResult r = replay(a->dir, a->opt, ctx.progress);
-      json j = write_job(r, *a, outs, "replay of " + a->dir);
+      json j = write_job(r, *a, files, outs, "replay of " + a->dir);
       j["recording"] = a->dir;
       return j;
     };

@@ -154,6 +154,14 @@ TEST(Pipeline, TheScanCommandWritesTheCloudItsReportAndPoses) {
   const RunResult both = run_scanpipe("scan --rig " + s.path("rig.yaml") + " --target 10 --ratio 0.1 -o " + s.path("x.ply"));
   EXPECT_EQ(both.exit_code, 2);
   EXPECT_FALSE(fs::exists(s.path("x.ply")));
+  // An output the run could not write is refused before the capture, not after it.
+  for (const std::string out : {s.path("missing/x.ply"), s.path("x.ply2")}) {
+    const RunResult early = run_scanpipe("scan --rig " + s.path("rig.yaml") + " --turntable 4 --sim-address " + loopback_alias(62) + " -o " + out +
+                                         " --json");
+    EXPECT_EQ(early.exit_code, 1) << out;
+    EXPECT_NE(early.err.find(out), std::string::npos) << early.err;
+    EXPECT_EQ(early.err.find("capture view"), std::string::npos) << early.err.substr(0, 2000);
+  }
 }
 
 TEST(Pipeline, RenderDrawsACloudByEachColouringAndRefusesWhatItCannotDraw) {
