@@ -402,23 +402,117 @@ struct Leaf {
 
 // 3.3: split while the largest angle between two members' normals exceeds NT; the two
 // members realizing it seed the halves, the others go to the nearer seed (spatially).
-void subdivide(std::span<const Eigen::Vector3d> pts, std::span<const Eigen::Vector3d> normals,
-               std::span<const std::uint32_t> members, std::uint32_t seed, double cos_nt, double tie,
-               std::size_t exact_limit, std::vector<Leaf>& leaves, std::vector<std::uint32_t>& work) {
-  struct Node {
-    std::size_t begin, end;
-    std::uint32_t seed;
-    int depth;
+// A node's normals gathered coordinate by coordinate, so that the pairwise dot products of
+// one member with the others vectorize (the exact maximum deviation is most of a run's
+// subdivision time on a scan's noisy normals).
+struct NodeNormals {
+  std::vector<double> xyz, row;  // x, y, z of m members; one member's dots with the others
+  struct Pair {
+    double dot;
+    std::uint32_t i, j;
   };
-  work.assign(members.begin(), members.end());
-  std::vector<Node> stack{{0, work.size(), seed, 0}};
-  std::vector<std::uint32_t> side_b;
+  std::vector<Pair> near_min;  // the pairs within the tie of the smallest dot so far
+  std::size_t m = 0;
+  void gather(std::span<const Eigen::Vector3d> normals, std::span<const std::uint32_t> members) {
+    m = members.size();
+    xyz.resize(3 * m);
+    row.resize(m);
+    for (std::size_t i = 0; i < m; ++i) {
+      const Eigen::Vector3d& n = normals[members[i]];
+      xyz[i] = n.x(), xyz[m + i] = n.y(), xyz[2 * m + i] = n.z();
+    }
+  }
+  // row[j] = n_i . n_j for j in (i, m), summed in Eigen's order (x, then y, then z): the
+  // same numbers as Vector3d::dot.
+  void dots_after(std::size_t i) {
+    const double* __restrict const x = xyz.data();
+    const double* __restrict const y = x + m;
+    const double* __restrict const z = y + m;
+    double* __restrict const d = row.data();
+    const double xi = x[i], yi = y[i], zi = z[i];
+    for (std::size_t j = i + 1; j < m; ++j) d[j] = xi * x[j] + yi * y[j] + zi * z[j];
+  }
+};
+
+struct SubdivideNode {
+  std::size_t begin, end;
+  std::uint32_t seed;  // an input point
+  int depth;
+};
+struct SubdivideScratch {
+  std::vector<Eigen::Vector3d> pos, nrm;  // the cluster's members, gathered
+  std::vector<std::uint32_t> work, side_b;
+  std::vector<SubdivideNode> stack;
+  NodeNormals node;
+};
+
+// The exact pairwise maximum deviation of the members (as the smallest dot product), and
+// when it exceeds NT the pair that seeds the split: of the pairs within `tie` of it, the
+// closest (section 3.3: many pairs can realize it where two flat faces meet at an edge),
+// the first in member order on equal distances. One pass: the pairs within `tie` of the
+// smallest dot so far are kept as they come, a superset of those of the final one.
+double exact_split_pair(std::span<const Eigen::Vector3d> pts, std::span<const Eigen::Vector3d> normals,
+                        std::span<const std::uint32_t> members, double cos_nt, double tie, NodeNormals& node, std::uint32_t& a,
+                        std::uint32_t& b) {
+  node.gather(normals, members);
+  const std::size_t m = members.size();
+  auto& near_min = node.near_min;
+  near_min.clear();
+  double min_dot = 2;
+  for (std::size_t i = 0; i + 1 < m; ++i) {
+    node.dots_after(i);
+    // Four running minima: one would wait on its own latency at every pair.
+    std::array<double, 4> lo{2, 2, 2, 2};
+    std::size_t j = i + 1;
+    for (; j + 4 <= m; j += 4)
+      for (std::size_t l = 0; l < 4; ++l) lo[l] = std::min(lo[l], node.row[j + l]);
+    for (; j < m; ++j) lo[0] = std::min(lo[0], node.row[j]);
+    const double row_min = std::min(std::min(lo[0], lo[1]), std::min(lo[2], lo[3]));
+    if (row_min > min_dot + tie) continue;
+    min_dot = std::min(min_dot, row_min);
+    for (j = i + 1; j < m; ++j)
+      if (node.row[j] <= min_dot + tie) near_min.push_back({node.row[j], static_cast<std::uint32_t>(i), static_cast<std::uint32_t>(j)});
+  }
+  if (!(min_dot < cos_nt)) return min_dot;
+  double best = std::numeric_limits<double>::infinity();
+  for (const auto& [dot, i, j] : near_min) {
+    if (dot > min_dot + tie) continue;
+    const double d2 = (pts[members[i]] - pts[members[j]]).squaredNorm();
+    if (d2 < best) {
+      best = d2;
+      a = members[i];
+      b = members[j];
+    }
+  }
+  return min_dot;
+}
+
+//
+// The cluster's positions and normals are gathered once, and the nodes work on places in
+// that copy (`work`): on a scan's noisy normals a cluster splits down to a few points, each
+// member is read by about five nodes, and from the whole cloud every read missed the cache.
+void subdivide(std::span<const Eigen::Vector3d> cloud_pts, std::span<const Eigen::Vector3d> cloud_normals,
+               std::span<const std::uint32_t> members, std::uint32_t seed, double cos_nt, double tie,
+               std::size_t exact_limit, std::vector<Leaf>& leaves, SubdivideScratch& scratch) {
+  scratch.pos.resize(members.size());
+  scratch.nrm.resize(members.size());
+  for (std::size_t i = 0; i < members.size(); ++i) {
+    scratch.pos[i] = cloud_pts[members[i]];
+    scratch.nrm[i] = cloud_normals[members[i]];
+  }
+  const std::span<const Eigen::Vector3d> pts = scratch.pos, normals = scratch.nrm;
+  auto& work = scratch.work;
+  auto& side_b = scratch.side_b;
+  work.resize(members.size());
+  std::iota(work.begin(), work.end(), 0u);
+  auto& stack = scratch.stack;
+  stack.assign(1, {0, work.size(), seed, 0});
   while (!stack.empty()) {
-    const Node nd = stack.back();
+    const SubdivideNode nd = stack.back();
     stack.pop_back();
     const std::size_t m = nd.end - nd.begin;
     double min_dot = 2;
-    std::uint32_t a = nd.seed, b = nd.seed;
+    std::uint32_t a = 0, b = 0;  // places in the copy; set whenever the node splits
     if (m > 1 && exact_limit > 0 && m > exact_limit) {
       // Farthest-normal sweeps: from the member farthest from the mean normal, the member
       // farthest from it, and back; a lower bound of the true maximum, exact in practice
@@ -449,27 +543,7 @@ void subdivide(std::span<const Eigen::Vector3d> pts, std::span<const Eigen::Vect
         std::swap(a, b);
       }
     } else if (m > 1) {
-      for (std::size_t i = nd.begin; i < nd.end; ++i) {  // exact pairwise maximum deviation
-        const Eigen::Vector3d& ni = normals[work[i]];
-        for (std::size_t j = i + 1; j < nd.end; ++j) min_dot = std::min(min_dot, ni.dot(normals[work[j]]));
-      }
-      // Many pairs can realize it (two flat faces meeting at an edge): of those within
-      // `tie` of it, the closest pair marks where the normal changes (section 3.3).
-      if (min_dot < cos_nt) {
-        double best = std::numeric_limits<double>::infinity();
-        for (std::size_t i = nd.begin; i < nd.end; ++i) {
-          const Eigen::Vector3d& ni = normals[work[i]];
-          for (std::size_t j = i + 1; j < nd.end; ++j) {
-            if (ni.dot(normals[work[j]]) > min_dot + tie) continue;
-            const double d2 = (pts[work[i]] - pts[work[j]]).squaredNorm();
-            if (d2 < best) {
-              best = d2;
-              a = work[i];
-              b = work[j];
-            }
-          }
-        }
-      }
+      min_dot = exact_split_pair(pts, normals, std::span(work).subspan(nd.begin, m), cos_nt, tie, scratch.node, a, b);
     }
     if (m <= 1 || min_dot >= cos_nt) {
       leaves.push_back(Leaf{nd.seed, static_cast<std::uint32_t>(m), nd.depth});
@@ -487,8 +561,8 @@ void subdivide(std::span<const Eigen::Vector3d> pts, std::span<const Eigen::Vect
         work[w++] = p;
     }
     std::copy(side_b.begin(), side_b.end(), work.begin() + static_cast<long>(w));
-    stack.push_back({w, nd.end, b, nd.depth + 1});
-    stack.push_back({nd.begin, w, a, nd.depth + 1});
+    stack.push_back({w, nd.end, members[b], nd.depth + 1});
+    stack.push_back({nd.begin, w, members[a], nd.depth + 1});
   }
 }
 
@@ -692,11 +766,11 @@ SimplifyResult run_kmeans(const PointCloud& cloud, const SimplifyOptions& o, con
   const long nc = static_cast<long>(cl.size());
 #pragma omp parallel
   {
-    std::vector<std::uint32_t> work;
+    SubdivideScratch scratch;
 #pragma omp for schedule(dynamic, 16)
     for (long k = 0; k < nc; ++k)
       subdivide(pts, nrm, cl.of(static_cast<std::size_t>(k)), cl.seed[static_cast<std::size_t>(k)], cos_nt,
-                o.seed_tie_tolerance, o.exact_deviation_limit, leaves[static_cast<std::size_t>(k)], work);
+                o.seed_tie_tolerance, o.exact_deviation_limit, leaves[static_cast<std::size_t>(k)], scratch);
   }
   // The paper refines per *initial* cluster: gather the leaves of split halves together.
   std::vector<std::vector<Leaf>> by_initial(init.size());

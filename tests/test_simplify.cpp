@@ -637,3 +637,25 @@ TEST(Simplify, CubeCellIsTheFlooredCubeClampedToTheGrid) {
     EXPECT_EQ(detail::cube_key(p, g), g.key(cell[0], cell[1], cell[2]));
   }
 }
+
+// Section 3.3 on a hand-built cluster: two flat faces meeting at a right angle, so every
+// pair across the edge realizes the largest normal deviation. The split is seeded by the
+// closest of those pairs (the two points either side of the edge), not by the first in
+// member order, and each half, flat, is a leaf that a cluster split once keeps.
+TEST(Simplify, TheSplitIsSeededByTheClosestPairAcrossTheEdge) {
+  PointCloud c;
+  for (const double x : {-3.0, -2.0, -1.0}) {  // face A, normal +z
+    c.positions.emplace_back(x, 0, 0);
+    c.normals.emplace_back(0, 0, 1);
+  }
+  for (const double x : {0.5, 1.5, 2.5}) {  // face B, normal +x
+    c.positions.emplace_back(x, 0, 0);
+    c.normals.emplace_back(1, 0, 0);
+  }
+  SimplifyOptions o = default_options(100, 0.3);  // one cube holds every point
+  o.boundary = BoundaryMode::None;
+  const SimplifyResult r = simplify_kmeans(c, o);
+  EXPECT_EQ(r.stats.initial_centroids, 1u);
+  EXPECT_EQ(r.stats.leaves, 2u);
+  EXPECT_EQ(r.kept, (std::vector<std::uint32_t>{2, 3}));  // x = -1 and x = 0.5
+}
