@@ -155,7 +155,7 @@ TEST(Pipeline, TheScanCommandWritesTheCloudItsReportAndPoses) {
   EXPECT_EQ(both.exit_code, 2);
   EXPECT_FALSE(fs::exists(s.path("x.ply")));
   // An output the run could not write is refused before the capture, not after it.
-  for (const std::string out : {s.path("missing/x.ply"), s.path("x.ply2")}) {
+  for (const std::string& out : {s.path("missing/x.ply"), s.path("x.ply2")}) {
     const RunResult early = run_scanpipe("scan --rig " + s.path("rig.yaml") + " --turntable 4 --sim-address " + loopback_alias(62) + " -o " + out +
                                          " --json");
     EXPECT_EQ(early.exit_code, 1) << out;
