@@ -400,8 +400,6 @@ struct Leaf {
   int depth;
 };
 
-// 3.3: split while the largest angle between two members' normals exceeds NT; the two
-// members realizing it seed the halves, the others go to the nearer seed (spatially).
 // A node's normals gathered coordinate by coordinate, so that the pairwise dot products of
 // one member with the others vectorize (the exact maximum deviation is most of a run's
 // subdivision time on a scan's noisy normals).
@@ -487,10 +485,12 @@ double exact_split_pair(std::span<const Eigen::Vector3d> pts, std::span<const Ei
   return min_dot;
 }
 
-//
+// 3.3: split while the largest angle between two members' normals exceeds NT; the two
+// members realizing it seed the halves, the others go to the nearer seed (spatially).
 // The cluster's positions and normals are gathered once, and the nodes work on places in
-// that copy (`work`): on a scan's noisy normals a cluster splits down to a few points, each
-// member is read by about five nodes, and from the whole cloud every read missed the cache.
+// that copy (`work`): on a scan's noisy normals a cluster splits down to a few points, and
+// each member is read by about five nodes (6.8 M node members for the 1.37 M points of the
+// default scan's merge), which read from the whole cloud were scattered over it.
 void subdivide(std::span<const Eigen::Vector3d> cloud_pts, std::span<const Eigen::Vector3d> cloud_normals,
                std::span<const std::uint32_t> members, std::uint32_t seed, double cos_nt, double tie,
                std::size_t exact_limit, std::vector<Leaf>& leaves, SubdivideScratch& scratch) {
