@@ -30,9 +30,8 @@ CubeGrid cube_grid(const BoundingBox& box, double dt) {
 }
 
 // Each point's cube key.
-void cube_keys(std::span<const Eigen::Vector3d> pts, const CubeGrid& grid, std::vector<std::uint64_t>& key) {
+void cube_keys(std::span<const Eigen::Vector3d> pts, const CubeGrid& g, std::vector<std::uint64_t>& key) {
   key.resize(pts.size());
-  const CubeGrid g = grid;  // a local copy: the keys written cannot alias its sizes, which stay in registers
 #pragma omp parallel for schedule(static)
   for (std::size_t i = 0; i < pts.size(); ++i) key[i] = cube_key(pts[i], g);
 }

@@ -459,16 +459,10 @@ double exact_split_pair(std::span<const Eigen::Vector3d> pts, std::span<const Ei
   double min_dot = 2;
   for (std::size_t i = 0; i + 1 < m; ++i) {
     node.dots_after(i);
-    // Four running minima: one would wait on its own latency at every pair.
-    std::array<double, 4> lo{2, 2, 2, 2};
-    std::size_t j = i + 1;
-    for (; j + 4 <= m; j += 4)
-      for (std::size_t l = 0; l < 4; ++l) lo[l] = std::min(lo[l], node.row[j + l]);
-    for (; j < m; ++j) lo[0] = std::min(lo[0], node.row[j]);
-    const double row_min = std::min(std::min(lo[0], lo[1]), std::min(lo[2], lo[3]));
+    const double row_min = *std::min_element(node.row.begin() + static_cast<long>(i) + 1, node.row.begin() + static_cast<long>(m));
     if (row_min > min_dot + tie) continue;
     min_dot = std::min(min_dot, row_min);
-    for (j = i + 1; j < m; ++j)
+    for (std::size_t j = i + 1; j < m; ++j)
       if (node.row[j] <= min_dot + tie) near_min.push_back({node.row[j], static_cast<std::uint32_t>(i), static_cast<std::uint32_t>(j)});
   }
   if (!(min_dot < cos_nt)) return min_dot;
