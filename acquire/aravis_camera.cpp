@@ -323,7 +323,10 @@ bool AravisCamera::wait_frame(Frame& f, std::int64_t trigger_ns, std::size_t vie
     if (arv_buffer_get_status(buf) != ARV_BUFFER_STATUS_SUCCESS) return false;
     // A frame exposed before this trigger answers an earlier one (a late re-trigger).
     const auto sys = static_cast<std::int64_t>(arv_buffer_get_system_timestamp(buf));
-    if (trigger_ns && sys && sys < trigger_ns) continue;
+    if (trigger_ns && sys && sys < trigger_ns) {
+      ++ours_.early_frames;
+      continue;
+    }
     size_t size = 0;
     const auto* data = static_cast<const std::uint8_t*>(arv_buffer_get_data(buf, &size));
     const int w = arv_buffer_get_image_width(buf), h = arv_buffer_get_image_height(buf);
@@ -372,8 +375,21 @@ Frame AravisCamera::capture(std::size_t view, std::size_t pattern, bool trigger)
   }
   const StreamStats st = stats();
   throw Error("", h_->label,
-              fmt::format("view {} pattern {}: no complete frame after {} trigger{} ({} timed out, {} damaged so far)", view, pattern, attempts,
-                          attempts == 1 ? "" : "s", st.timeouts, st.failures));
+              fmt::format("view {} pattern {}: no complete frame after {} trigger{} ({} timed out, {} damaged so far, {} dropped as older "
+                          "than their trigger; the stream's counters: {})",
+                          view, pattern, attempts, attempts == 1 ? "" : "s", st.timeouts, st.failures, st.early_frames, stream_counters()));
+}
+
+// Aravis's own counters that are not zero (packets received, ignored, ...): when no frame
+// comes, they tell a camera that sent nothing from a stream that dropped what it got.
+std::string AravisCamera::stream_counters() const {
+  std::vector<std::string> out;
+  for (guint i = 0; i < arv_stream_get_n_infos(h_->stream); ++i) {
+    if (arv_stream_get_info_type(h_->stream, i) != G_TYPE_UINT64) continue;
+    const guint64 v = arv_stream_get_info_uint64(h_->stream, i);
+    if (v) out.push_back(fmt::format("{} {}", str(arv_stream_get_info_name(h_->stream, i)), v));
+  }
+  return out.empty() ? "all zero" : fmt::format("{}", fmt::join(out, ", "));
 }
 
 }  // namespace scanpipe

@@ -67,6 +67,7 @@ class AravisCamera final : public FrameSource {
   void open_stream(const CameraSettings& s);
   bool wait_frame(Frame& out, std::int64_t trigger_ns, std::size_t view, std::size_t pattern);
   void check_alive(std::size_t view, std::size_t pattern);
+  std::string stream_counters() const;
 
   std::unique_ptr<Handles> h_;
   AcceptedSettings accepted_;

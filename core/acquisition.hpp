@@ -20,6 +20,7 @@ struct StreamStats {
   std::uint64_t missing_packets = 0;  // [n_missing_packets]
   std::uint64_t resent_packets = 0;   // [n_resent_packets]
   std::uint64_t retriggers = 0;       // triggers repeated after a timeout or damage (ours)
+  std::uint64_t early_frames = 0;     // frames dropped as exposed before their trigger (ours)
 };
 
 struct Frame {

@@ -83,7 +83,7 @@ nlohmann::json capture_report(const AcceptedSettings& c, const StreamStats& st) 
           {"settings", settings},
           {"stream",
            {{"completed", st.completed}, {"failures", st.failures}, {"timeouts", st.timeouts}, {"underruns", st.underruns},
-            {"missing_packets", st.missing_packets}, {"resent_packets", st.resent_packets}, {"retriggers", st.retriggers}}}};
+            {"missing_packets", st.missing_packets}, {"resent_packets", st.resent_packets}, {"retriggers", st.retriggers}, {"early_frames", st.early_frames}}}};
 }
 
 std::unique_ptr<Recorder> open_recorder(const CaptureRig& r, const sim::Rig& rig, const std::string& dir, FrameFormat format) {

@@ -185,7 +185,7 @@ TEST(StandaloneCamera, PacketLossWithoutRetriesFailsTheViewByName) {
   NoProjector none;
   std::size_t handed = 0;
   expect_error([&] { capture_view(opened, none, few_patterns(), 2, [&](Frame&&) { ++handed; }); },
-               {"SP-ALONE-5", "view 2 pattern 0", "no complete frame after 2 triggers"});
+               {"SP-ALONE-5", "view 2 pattern 0", "no complete frame after 2 triggers", "n_received_packets"});
   EXPECT_EQ(handed, 0u);
 }
 
