@@ -276,9 +276,8 @@ void add_sample(CLI::App& app, Context& ctx) {
   add_output_format(sub, a->format);
   sub->callback([&ctx, a] {
     ctx.action = [&ctx, a] {
-      format_from_path(a->out);  // fail before the work on an unknown extension
       OutputSet outs({a->mesh});
-      const std::string staged = outs.file(a->out);
+      const std::string staged = outs.typed_file(a->out);
       report(ctx.progress, "sample", 0);
       const Mesh m = read_mesh(a->mesh);
       const PointCloud c = sample_mesh(m, a->opt);
@@ -316,9 +315,8 @@ void add_normals(CLI::App& app, Context& ctx) {
   add_output_format(sub, a->format);
   sub->callback([&ctx, a] {
     ctx.action = [&ctx, a] {
-      format_from_path(a->out);
       OutputSet outs({a->in});
-      const std::string staged = outs.file(a->out);
+      const std::string staged = outs.typed_file(a->out);
       PointCloud c = read_cloud(a->in);
       if (a->viewpoint.size() == 3) a->opt.viewpoint = Eigen::Vector3d(a->viewpoint[0], a->viewpoint[1], a->viewpoint[2]);
       a->opt.orient = !a->no_orient;
@@ -413,11 +411,10 @@ void add_simplify(CLI::App& app, Context& ctx) {
         throw CLI::ValidationError("--interval", "give the space interval DT (--interval), a point count (--target) or a share (--ratio)");
     };
     ctx.action = [&ctx, a] {
-      format_from_path(a->out);
       if (!a->report.empty() && std::filesystem::path(a->report).extension() != ".json")
         throw Error(a->report, "--report", "the report file must end in .json");
       OutputSet outs({a->in});
-      const std::string out = outs.file(a->out);
+      const std::string out = outs.typed_file(a->out);
       const std::string report_path = a->report.empty() ? "" : outs.file(a->report);
       report(ctx.progress, "read", 0);
       PointCloud c = read_cloud(a->in);
@@ -545,9 +542,8 @@ void add_eval(CLI::App& app, Context& ctx) {
   sub->add_option("--report", a->report, "Write the figures as JSON");
   sub->callback([&ctx, a] {
     ctx.action = [&ctx, a] {
-      if (!a->mesh_out.empty()) format_from_path(a->mesh_out);
       OutputSet outs({a->original, a->simplified});
-      const std::string mesh_out = a->mesh_out.empty() ? "" : outs.file(a->mesh_out);
+      const std::string mesh_out = a->mesh_out.empty() ? "" : outs.typed_file(a->mesh_out);
       const std::string report_path = a->report.empty() ? "" : outs.file(a->report);
       const PointCloud original = read_cloud(a->original);
       PointCloud simplified = read_cloud(a->simplified);
@@ -694,7 +690,6 @@ void add_reconstruct(CLI::App& app, Context& ctx) {
   sub->callback([&ctx, a] {
     ctx.action = [&ctx, a] {
       namespace fs = std::filesystem;
-      format_from_path(a->out);
       std::string rec = a->dir;
       std::size_t view = a->view;
       if (const auto named = view_folder(a->dir)) {
@@ -703,7 +698,7 @@ void add_reconstruct(CLI::App& app, Context& ctx) {
         view = named->second;
       }
       OutputSet outs({rec});
-      const std::string out = outs.file(a->out);
+      const std::string out = outs.typed_file(a->out);
       const DecodeMapFiles maps = a->maps.empty() ? DecodeMapFiles{} : stage_maps(outs, a->maps);
       report(ctx.progress, "decode", 0);
       const auto t0 = std::chrono::steady_clock::now();

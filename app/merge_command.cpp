@@ -85,9 +85,8 @@ void add_merge(CLI::App& app, Context& ctx) {
       if (!a->recording.empty()) inputs.push_back(a->recording);
       if (!a->poses.empty()) inputs.push_back(a->poses);
       if (!a->turntable.empty()) inputs.push_back(a->turntable);
-      format_from_path(a->out);  // fail before the work on an unknown extension
       OutputSet outs(inputs);
-      const std::string out = outs.file(a->out), poses_out = outs.file(beside(a->out, ".poses.yaml")),
+      const std::string out = outs.typed_file(a->out), poses_out = outs.file(beside(a->out, ".poses.yaml")),
                         report_out = outs.file(beside(a->out, ".report.json"));
       std::vector<PointCloud> views;
       std::vector<Eigen::Isometry3d> priors;

@@ -34,8 +34,7 @@ struct JobFiles {
 };
 
 JobFiles stage_job(const JobArgs& a, OutputSet& outs) {
-  format_from_path(a.out);  // an unknown extension fails here too
-  JobFiles f{outs.file(a.out), outs.file(beside(a.out, ".report.json")), outs.file(beside(a.out, ".poses.yaml")),
+  JobFiles f{outs.typed_file(a.out), outs.file(beside(a.out, ".report.json")), outs.file(beside(a.out, ".poses.yaml")),
              outs.file(beside(a.out, ".html")), {beside(a.out, ".png"), beside(a.out, "_views.png"), beside(a.out, "_error.png")}, {}};
   f.staged = {outs.file(f.final_names.part), outs.file(f.final_names.views), outs.file(f.final_names.error)};
   return f;

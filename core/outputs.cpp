@@ -17,6 +17,7 @@
 #include <fmt/format.h>
 
 #include "core/error.hpp"
+#include "core/io.hpp"
 
 namespace scanpipe {
 namespace fs = std::filesystem;
@@ -151,6 +152,11 @@ std::string OutputSet::file(const std::string& final_path) {
   registry().names.emplace_back(e.staged, final_path);
   entries_.push_back(std::move(e));
   return entries_.back().staged;
+}
+
+std::string OutputSet::typed_file(const std::string& final_path) {
+  format_from_path(final_path);
+  return file(final_path);
 }
 
 std::string OutputSet::folder(const std::string& final_path) {

@@ -31,6 +31,9 @@ class OutputSet {
   // Registers an output file; returns the path to write it at (same folder, same
   // extension, so format detection by extension still works).
   std::string file(const std::string& final_path);
+  // The same for a file whose format its extension names (a cloud or a mesh): an unknown
+  // extension throws Error here, before the work that would fill the file.
+  std::string typed_file(const std::string& final_path);
   // Registers an output folder (a recording): created empty at the returned path. An
   // existing folder of that name is replaced on commit only if it is empty or holds a
   // manifest.json (a recording); anything else is refused here.
