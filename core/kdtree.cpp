@@ -118,15 +118,22 @@ bool nearest_within(const KdTree& tree, const Eigen::Vector3d& q, double max_dis
   return (tree.points()[index] - q).squaredNorm() <= max_distance * max_distance;
 }
 
-void KdTree::radius(const Eigen::Vector3d& q, double r, std::vector<std::pair<std::uint32_t, double>>& out,
-                    bool sorted) const {
+void KdTree::ordered_radius(const Eigen::Vector3d& q, double r, std::vector<std::pair<std::uint32_t, double>>& out,
+                            bool sorted) const {
   out.clear();
   if (points_.empty()) return;
   nanoflann::SearchParams params;
   params.sorted = sorted;
   index_->tree.radiusSearch(q.data(), r * r, out, params);
+}
+
+void KdTree::radius(const Eigen::Vector3d& q, double r, std::vector<std::pair<std::uint32_t, double>>& out,
+                    bool sorted) const {
+  ordered_radius(q, r, out, sorted);
   for (auto& h : out) h.first = order_[h.first];
 }
+
+std::span<const Eigen::Vector3d> KdTree::ordered_points() const { return index_->local; }
 
 Neighbours knn_batch(const KdTree& tree, std::span<const Eigen::Vector3d> queries, std::size_t k) {
   Neighbours nb;

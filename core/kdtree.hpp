@@ -45,6 +45,14 @@ class KdTree {
   void radius(const Eigen::Vector3d& q, double radius, std::vector<std::pair<std::uint32_t, double>>& out,
               bool sorted = true) const;
 
+  // The points as the tree stores them, in spatial_order(): a query's neighbours lie close
+  // together here, where an array in the input's order is read at random. A loop that
+  // reads many neighbours of each query (a fusion) runs faster on these.
+  std::span<const Eigen::Vector3d> ordered_points() const;
+  // radius() with indices into ordered_points() (slot k is input point spatial_order()[k]).
+  void ordered_radius(const Eigen::Vector3d& q, double radius, std::vector<std::pair<std::uint32_t, double>>& out,
+                      bool sorted = true) const;
+
  private:
   struct Index;
   std::span<const Eigen::Vector3d> points_;

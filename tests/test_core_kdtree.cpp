@@ -142,6 +142,26 @@ TEST(KdTree, RadiusMatchesBruteForce) {
   }
 }
 
+TEST(KdTree, OrderedQueriesAreTheSameNeighboursInTheTreesOrder) {
+  const auto pts = random_points(3000, 5);
+  const KdTree tree(pts);
+  const auto ordered = tree.ordered_points();
+  const auto order = tree.spatial_order();
+  ASSERT_EQ(ordered.size(), pts.size());
+  for (std::size_t k = 0; k < pts.size(); ++k) ASSERT_EQ(ordered[k], pts[order[k]]) << k;
+  std::vector<std::pair<std::uint32_t, double>> a, b;
+  for (const auto& q : random_points(50, 6)) {
+    tree.radius(q, 0.3, a, false);
+    tree.ordered_radius(q, 0.3, b, false);
+    ASSERT_EQ(a.size(), b.size());
+    ASSERT_FALSE(a.empty());
+    for (std::size_t j = 0; j < a.size(); ++j) {
+      EXPECT_EQ(order[b[j].first], a[j].first) << "the same hit, in the same place";
+      EXPECT_EQ(a[j].second, b[j].second);
+    }
+  }
+}
+
 TEST(KdTree, BatchQueriesEqualSingleQueries) {
   const auto pts = random_points(5000, 5);
   const KdTree tree(pts);
