@@ -184,25 +184,20 @@ Clusters assign(std::span<const Eigen::Vector3d> pts, std::vector<std::uint32_t>
 // the point's distance to the outside of the 3 x 3 x 3 cubes around it is among those
 // cubes' centroids. Points whose best lies farther than that (a corner of their cube, its
 // centroid at the far corner) ask the k-d tree, so the answer is the exact nearest.
-Clusters assign_grid(std::span<const Eigen::Vector3d> pts, const GridCells& g) {
+// Cluster k is cube k's, and the clusters come out over the grid's slots (point j is input
+// point g.points[j], at g.position[j]): in cube order, the clusters visited one after the
+// other lie side by side, and so do their members.
+Clusters assign_grid(const GridCells& g) {
   const std::size_t cubes = g.key.size();
-  std::vector<std::uint32_t> by_index(cubes);  // cube -> its cluster (clusters in ascending centroid order)
-  std::vector<std::uint32_t> centroid_of_cube(cubes), centroids(cubes);  // input points: per cube, per cluster
-  for (std::size_t k = 0; k < cubes; ++k) centroid_of_cube[k] = g.points[g.centroid_slot[k]];
-  std::iota(by_index.begin(), by_index.end(), 0u);
-  std::sort(by_index.begin(), by_index.end(), [&](std::uint32_t a, std::uint32_t b) { return centroid_of_cube[a] < centroid_of_cube[b]; });
-  std::vector<std::uint32_t> cluster_of_cube(cubes);
-  for (std::size_t k = 0; k < cubes; ++k) {
-    cluster_of_cube[by_index[k]] = static_cast<std::uint32_t>(k);
-    centroids[k] = centroid_of_cube[by_index[k]];
-  }
+  std::vector<std::uint32_t> centroids(g.centroid_slot.begin(), g.centroid_slot.end());
+  const std::span<const Eigen::Vector3d> pts = g.position;
   const std::vector<std::uint32_t> dense = dense_index(g, pts.size());
-  std::vector<std::uint32_t> label(pts.size());  // in cube order: label[j] for point g.points[j]
+  std::vector<std::uint32_t> label(pts.size());  // per slot
   std::vector<std::uint32_t> far;  // slots of the points whose nearest centroid may lie beyond their 27 cubes
   const long nc = static_cast<long>(cubes);
 #pragma omp parallel
   {
-    std::vector<std::uint32_t> near, near_cluster, my_far;
+    std::vector<std::uint32_t> near, my_far;
     std::vector<double> near_xyz;  // x, y, z of the candidates, then their distances
 #pragma omp for schedule(dynamic, 64)
     for (long kc = 0; kc < nc; ++kc) {
@@ -212,11 +207,10 @@ Clusters assign_grid(std::span<const Eigen::Vector3d> pts, const GridCells& g) {
       const auto [ix, iy, iz] = cell;
       const Eigen::Array3d lo = g.grid.origin.array() + g.grid.side * (Eigen::Array3d(double(ix), double(iy), double(iz)) - 1);
       const Eigen::Array3d hi = lo + 3 * g.grid.side;
-      // Gathered once per cube, not once per point, in ascending cluster order (an exact
-      // tie then goes to the first), coordinate by coordinate so the distances vectorize.
-      std::sort(near.begin(), near.end(), [&](std::uint32_t a, std::uint32_t b) { return cluster_of_cube[a] < cluster_of_cube[b]; });
+      // Gathered once per cube, not once per point, in ascending cube order (neighbour_cubes'
+      // order: an exact tie then goes to the first cube), coordinate by coordinate so the
+      // distances vectorize.
       const std::size_t m = near.size();
-      near_cluster.resize(m);
       near_xyz.resize(4 * m);
       double* __restrict const cx = near_xyz.data();
       double* __restrict const cy = cx + m;
@@ -225,16 +219,15 @@ Clusters assign_grid(std::span<const Eigen::Vector3d> pts, const GridCells& g) {
       for (std::size_t c = 0; c < m; ++c) {
         const Eigen::Vector3d& q = g.position[g.centroid_slot[near[c]]];
         cx[c] = q.x(), cy[c] = q.y(), cz[c] = q.z();
-        near_cluster[c] = cluster_of_cube[near[c]];
       }
       for (std::size_t j = g.offsets[k]; j < g.offsets[k + 1]; ++j) {
         const Eigen::Vector3d& p = g.position[j];
         const double px = p.x(), py = p.y(), pz = p.z();
         for (std::size_t c = 0; c < m; ++c) d[c] = (px - cx[c]) * (px - cx[c]) + (py - cy[c]) * (py - cy[c]) + (pz - cz[c]) * (pz - cz[c]);
         double best = d[0];
-        std::uint32_t arg = near_cluster[0];
+        std::uint32_t arg = near[0];
         for (std::size_t c = 1; c < m; ++c)
-          if (d[c] < best) best = d[c], arg = near_cluster[c];
+          if (d[c] < best) best = d[c], arg = near[c];
         const double margin = std::min((p.array() - lo).minCoeff(), (hi - p.array()).minCoeff());
         label[j] = arg;
         if (best > margin * margin) my_far.push_back(static_cast<std::uint32_t>(j));
@@ -255,8 +248,10 @@ Clusters assign_grid(std::span<const Eigen::Vector3d> pts, const GridCells& g) {
     }
   }
   // A centroid always belongs to its own cluster, even when another centroid coincides.
-  for (std::size_t k = 0; k < cubes; ++k) label[g.centroid_slot[k]] = cluster_of_cube[k];
-  return clusters_of(pts, std::move(centroids), label, g.points);
+  for (std::size_t k = 0; k < cubes; ++k) label[g.centroid_slot[k]] = static_cast<std::uint32_t>(k);
+  std::vector<std::uint32_t> slot(pts.size());
+  std::iota(slot.begin(), slot.end(), 0u);
+  return clusters_of(pts, std::move(centroids), label, slot);
 }
 
 // Tangent-plane angle-gap test: a centroid is on the boundary when its neighbours leave
@@ -297,8 +292,8 @@ struct BoundaryOutcome {
 };
 
 // 3.2: detect boundary clusters, split those whose centroid lies far from the border.
-BoundaryOutcome boundary_step(const PointCloud& cloud, const Clusters& init, const SimplifyOptions& o) {
-  const auto& pts = cloud.positions;
+BoundaryOutcome boundary_step(std::span<const Eigen::Vector3d> pts, std::span<const Eigen::Vector3d> normals, const Clusters& init,
+                              const SimplifyOptions& o) {
   const double dt = o.space_interval;
   const auto cpos = positions_of(pts, init.seed);
   const std::size_t k = init.size();
@@ -325,7 +320,7 @@ BoundaryOutcome boundary_step(const PointCloud& cloud, const Clusters& init, con
           if (h.first != c && h.second < detect * detect) nbrs.push_back(h.first);
         bool boundary = o.boundary == BoundaryMode::Paper
                             ? nbrs.size() < static_cast<std::size_t>(o.min_neighbours)
-                            : angle_gap_boundary(cpos[c], cloud.normals[init.seed[c]], cpos, nbrs, o.angle_gap, angles);
+                            : angle_gap_boundary(cpos[c], normals[init.seed[c]], cpos, nbrs, o.angle_gap, angles);
         if (!boundary) continue;
         is_boundary[c] = 1;
         // The split criterion uses the centroids within sqrt(3) DT (c_j of Eq. 11).
@@ -723,30 +718,68 @@ void check_input(const PointCloud& cloud) {
 // target search's count fill reads their members). The grid start lays its cubes over
 // `frame` when given (a sample of a cloud on the whole cloud's cubes), else over the
 // cloud's own box.
+// The points every step after the initial clusters reads, and where each is in the input.
+// The grid start lays them out in its cube order (a cluster's members then lie together
+// instead of scattered over the cloud); the paper's start keeps the input's order. The
+// steps choose by positions, normals, member order and cluster number, never by a point's
+// index, so the layout changes what is read, not what is kept (docs/simplification.md,
+// "The grid start without a k-d tree").
+struct Layout {
+  std::span<const Eigen::Vector3d> pts, nrm;
+  std::vector<Eigen::Vector3d> own_pts, own_nrm;
+  std::vector<std::uint32_t> input;  // slot -> input point (empty: the input's own order)
+  std::uint32_t to_input(std::uint32_t slot) const { return input.empty() ? slot : input[slot]; }
+};
+
+// The initial clusters (3.1), over the layout's slots.
+Clusters initial_clusters(const PointCloud& cloud, const SimplifyOptions& o, const BoundingBox* frame, Layout& lay) {
+  lay.pts = cloud.positions;
+  lay.nrm = cloud.normals;
+  if (o.init == InitMode::Marking) {
+    const KdTree tree(cloud.positions);
+    std::vector<std::uint32_t> centroids = init_marking(tree, o.space_interval);
+    const std::vector<std::uint32_t> order(tree.spatial_order().begin(), tree.spatial_order().end());
+    return assign(cloud.positions, std::move(centroids), order);
+  }
+  GridCells g = grid_cells(cloud.positions, o.space_interval, frame ? *frame : bounding_box(cloud.positions));
+  Clusters init = assign_grid(g);
+  lay.own_pts = std::move(g.position);
+  lay.input = std::move(g.points);
+  lay.own_nrm.resize(lay.input.size());
+  const long n = static_cast<long>(lay.input.size());
+#pragma omp parallel for schedule(static)
+  for (long j = 0; j < n; ++j) lay.own_nrm[static_cast<std::size_t>(j)] = cloud.normals[lay.input[static_cast<std::size_t>(j)]];
+  lay.pts = lay.own_pts;
+  lay.nrm = lay.own_nrm;
+  return init;
+}
+
+// Clusters over the layout's slots as clusters of input points (the same member order).
+Clusters in_input_order(Clusters c, const Layout& lay) {
+  if (lay.input.empty()) return c;
+  for (auto& m : c.members) m = lay.input[m];
+  for (auto& s : c.seed) s = lay.input[s];
+  return c;
+}
+
 SimplifyResult run_kmeans(const PointCloud& cloud, const SimplifyOptions& o, const Progress& progress, Clusters& init_out,
                           const BoundingBox* frame = nullptr) {
   validate(o);
-  const auto& pts = cloud.positions;
-  const auto& nrm = cloud.normals;
   SimplifyResult res;
   SimplifyStats& st = res.stats;
   st.input_points = cloud.size();
 
   auto t0 = Clock::now();
   report(progress, "initialization", 0.0);
-  std::vector<std::uint32_t> centroids, order;
-  if (o.init == InitMode::Marking) {
-    const KdTree tree(pts);
-    centroids = init_marking(tree, o.space_interval);
-    order.assign(tree.spatial_order().begin(), tree.spatial_order().end());
-  }
-  Clusters init = o.init == InitMode::Marking ? assign(pts, std::move(centroids), order) : assign_grid(pts, grid_cells(pts, o.space_interval, frame ? *frame : bounding_box(pts)));
+  Layout lay;
+  Clusters init = initial_clusters(cloud, o, frame, lay);
+  const std::span<const Eigen::Vector3d> pts = lay.pts, nrm = lay.nrm;
   st.initial_centroids = init.size();
   st.seconds_initialization = seconds_since(t0);
 
   t0 = Clock::now();
   report(progress, "boundary", 0.25);
-  BoundaryOutcome b = boundary_step(cloud, init, o);
+  BoundaryOutcome b = boundary_step(pts, nrm, init, o);
   st.boundary_clusters = b.detected;
   st.boundary_splits = b.splits;
   const Clusters& cl = b.clusters;
@@ -812,9 +845,10 @@ SimplifyResult run_kmeans(const PointCloud& cloud, const SimplifyOptions& o, con
   for (std::size_t c = 0; c < init.size(); ++c) {
     st.refined_clusters += depth[c] >= o.refine_min_depth;
     st.max_depth = std::max(st.max_depth, depth[c]);
-    for (auto p : kept[c]) kept_cluster.emplace_back(p, static_cast<std::uint32_t>(c));
+    for (auto p : kept[c]) kept_cluster.emplace_back(lay.to_input(p), static_cast<std::uint32_t>(c));
   }
   store_kept(std::move(kept_cluster), res);
+  init = in_input_order(std::move(init), lay);
   auto& dg = res.diagnostics;
   dg.initial_centroids = init.seed;
   dg.boundary = std::move(b.is_boundary);
