@@ -714,16 +714,12 @@ void check_input(const PointCloud& cloud) {
   check_orientation(cloud);
 }
 
-// One run of the method on a checked cloud; `init` receives the initial clusters (the
-// target search's count fill reads their members). The grid start lays its cubes over
-// `frame` when given (a sample of a cloud on the whole cloud's cubes), else over the
-// cloud's own box.
 // The points every step after the initial clusters reads, and where each is in the input.
 // The grid start lays them out in its cube order (a cluster's members then lie together
 // instead of scattered over the cloud); the paper's start keeps the input's order. The
 // steps choose by positions, normals, member order and cluster number, never by a point's
-// index, so the layout changes what is read, not what is kept (docs/simplification.md,
-// "The grid start without a k-d tree").
+// index (duplicates stay in input order within their cube), so the layout changes what is
+// read, not what is kept (docs/simplification.md, "The grid start without a k-d tree").
 struct Layout {
   std::span<const Eigen::Vector3d> pts, nrm;
   std::vector<Eigen::Vector3d> own_pts, own_nrm;
@@ -762,6 +758,10 @@ Clusters in_input_order(Clusters c, const Layout& lay) {
   return c;
 }
 
+// One run of the method on a checked cloud; `init` receives the initial clusters (the
+// target search's count fill reads their members). The grid start lays its cubes over
+// `frame` when given (a sample of a cloud on the whole cloud's cubes), else over the
+// cloud's own box.
 SimplifyResult run_kmeans(const PointCloud& cloud, const SimplifyOptions& o, const Progress& progress, Clusters& init_out,
                           const BoundingBox* frame = nullptr) {
   validate(o);
