@@ -6,6 +6,8 @@
 #include <cmath>
 #include <limits>
 
+#include "core/point_cloud.hpp"
+
 namespace scanpipe {
 
 namespace {
@@ -66,16 +68,8 @@ struct KdTree::Index {
       : local(std::move(p)), adaptor{local}, tree(3, adaptor, nanoflann::KDTreeSingleIndexAdaptorParams(leaf)) {}
 };
 
-namespace {
-std::vector<Eigen::Vector3d> gather(std::span<const Eigen::Vector3d> pts, const std::vector<std::uint32_t>& order) {
-  std::vector<Eigen::Vector3d> out(order.size());
-  for (std::size_t i = 0; i < order.size(); ++i) out[i] = pts[order[i]];
-  return out;
-}
-}  // namespace
-
 KdTree::KdTree(std::span<const Eigen::Vector3d> points, std::size_t leaf_size)
-    : points_(points), order_(morton_order(points)), index_(std::make_unique<Index>(gather(points, order_), leaf_size)) {}
+    : points_(points), order_(morton_order(points)), index_(std::make_unique<Index>(gathered(points, order_), leaf_size)) {}
 KdTree::~KdTree() = default;
 KdTree::KdTree(KdTree&&) noexcept = default;
 KdTree& KdTree::operator=(KdTree&&) noexcept = default;

@@ -76,6 +76,14 @@ void check_consistent(const PointCloud& c, const std::string& source) {
                   fmt::format("has {} entries for {} points", e.values.size(), n));
 }
 
+std::vector<Eigen::Vector3d> gathered(std::span<const Eigen::Vector3d> values, std::span<const std::uint32_t> indices) {
+  std::vector<Eigen::Vector3d> out(indices.size());
+  const long n = static_cast<long>(indices.size());
+#pragma omp parallel for schedule(static)
+  for (long k = 0; k < n; ++k) out[static_cast<std::size_t>(k)] = values[indices[static_cast<std::size_t>(k)]];
+  return out;
+}
+
 PointCloud select(const PointCloud& c, std::span<const std::uint32_t> idx) {
   PointCloud out;
   out.width = c.width;

@@ -62,6 +62,9 @@ void check_consistent(const PointCloud& cloud, const std::string& source = "");
 
 // The points at `indices`, in that order, with every attribute carried through.
 PointCloud select(const PointCloud& cloud, std::span<const std::uint32_t> indices);
+// values[indices[k]] for every k, gathered in parallel: positions or normals copied once
+// into the order a loop reads them in.
+std::vector<Eigen::Vector3d> gathered(std::span<const Eigen::Vector3d> values, std::span<const std::uint32_t> indices);
 
 // Appends b's points to a; both must carry the same attributes.
 void append(PointCloud& a, const PointCloud& b);

@@ -32,17 +32,6 @@ struct BilateralMean {
   Eigen::Vector3d moved(const Eigen::Vector3d& p, const Eigen::Vector3d& n) const { return norm > 0 ? Eigen::Vector3d(p + n * (sum / norm)) : p; }
 };
 
-// `values` (one per tree point) in the tree's spatial order, gathered in parallel.
-std::vector<Eigen::Vector3d> in_tree_order(const KdTree& tree, std::span<const Eigen::Vector3d> values) {
-  if (values.empty()) return {};
-  const std::span<const std::uint32_t> order = tree.spatial_order();
-  std::vector<Eigen::Vector3d> out(order.size());
-  const long n = static_cast<long>(order.size());
-#pragma omp parallel for schedule(static)
-  for (long k = 0; k < n; ++k) out[static_cast<std::size_t>(k)] = values[order[static_cast<std::size_t>(k)]];
-  return out;
-}
-
 // Moves each of `points` along its normal by the bilateral mean offset of the reference
 // points within 2 sigma_c (those whose normals agree within min_normal_cos, when the
 // reference has normals to compare). The reference is read in the tree's own order, where
@@ -53,7 +42,8 @@ void bilateral_step(std::span<const Eigen::Vector3d> from, std::span<const Eigen
                     std::span<const Eigen::Vector3d> input_normals, double min_normal_cos, const BilateralOptions& o,
                     std::vector<Eigen::Vector3d>& to) {
   const std::span<const Eigen::Vector3d> reference = tree.ordered_points();
-  const std::vector<Eigen::Vector3d> reference_normals = in_tree_order(tree, input_normals);
+  const std::vector<Eigen::Vector3d> reference_normals =
+      input_normals.empty() ? std::vector<Eigen::Vector3d>{} : gathered(input_normals, tree.spatial_order());
   const long n = static_cast<long>(from.size());
 #pragma omp parallel
   {

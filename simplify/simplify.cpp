@@ -127,18 +127,11 @@ bool position_less(const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
   return a.x() != b.x() ? a.x() < b.x() : a.y() != b.y() ? a.y() < b.y() : a.z() < b.z();
 }
 
-std::vector<Eigen::Vector3d> positions_of(std::span<const Eigen::Vector3d> pts, std::span<const std::uint32_t> idx) {
-  std::vector<Eigen::Vector3d> out(idx.size());
-  for (std::size_t i = 0; i < idx.size(); ++i) out[i] = pts[idx[i]];
-  return out;
-}
-
-// Clusters from labels: entry e is input point `point[e]` and joins cluster label[e] (its
-// centroid's slot in `centroids`). Members come out in position order (x, then y, then z,
-// then input index): every later tie (equal normal deviations, equal weights) is then
-// broken by where points are, not by their order in the file.
-Clusters clusters_of(std::span<const Eigen::Vector3d> pts, std::vector<std::uint32_t> centroids, std::span<const std::uint32_t> label,
-                     std::span<const std::uint32_t> point) {
+// Clusters from labels: point e joins cluster label[e] (its centroid's slot in
+// `centroids`). Members come out in position order (x, then y, then z, then index): every
+// later tie (equal normal deviations, equal weights) is then broken by where points are,
+// not by their order in the file.
+Clusters clusters_of(std::span<const Eigen::Vector3d> pts, std::vector<std::uint32_t> centroids, std::span<const std::uint32_t> label) {
   Clusters c;
   c.seed = std::move(centroids);
   c.offsets.assign(c.seed.size() + 1, 0);
@@ -146,7 +139,7 @@ Clusters clusters_of(std::span<const Eigen::Vector3d> pts, std::vector<std::uint
   for (std::size_t k = 0; k < c.seed.size(); ++k) c.offsets[k + 1] += c.offsets[k];
   c.members.resize(label.size());
   std::vector<std::uint32_t> fill(c.offsets.begin(), c.offsets.end() - 1);
-  for (std::size_t e = 0; e < label.size(); ++e) c.members[fill[label[e]]++] = point[e];
+  for (std::size_t e = 0; e < label.size(); ++e) c.members[fill[label[e]]++] = static_cast<std::uint32_t>(e);
   const long nk = static_cast<long>(c.seed.size());
 #pragma omp parallel for schedule(dynamic, 64)
   for (long k = 0; k < nk; ++k)
@@ -160,7 +153,7 @@ Clusters clusters_of(std::span<const Eigen::Vector3d> pts, std::vector<std::uint
 // `order` visits the points in a spatially coherent order (queries stay in cache).
 Clusters assign(std::span<const Eigen::Vector3d> pts, std::vector<std::uint32_t> centroids,
                 std::span<const std::uint32_t> order) {
-  const auto cpos = positions_of(pts, centroids);
+  const auto cpos = gathered(pts, centroids);
   const KdTree ctree(cpos);
   std::vector<std::uint32_t> label(pts.size());
   const long n = static_cast<long>(pts.size());
@@ -174,9 +167,7 @@ Clusters assign(std::span<const Eigen::Vector3d> pts, std::vector<std::uint32_t>
   }
   // A centroid always belongs to its own cluster, even when another centroid coincides.
   for (std::size_t k = 0; k < centroids.size(); ++k) label[centroids[k]] = static_cast<std::uint32_t>(k);
-  std::vector<std::uint32_t> point(pts.size());
-  std::iota(point.begin(), point.end(), 0u);
-  return clusters_of(pts, std::move(centroids), label, point);
+  return clusters_of(pts, std::move(centroids), label);
 }
 
 // The same step for the grid start, without a k-d tree: each cube's centroid lies inside
@@ -237,7 +228,7 @@ Clusters assign_grid(const GridCells& g) {
     far.insert(far.end(), my_far.begin(), my_far.end());
   }
   if (!far.empty()) {
-    const auto cpos = positions_of(pts, centroids);
+    const auto cpos = gathered(pts, centroids);
     const KdTree ctree(cpos);
 #pragma omp parallel for schedule(static)
     for (std::size_t j = 0; j < far.size(); ++j) {
@@ -249,9 +240,7 @@ Clusters assign_grid(const GridCells& g) {
   }
   // A centroid always belongs to its own cluster, even when another centroid coincides.
   for (std::size_t k = 0; k < cubes; ++k) label[g.centroid_slot[k]] = static_cast<std::uint32_t>(k);
-  std::vector<std::uint32_t> slot(pts.size());
-  std::iota(slot.begin(), slot.end(), 0u);
-  return clusters_of(pts, std::move(centroids), label, slot);
+  return clusters_of(pts, std::move(centroids), label);
 }
 
 // Tangent-plane angle-gap test: a centroid is on the boundary when its neighbours leave
@@ -295,7 +284,7 @@ struct BoundaryOutcome {
 BoundaryOutcome boundary_step(std::span<const Eigen::Vector3d> pts, std::span<const Eigen::Vector3d> normals, const Clusters& init,
                               const SimplifyOptions& o) {
   const double dt = o.space_interval;
-  const auto cpos = positions_of(pts, init.seed);
+  const auto cpos = gathered(pts, init.seed);
   const std::size_t k = init.size();
   const double search = std::sqrt(3.0) * dt;
   std::vector<std::vector<std::uint32_t>> split_seeds(k);  // extra seeds per cluster, in order
@@ -741,10 +730,7 @@ Clusters initial_clusters(const PointCloud& cloud, const SimplifyOptions& o, con
   Clusters init = assign_grid(g);
   lay.own_pts = std::move(g.position);
   lay.input = std::move(g.points);
-  lay.own_nrm.resize(lay.input.size());
-  const long n = static_cast<long>(lay.input.size());
-#pragma omp parallel for schedule(static)
-  for (long j = 0; j < n; ++j) lay.own_nrm[static_cast<std::size_t>(j)] = cloud.normals[lay.input[static_cast<std::size_t>(j)]];
+  lay.own_nrm = gathered(cloud.normals, lay.input);
   lay.pts = lay.own_pts;
   lay.nrm = lay.own_nrm;
   return init;
@@ -811,7 +797,7 @@ SimplifyResult run_kmeans(const PointCloud& cloud, const SimplifyOptions& o, con
 
   t0 = Clock::now();
   report(progress, "refinement", 0.75);
-  const auto seed_pos = positions_of(pts, cl.seed);
+  const auto seed_pos = gathered(pts, cl.seed);
   const KdTree seed_tree(seed_pos);
   std::vector<std::vector<std::uint32_t>> kept(init.size());
   std::vector<int> depth(init.size(), 0);
