@@ -116,7 +116,7 @@ void add_merge(CLI::App& app, Context& ctx) {
       write_poses(poses_out, r.registration);
       json j{{"output", a->out},        {"parameters", parameters},           {"views", r.registration.poses.size()},
              {"merged_points", r.merged.size()}, {"low_quality_left_out", r.left_out.size()}, {"kept", r.reduced.size()}, {"space_interval", r.space_interval},
-             {"fuse_seconds", r.fuse_seconds}, {"registration", registration_report(r.registration)}};
+             {"seconds", merge_seconds_report(r.seconds)}, {"registration", registration_report(r.registration)}};
       if (a->opt.without_prior) {
         json coarse = json::array();
         for (const auto& p : r.coarse.pairs) coarse.push_back(coarse_report(p));

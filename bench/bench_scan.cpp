@@ -83,8 +83,10 @@ int main(int argc, char** argv) {
     }
     std::printf("  replay %.2f s, read+decode %.2f s: %.2fx\n", r.seconds, floor_s, r.seconds / floor_s);
     std::printf("  stages (thread busy time, overlapped): decode %.2f s, triangulate %.2f s, normals %.2f s, denoise %.2f s; "
-                "after the last frame: the last view %.2f s, register %.2f s, merge and simplify %.2f s\n",
-                decode, triangulate, normals, denoise, r.last_view_seconds, r.register_seconds, r.merge_simplify_seconds);
+                "after the last frame: the last view %.2f s, register %.2f s, merge and simplify %.2f s (transform %.2f s, low-quality "
+                "points %.2f s, simplify %.2f s, fusion %.2f s)\n",
+                decode, triangulate, normals, denoise, r.last_view_seconds, r.register_seconds, r.merge_simplify_seconds,
+                r.merge.seconds.transform, r.merge.seconds.low_quality, r.merge.seconds.simplify, r.merge.seconds.fuse);
     double worst = 0, mean = 0;
     std::size_t misplaced = 0;
     for (std::size_t v = 1; v < m.views.size(); ++v) {
@@ -101,7 +103,7 @@ int main(int argc, char** argv) {
                   100 * r.best_view_accuracy->mean / r.best_view_accuracy->diagonal);
     if (r.accuracy && r.unfused_accuracy)  // the same kept points as the views measured them: what the fusion gained
       std::printf("  fusion of the kept points: %.4f mm unfused -> %.4f mm fused (%.2fx), %.2f s\n", r.unfused_accuracy->mean, r.accuracy->mean,
-                  r.accuracy->mean / r.unfused_accuracy->mean, r.merge.fuse_seconds);
+                  r.accuracy->mean / r.unfused_accuracy->mean, r.merge.seconds.fuse);
     std::fflush(stdout);
   }
   return 0;

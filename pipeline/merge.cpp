@@ -125,10 +125,16 @@ void leave_out_low_quality(MergeResult& r, double min_quality, double cover) {
 // the built-in part's fillets), sigma_s two, and normals within 45 degrees.
 // docs/pipeline.md has the figures.
 void fuse_kept(MergeResult& r, std::future<FusionReference>& reference) {
-  const auto t0 = std::chrono::steady_clock::now();
   const FusionReference ref = reference.get();
   bilateral_project(r.reduced, r.merged, *ref.tree, {ref.spacing, 2 * ref.spacing, 1}, std::cos(std::numbers::pi / 4));
-  r.fuse_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+// Runs `step` and adds its wall time to `seconds`.
+template <class Step>
+void timed(double& seconds, Step&& step) {
+  const auto t0 = std::chrono::steady_clock::now();
+  step();
+  seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
 
 // The k-means simplification of the merge, at the interval or the count asked for.
@@ -157,13 +163,19 @@ void merge_and_reduce(MergeResult& r, const std::vector<PointCloud>& views, cons
     throw Error("", "min_quality", fmt::format("must be a finite quality of 0 or more, got {:g}", o.min_quality));
   if (!(o.quality_cover > 0) || !std::isfinite(o.quality_cover))
     throw Error("", "quality_cover", fmt::format("must be a positive number of spacings, got {:g}", o.quality_cover));
-  r.merged = fuse(views, r.registration.poses);
-  const double spacing = largest_view_spacing(views);
-  leave_out_low_quality(r, o.min_quality, o.quality_cover * spacing);
+  MergeSeconds& t = r.seconds;
+  timed(t.transform, [&] { r.merged = fuse(views, r.registration.poses); });
+  double spacing = 0;
+  timed(t.low_quality, [&] {
+    spacing = largest_view_spacing(views);
+    leave_out_low_quality(r, o.min_quality, o.quality_cover * spacing);
+  });
   std::future<FusionReference> reference;
-  if (o.fuse_kept) reference = fusion_reference(r.merged, spacing);
-  simplify_merged(r, o, progress);
-  if (o.fuse_kept) fuse_kept(r, reference);
+  timed(t.simplify, [&] {
+    if (o.fuse_kept) reference = fusion_reference(r.merged, spacing);
+    simplify_merged(r, o, progress);
+  });
+  if (o.fuse_kept) timed(t.fuse, [&] { fuse_kept(r, reference); });
 }
 }  // namespace
 
@@ -267,6 +279,10 @@ std::vector<Eigen::Isometry3d> read_poses(const std::string& path, std::size_t e
     out.emplace_back(M);
   }
   return out;
+}
+
+nlohmann::json merge_seconds_report(const MergeSeconds& s) {
+  return {{"transform", s.transform}, {"low_quality", s.low_quality}, {"simplify", s.simplify}, {"fuse", s.fuse}};
 }
 
 nlohmann::json registration_report(const MultiviewResult& r) {

@@ -42,6 +42,13 @@ struct MergeOptions {
   double quality_cover = 4;
 };
 
+// The merge's steps after registration, wall time each: the views moved into one cloud,
+// the low-quality points left out, the simplification (with the fusion's k-d tree built
+// beside it) and the kept points' fusion.
+struct MergeSeconds {
+  double transform = 0, low_quality = 0, simplify = 0, fuse = 0;
+};
+
 struct MergeResult {
   PointCloud merged;            // every view's points in the world frame (but those left_out), view ids set
   PointCloud reduced;           // the simplified merge (fused: fuse_kept)
@@ -50,7 +57,7 @@ struct MergeResult {
   CoarsePriors coarse;          // without_prior: the feature-placed priors and their pairs
   SimplifyStats simplify;
   double space_interval = 0;
-  double fuse_seconds = 0;      // of the kept points' fusion
+  MergeSeconds seconds;         // each step's wall time
   PointCloud left_out;          // the merged points left out for low quality (positions, view ids)
 };
 
@@ -81,5 +88,8 @@ std::vector<Eigen::Isometry3d> read_poses(const std::string& path, std::size_t e
 // refinement), the joint problem's refreshes, every candidate pair's numbers, and each
 // pose's uncertainty.
 nlohmann::json registration_report(const MultiviewResult& r);
+
+// The merge's step times, for a report.
+nlohmann::json merge_seconds_report(const MergeSeconds& s);
 
 }  // namespace scanpipe

@@ -95,7 +95,8 @@ void write_scan_html(const std::string& path, const nlohmann::json& j, const Sca
     }
     h += "<h2>Accuracy against the true part</h2>\n" + table(rows, {"cloud", "mean", "rms", "max", "mean_of_diagonal", "points"});
   }
-  h += "<h2>Time (seconds)</h2>\n" + table(nlohmann::json::array({j["seconds"]}), {"total", "capture", "after_last_frame", "last_view", "register", "merge_and_simplify", "fuse_kept"});
+  h += "<h2>Time (seconds)</h2>\n" + table(nlohmann::json::array({j["seconds"]}), {"total", "capture", "after_last_frame", "last_view", "register", "merge_and_simplify"});
+  h += "<p>Of the merge and simplification:</p>\n" + table(nlohmann::json::array({j["seconds"]["merge"]}), {"transform", "low_quality", "simplify", "fuse"});
   h += "<h2>Views</h2>\n" + table(j["views"], {"view", "frames", "points", "capture_seconds", "decode_seconds", "triangulate_seconds", "normals_seconds",
                                                "denoise_seconds", "ready_after_last_frame"});
   h += "<h2>Registration pairs</h2>\n" + table(j["registration"]["pairs"], {"source", "target", "accepted", "why", "overlap", "rms", "final_rms", "correction_deg"});

@@ -327,7 +327,7 @@ nlohmann::json scan_report(const ScanResult& r, const ScanOptions& o) {
          {"frames", r.frames},
          {"max_frames_queued", r.max_frames_queued},
          {"seconds", {{"total", r.seconds}, {"capture", r.capture_seconds}, {"after_last_frame", r.final_seconds},
-                      {"last_view", r.last_view_seconds}, {"register", r.register_seconds}, {"merge_and_simplify", r.merge_simplify_seconds}, {"fuse_kept", r.merge.fuse_seconds}}},
+                      {"last_view", r.last_view_seconds}, {"register", r.register_seconds}, {"merge_and_simplify", r.merge_simplify_seconds}, {"merge", merge_seconds_report(r.merge.seconds)}}},
          {"registration", registration_report(r.merge.registration)},
          {"merged_points", r.merge.merged.size()},
          {"low_quality_left_out", r.merge.left_out.size()},

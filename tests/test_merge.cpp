@@ -107,7 +107,8 @@ TEST(Merge, ATurntableRunFromAnOffPriorIsRegisteredAndReduced) {
   EXPECT_GT(j["registration"]["joint_refreshes"].get<int>(), 0);
   EXPECT_GT(j["registration"]["joint_seconds"].get<double>(), 0);
   EXPECT_EQ(j["parameters"]["fuse_kept"], true) << "the kept points are fused unless --no-fuse";
-  EXPECT_GT(j["fuse_seconds"].get<double>(), 0);
+  EXPECT_GT(j["seconds"]["fuse"].get<double>(), 0);
+  for (const char* step : {"transform", "low_quality", "simplify"}) EXPECT_GT(j["seconds"][step].get<double>(), 0) << step;
   EXPECT_TRUE(fs::exists(s.path("part.report.json")));
   const PointCloud reduced = read_cloud(s.path("part.ply"));
   EXPECT_NEAR(static_cast<double>(reduced.size()), 0.1 * j["merged_points"].get<double>(), 0.05 * 0.1 * j["merged_points"].get<double>());
@@ -168,7 +169,7 @@ TEST(Merge, PriorsFromACalibratedTurntableAxis) {
   ASSERT_EQ(r.exit_code, 0) << r.err;
   const auto j = nlohmann::json::parse(r.out);
   EXPECT_EQ(j["parameters"]["fuse_kept"], false);
-  EXPECT_EQ(j["fuse_seconds"].get<double>(), 0);
+  EXPECT_EQ(j["seconds"]["fuse"].get<double>(), 0);
   const auto est = read_poses(s.path("part.poses.yaml"), 8);
   double worst = 0;
   for (std::size_t v = 1; v < 8; ++v) {
@@ -226,7 +227,7 @@ TEST(Merge, FusedKeptPointsLieCloserToThePartThanTheViewsOwn) {
   const MergeResult own = merge_views(t.views, t.poses, o);
   ASSERT_EQ(fused.kept, own.kept) << "fusion moves the kept points, it does not choose them";
   const double d_fused = distance_to_mesh(fused.reduced, t.part).mean, d_own = distance_to_mesh(own.reduced, t.part).mean;
-  std::printf("kept points' mean distance to the part: %.4f mm as measured, %.4f mm fused (%.0f ms)\n", d_own, d_fused, 1000 * fused.fuse_seconds);
+  std::printf("kept points' mean distance to the part: %.4f mm as measured, %.4f mm fused (%.0f ms)\n", d_own, d_fused, 1000 * fused.seconds.fuse);
   EXPECT_LT(d_fused, 0.85 * d_own);
   EXPECT_EQ(fused.reduced.view_ids, own.reduced.view_ids);
 }

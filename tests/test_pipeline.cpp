@@ -79,6 +79,13 @@ TEST(Pipeline, AScanThroughTheFakeCameraIsRecordedAndReplayedToTheSameCloud) {
   EXPECT_EQ(j["low_quality_left_out"], back.merge.left_out.size());
   EXPECT_EQ(j["parameters"]["min_quality"], ScanOptions{}.merge.min_quality);
   EXPECT_EQ(back.merge.left_out.size(), back.merge.left_out.view_ids.size());
+  // The merge's steps, each timed; together no longer than the merge and simplification.
+  double steps = 0;
+  for (const char* step : {"transform", "low_quality", "simplify", "fuse"}) {
+    EXPECT_GT(j["seconds"]["merge"][step].get<double>(), 0) << step;
+    steps += j["seconds"]["merge"][step].get<double>();
+  }
+  EXPECT_LE(steps, j["seconds"]["merge_and_simplify"].get<double>());
 }
 
 TEST(Pipeline, AScanRegistersWithoutTheFinalPassAMergeWithIt) {
