@@ -61,13 +61,18 @@ PointCloud fuse(const std::vector<PointCloud>& views, const std::vector<ViewPose
 
 // What the kept points' fusion needs of the merge: the merged points' tree and a single
 // view's point spacing (the largest view's). Built while the merge is simplified, on a
-// thread of its own: the simplification leaves a core idle part of the time.
+// thread of its own: the simplification leaves a core idle part of the time. Leaves of
+// 32 points rather than the tree's usual 10: on the default scan's merge (1.37 M points,
+// 137,266 kept), built in 0.33-0.34 s against 0.38-0.41 s, and the fusion's radius
+// searches, read in the tree's order, 0.10-0.11 s against 0.12-0.14 s (a driver, two rounds).
+constexpr std::size_t fusion_leaf_size = 32;
 struct FusionReference {
   std::unique_ptr<KdTree> tree;
   double spacing = 0;
 };
 std::future<FusionReference> fusion_reference(const PointCloud& merged, double spacing) {
-  return std::async(std::launch::async, [&merged, spacing] { return FusionReference{std::make_unique<KdTree>(merged.positions), spacing}; });
+  return std::async(std::launch::async,
+                    [&merged, spacing] { return FusionReference{std::make_unique<KdTree>(merged.positions, fusion_leaf_size), spacing}; });
 }
 
 double largest_view_spacing(const std::vector<PointCloud>& views) {
