@@ -4,7 +4,7 @@
 //   baseline: only reading the recording's image files and decoding them, the views shared
 //             out over the same 2 threads;
 //   replay:   scanpipe's replay() (read, decode, triangulate, normals, denoise, register,
-//             merge, simplify to 10%).
+//             merge, simplify to 10%), timed from its start to the simplified cloud.
 // Prints the ratio, the breakdown by stage, the final cloud's mean distance to the true
 // part as a share of its diagonal (with the best single view's), and each view's pose
 // error after registration (a view more than 1 degree off counts as misplaced).
@@ -81,7 +81,11 @@ int main(int argc, char** argv) {
       normals += v.normals_seconds;
       denoise += v.denoise_seconds;
     }
-    std::printf("  replay %.2f s, read+decode %.2f s: %.2fx\n", r.seconds, floor_s, r.seconds / floor_s);
+    // The replay's own work ends at the simplified cloud; scoring it against the true
+    // part, which only a simulated recording allows, comes after and is not counted.
+    const double replay_s = r.capture_seconds + r.final_seconds;
+    std::printf("  replay %.2f s to the simplified cloud (%.2f s with the accuracy scoring after it), read+decode %.2f s: %.2fx\n", replay_s,
+                r.seconds, floor_s, replay_s / floor_s);
     std::printf("  stages (thread busy time, overlapped): decode %.2f s, triangulate %.2f s, normals %.2f s, denoise %.2f s; "
                 "after the last frame: the last view %.2f s, register %.2f s, merge and simplify %.2f s (transform %.2f s, low-quality "
                 "points %.2f s, simplify %.2f s, fusion %.2f s)\n",
