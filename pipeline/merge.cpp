@@ -64,7 +64,7 @@ PointCloud fuse(const std::vector<PointCloud>& views, const std::vector<ViewPose
 // thread of its own: the simplification leaves a core idle part of the time. Leaves of
 // 32 points rather than the tree's usual 10: on the default scan's merge (1.37 M points,
 // 137,266 kept), built in 0.33-0.34 s against 0.38-0.41 s, and the fusion's radius
-// searches, read in the tree's order, 0.10-0.11 s against 0.12-0.14 s (a driver, two rounds).
+// searches, read in the tree's order, 0.10-0.11 s against 0.13-0.14 s (a driver, two rounds).
 constexpr std::size_t fusion_leaf_size = 32;
 struct FusionReference {
   std::unique_ptr<KdTree> tree;
