@@ -213,16 +213,21 @@ void conclude(ScanResult& r, ViewPipeline& p, const std::vector<Eigen::Isometry3
   if (!truth) return;
   // Scored off the clock: the merge, and each view on its own placed by its prior (the
   // simulator's true pose), taken back out of the merge by its view id.
-  r.accuracy = distance_to_mesh(r.merge.reduced, *truth);
-  if (o.merge.fuse_kept) r.unfused_accuracy = distance_to_mesh(select(r.merge.merged, r.merge.kept), *truth);
+  const MeshIndex mesh(*truth);  // one triangle tree for the ten clouds scored
+  r.accuracy = distance_to_mesh(r.merge.reduced, mesh);
+  if (o.merge.fuse_kept) r.unfused_accuracy = distance_to_mesh(select(r.merge.merged, r.merge.kept), mesh);
   // Each view whole, as it was decoded: its points left out of the merge for low quality too.
-  for (std::size_t v = 0; v < priors.size(); ++v) {
-    const Eigen::Isometry3d prior_from_world = priors[v] * r.merge.registration.poses[v].world_from_view.inverse();
-    PointCloud placed;
-    for (const PointCloud* part : {&r.merge.merged, &r.merge.left_out})
-      for (std::size_t i = 0; i < part->size(); ++i)
-        if (part->view_ids[i] == static_cast<int>(v)) placed.positions.push_back(prior_from_world * part->positions[i]);
-    const MeshDistance d = distance_to_mesh(placed, *truth);
+  std::vector<PointCloud> placed(priors.size());
+  std::vector<Eigen::Isometry3d> prior_from_world;
+  for (std::size_t v = 0; v < priors.size(); ++v)
+    prior_from_world.push_back(priors[v] * r.merge.registration.poses[v].world_from_view.inverse());
+  for (const PointCloud* part : {&r.merge.merged, &r.merge.left_out})
+    for (std::size_t i = 0; i < part->size(); ++i) {
+      const auto v = static_cast<std::size_t>(part->view_ids[i]);
+      placed[v].positions.push_back(prior_from_world[v] * part->positions[i]);
+    }
+  for (const PointCloud& view : placed) {
+    const MeshDistance d = distance_to_mesh(view, mesh);
     if (!r.best_view_accuracy || d.mean < r.best_view_accuracy->mean) r.best_view_accuracy = d;
   }
 }

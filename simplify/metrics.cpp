@@ -307,11 +307,23 @@ struct TriangleTree {
 };
 }  // namespace
 
-MeshDistance distance_to_mesh(const PointCloud& cloud, const Mesh& mesh) {
+struct MeshIndex::Tree : TriangleTree {
+  using TriangleTree::TriangleTree;
+};
+
+MeshIndex::MeshIndex(const Mesh& mesh) {
   if (mesh.triangles.empty()) throw Error("", "mesh", "has no triangles to measure against");
-  const TriangleTree tree(mesh);
+  tree_ = std::make_unique<Tree>(mesh);
+  diagonal_ = bounding_box(mesh.vertices.positions).diagonal();
+}
+MeshIndex::~MeshIndex() = default;
+
+MeshDistance distance_to_mesh(const PointCloud& cloud, const Mesh& mesh) { return distance_to_mesh(cloud, MeshIndex(mesh)); }
+
+MeshDistance distance_to_mesh(const PointCloud& cloud, const MeshIndex& index) {
+  const TriangleTree& tree = *index.tree_;
   MeshDistance out;
-  out.diagonal = bounding_box(mesh.vertices.positions).diagonal();
+  out.diagonal = index.diagonal_;
   out.points = cloud.size();
   double sum = 0, sum2 = 0, worst = 0;
 #pragma omp parallel for schedule(dynamic, 1024) reduction(+ : sum, sum2) reduction(max : worst)

@@ -14,6 +14,7 @@
 // sigma (Eq. 3): the sample standard deviation of the surface's edge lengths.
 #include <array>
 #include <cstdint>
+#include <memory>
 #include <vector>
 
 #include "core/point_cloud.hpp"
@@ -57,5 +58,22 @@ struct MeshDistance {
   std::size_t points = 0;
 };
 MeshDistance distance_to_mesh(const PointCloud& cloud, const Mesh& mesh);
+
+// A mesh's triangle tree built once, for scoring several clouds against it (a run's merge
+// and each of its views). The mesh must outlive it.
+class MeshIndex {
+ public:
+  explicit MeshIndex(const Mesh& mesh);  // throws Error for a mesh without triangles
+  ~MeshIndex();
+  MeshIndex(const MeshIndex&) = delete;
+  MeshIndex& operator=(const MeshIndex&) = delete;
+  friend MeshDistance distance_to_mesh(const PointCloud& cloud, const MeshIndex& mesh);
+
+ private:
+  struct Tree;
+  std::unique_ptr<Tree> tree_;
+  double diagonal_ = 0;
+};
+MeshDistance distance_to_mesh(const PointCloud& cloud, const MeshIndex& mesh);
 
 }  // namespace scanpipe

@@ -181,4 +181,13 @@ TEST(Metrics, DistanceToAMeshOfUnevenTrianglesIsExact) {
   EXPECT_NEAR(d.mean, sum / 2000, 1e-12);
   EXPECT_NEAR(d.max, worst, 1e-12);
   EXPECT_EQ(d.points, 2000u);
+  // The mesh's tree built once serves several clouds alike.
+  const MeshIndex index(m);
+  for (const PointCloud* c : {&one, &probes, &one}) {
+    const MeshDistance a = distance_to_mesh(*c, m), b = distance_to_mesh(*c, index);
+    EXPECT_EQ(a.mean, b.mean);
+    EXPECT_EQ(a.max, b.max);
+    EXPECT_EQ(a.diagonal, b.diagonal);
+  }
+  expect_error([] { MeshIndex empty{Mesh{}}; }, {"mesh", "no triangles"});
 }
