@@ -7,8 +7,13 @@
 #include <fmt/format.h>
 #include <filesystem>
 #include <regex>
+#include <vector>
+#if __has_include(<malloc.h>)
+#include <malloc.h>
+#endif
 
 #include "core/io.hpp"
+#include "core/memory.hpp"
 #include "support.hpp"
 
 using namespace scanpipe;
@@ -331,4 +336,22 @@ TEST(AtomicWrite, FailedWriteLeavesTheOldFileAndNoTemporary) {
 
 TEST(AtomicWrite, UnwritableFolderIsAClearError) {
   expect_error([] { write_cloud("/nonexistent-dir/x.ply", full_cloud(3)); }, {"/nonexistent-dir/x.ply", "cannot open for writing"});
+}
+
+// The allocator policy takes: after keep_freed_memory, a 16 MB block comes from the heap
+// (glibc counts no new mapped block) and stays there when freed. (It was once a no-op:
+// its test for glibc ran before any C library header was included.)
+TEST(Memory, FreedBlocksStayInTheHeap) {
+#if defined(__GLIBC__) && defined(M_MMAP_THRESHOLD)
+  keep_freed_memory();
+  const auto mapped = [] { return mallinfo2().hblks; };
+  const std::size_t before = mapped();
+  {
+    std::vector<double> block(2'000'000, 1.0);
+    EXPECT_EQ(mapped(), before) << "a 16 MB block was mapped instead of taken from the heap";
+  }
+  EXPECT_EQ(mapped(), before);
+#else
+  GTEST_SKIP() << "not glibc: the policy is a no-op";
+#endif
 }
