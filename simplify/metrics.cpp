@@ -325,10 +325,14 @@ MeshDistance distance_to_mesh(const PointCloud& cloud, const MeshIndex& index) {
   MeshDistance out;
   out.diagonal = index.diagonal_;
   out.points = cloud.size();
+  // Each point's distance in parallel, summed in order after: a reduction across threads
+  // would add in the order the threads took the points, and the mean's last bits would
+  // differ from run to run.
+  std::vector<double> dist(cloud.size());
+#pragma omp parallel for schedule(dynamic, 1024)
+  for (std::size_t i = 0; i < cloud.size(); ++i) dist[i] = std::sqrt(tree.squared_distance(cloud.positions[i]));
   double sum = 0, sum2 = 0, worst = 0;
-#pragma omp parallel for schedule(dynamic, 1024) reduction(+ : sum, sum2) reduction(max : worst)
-  for (std::size_t i = 0; i < cloud.size(); ++i) {
-    const double d = std::sqrt(tree.squared_distance(cloud.positions[i]));
+  for (const double d : dist) {
     sum += d;
     sum2 += d * d;
     worst = std::max(worst, d);
