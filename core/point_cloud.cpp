@@ -53,6 +53,14 @@ void append_selected(std::vector<T>& out, const std::vector<T>& in, std::span<co
   for (auto i : idx) out.push_back(in[i]);
 }
 
+// Moves in[idx[k]] to in[k] (idx ascending, so no value is read after it is overwritten).
+template <typename T>
+void compact(std::vector<T>& v, std::span<const std::uint32_t> idx) {
+  if (v.empty()) return;
+  for (std::size_t k = 0; k < idx.size(); ++k) v[k] = v[idx[k]];
+  v.resize(idx.size());
+}
+
 template <typename T>
 void append_all(std::vector<T>& a, const std::vector<T>& b, std::size_t na, std::size_t nb,
                 const char* what) {
@@ -102,6 +110,20 @@ PointCloud select(const PointCloud& c, std::span<const std::uint32_t> idx) {
     out.extras.push_back(std::move(f));
   }
   return out;
+}
+
+void keep_selected(PointCloud& c, std::span<const std::uint32_t> idx) {
+  for (std::size_t k = 0; k < idx.size(); ++k)
+    if (idx[k] >= c.size() || (k > 0 && idx[k] <= idx[k - 1]))
+      throw Error("", "indices", fmt::format("must be ascending point indices under {}; index {} is {}", c.size(), k, idx[k]));
+  compact(c.positions, idx);
+  compact(c.normals, idx);
+  compact(c.colors, idx);
+  compact(c.intensity, idx);
+  compact(c.quality, idx);
+  compact(c.pixels, idx);
+  compact(c.view_ids, idx);
+  for (auto& e : c.extras) compact(e.values, idx);
 }
 
 void append(PointCloud& a, const PointCloud& b) {

@@ -62,6 +62,11 @@ void check_consistent(const PointCloud& cloud, const std::string& source = "");
 
 // The points at `indices`, in that order, with every attribute carried through.
 PointCloud select(const PointCloud& cloud, std::span<const std::uint32_t> indices);
+// The same, in place: `indices` ascending (each at most once), the cloud's other points
+// dropped. No second copy of the cloud is allocated (on a 1.37 M-point merge, 0.02 s
+// against select's 0.16 s, most of which was the new arrays' first touch). Throws Error
+// for indices out of order or out of range.
+void keep_selected(PointCloud& cloud, std::span<const std::uint32_t> indices);
 // values[indices[k]] for every k, gathered in parallel: positions or normals copied once
 // into the order a loop reads them in.
 std::vector<Eigen::Vector3d> gathered(std::span<const Eigen::Vector3d> values, std::span<const std::uint32_t> indices);

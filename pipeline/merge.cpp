@@ -122,7 +122,7 @@ void leave_out_low_quality(MergeResult& r, double min_quality, double cover) {
     r.left_out.positions.push_back(m.positions[i]);
     r.left_out.view_ids.push_back(m.view_ids[i]);
   }
-  m = select(m, kept);
+  keep_selected(m, kept);
 }
 
 // The kept points onto the views' mean surface: sigma_c one spacing, so that the mean is

@@ -338,6 +338,24 @@ TEST(AtomicWrite, UnwritableFolderIsAClearError) {
   expect_error([] { write_cloud("/nonexistent-dir/x.ply", full_cloud(3)); }, {"/nonexistent-dir/x.ply", "cannot open for writing"});
 }
 
+// keep_selected drops the other points in place, every attribute with them, and leaves
+// the same cloud as select; indices out of order or range are refused.
+TEST(PointCloudSelect, InPlaceKeepsTheSameCloudAsSelect) {
+  const PointCloud c = full_cloud(300);
+  std::vector<std::uint32_t> idx;
+  for (std::uint32_t i = 0; i < 300; i += 1 + i % 3) idx.push_back(i);
+  PointCloud in_place = c;
+  keep_selected(in_place, idx);
+  EXPECT_EQ(in_place.size(), idx.size());
+  expect_same_cloud(select(c, idx), in_place);
+  PointCloud again = c;
+  keep_selected(again, std::vector<std::uint32_t>{});
+  EXPECT_TRUE(again.empty());
+  PointCloud bad = c;
+  expect_error([&] { keep_selected(bad, std::vector<std::uint32_t>{3, 2}); }, {"indices", "ascending", "index 1 is 2"});
+  expect_error([&] { keep_selected(bad, std::vector<std::uint32_t>{300}); }, {"indices", "under 300"});
+}
+
 // The allocator policy takes: after keep_freed_memory, a 16 MB block comes from the heap
 // (glibc counts no new mapped block) and stays there when freed. (It was once a no-op:
 // its test for glibc ran before any C library header was included.)
