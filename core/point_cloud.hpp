@@ -63,9 +63,10 @@ void check_consistent(const PointCloud& cloud, const std::string& source = "");
 // The points at `indices`, in that order, with every attribute carried through.
 PointCloud select(const PointCloud& cloud, std::span<const std::uint32_t> indices);
 // The same, in place: `indices` ascending (each at most once), the cloud's other points
-// dropped. No second copy of the cloud is allocated (on a 1.37 M-point merge, 0.02 s
-// against select's 0.16 s, most of which was the new arrays' first touch). Throws Error
-// for indices out of order or out of range.
+// dropped. No second copy of the cloud is allocated: the merge's low-quality step, over
+// the default scan's 1.37 M points, took 0.044-0.052 s this way against 0.14-0.22 s, of
+// which select had taken 0.16 s (docs/pipeline.md). Throws Error for indices out of order
+// or out of range.
 void keep_selected(PointCloud& cloud, std::span<const std::uint32_t> indices);
 // values[indices[k]] for every k, gathered in parallel: positions or normals copied once
 // into the order a loop reads them in.
