@@ -2,11 +2,14 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
+#include <memory>
 
 #include <fmt/format.h>
 
 #include "core/error.hpp"
 #include "core/kdtree.hpp"
+#include "simplify/cube_grid.hpp"
 
 namespace scanpipe {
 
@@ -32,18 +35,12 @@ struct BilateralMean {
   Eigen::Vector3d moved(const Eigen::Vector3d& p, const Eigen::Vector3d& n) const { return norm > 0 ? Eigen::Vector3d(p + n * (sum / norm)) : p; }
 };
 
-// Moves each of `points` along its normal by the bilateral mean offset of the reference
-// points within 2 sigma_c (those whose normals agree within min_normal_cos, when the
-// reference has normals to compare). The reference is read in the tree's own order, where
-// a point's neighbours are adjacent: the default scan's fusion (137,266 kept points in a
-// merge of 1.37 M) took 0.29-0.30 s at best of five against 0.34-0.43 s read in the
-// input's order, in three alternating runs, with the same positions to the bit.
-void bilateral_step(std::span<const Eigen::Vector3d> from, std::span<const Eigen::Vector3d> normals, const KdTree& tree,
-                    std::span<const Eigen::Vector3d> input_normals, double min_normal_cos, const BilateralOptions& o,
+// Moves each point along its normal by the bilateral mean offset of its neighbours within
+// 2 sigma_c in `tree` (over the same points), read in the tree's own order, where a point's
+// neighbours are adjacent.
+void bilateral_step(std::span<const Eigen::Vector3d> from, std::span<const Eigen::Vector3d> normals, const KdTree& tree, const BilateralOptions& o,
                     std::vector<Eigen::Vector3d>& to) {
   const std::span<const Eigen::Vector3d> reference = tree.ordered_points();
-  const std::vector<Eigen::Vector3d> reference_normals =
-      input_normals.empty() ? std::vector<Eigen::Vector3d>{} : gathered(input_normals, tree.spatial_order());
   const long n = static_cast<long>(from.size());
 #pragma omp parallel
   {
@@ -55,8 +52,7 @@ void bilateral_step(std::span<const Eigen::Vector3d> from, std::span<const Eigen
       const Eigen::Vector3d& nrm = normals[i];
       tree.ordered_radius(p, 2 * o.sigma_c, hits, false);
       BilateralMean mean(o);
-      for (const auto& [j, d2] : hits)
-        if (reference_normals.empty() || nrm.dot(reference_normals[j]) >= min_normal_cos) mean.add(d2, nrm.dot(reference[j] - p));
+      for (const auto& [j, d2] : hits) mean.add(d2, nrm.dot(reference[j] - p));
       to[i] = mean.moved(p, nrm);
     }
   }
@@ -129,21 +125,64 @@ void bilateral_filter(PointCloud& cloud, const BilateralOptions& o, const Progre
     } else {
       const std::vector<Eigen::Vector3d> before = cloud.positions;
       const KdTree tree(before);
-      bilateral_step(before, cloud.normals, tree, {}, 0, o, cloud.positions);
+      bilateral_step(before, cloud.normals, tree, o, cloud.positions);
     }
     report(progress, "bilateral", static_cast<double>(it + 1) / o.iterations);
   }
 }
 
-void bilateral_project(PointCloud& points, const PointCloud& reference, const KdTree& reference_tree, const BilateralOptions& o,
-                       double min_normal_cos) {
+ProjectionReference::ProjectionReference(const PointCloud& reference, double radius) {
+  if (!(radius > 0) || !std::isfinite(radius)) throw Error("", "radius", fmt::format("the search radius must be a positive length, got {}", radius));
+  if (!reference.has_normals()) throw Error("", "normals", "bilateral projection compares the points' normals with the reference's: estimate them first");
+  if (reference.empty()) throw Error("", "reference", "no points");
+  grid_ = std::make_unique<const detail::RadiusGrid>(reference.positions, radius);
+  normals_ = gathered(reference.normals, grid_->cells.points);
+}
+ProjectionReference::~ProjectionReference() = default;
+ProjectionReference::ProjectionReference(ProjectionReference&&) noexcept = default;
+ProjectionReference& ProjectionReference::operator=(ProjectionReference&&) noexcept = default;
+double ProjectionReference::radius() const { return grid_->r; }
+
+namespace {
+// One projection step: each point's neighbours within 2 sigma_c from the 27 cubes around
+// its own, read in the grid's order (a cube's points are adjacent in memory).
+void grid_project_step(std::span<const Eigen::Vector3d> from, std::span<const Eigen::Vector3d> normals, const detail::RadiusGrid& g,
+                       std::span<const Eigen::Vector3d> reference_normals, double min_normal_cos, const BilateralOptions& o,
+                       std::vector<Eigen::Vector3d>& to) {
+  const detail::GridCells& cells = g.cells;
+  const double r2 = 4 * o.sigma_c * o.sigma_c;
+  const long n = static_cast<long>(from.size());
+#pragma omp parallel
+  {
+    std::vector<std::uint32_t> near;
+#pragma omp for schedule(dynamic, 1024)
+    for (long ii = 0; ii < n; ++ii) {
+      const std::size_t i = static_cast<std::size_t>(ii);
+      const Eigen::Vector3d& p = from[i];
+      const Eigen::Vector3d& nrm = normals[i];
+      detail::neighbour_cubes(cells, g.dense, detail::cube_cell(p, cells.grid), near);
+      BilateralMean mean(o);
+      for (const std::uint32_t c : near)
+        for (std::uint32_t j = cells.offsets[c]; j < cells.offsets[c + 1]; ++j) {
+          const Eigen::Vector3d q = cells.position[j] - p;
+          const double d2 = q.squaredNorm();
+          if (d2 < r2 && nrm.dot(reference_normals[j]) >= min_normal_cos) mean.add(d2, nrm.dot(q));
+        }
+      to[i] = mean.moved(p, nrm);
+    }
+  }
+}
+}  // namespace
+
+void bilateral_project(PointCloud& points, const ProjectionReference& reference, const BilateralOptions& o, double min_normal_cos) {
   check_widths(o);
-  if (!points.has_normals() || !reference.has_normals())
-    throw Error("", "normals", "bilateral projection moves points along their normals and compares them: estimate them first");
-  if (reference_tree.size() != reference.size()) throw Error("", "reference", "the tree is not over the reference's points");
+  if (!points.has_normals()) throw Error("", "normals", "bilateral projection moves points along their normals and compares them: estimate them first");
+  // (A relative slack: 2 sigma_c computed as the reference's radius was may differ in its last bit.)
+  if (2 * o.sigma_c > reference.radius() * (1 + 1e-12))
+    throw Error("", "sigma_c", fmt::format("the reference is indexed for neighbours within {:g}, the projection needs 2 sigma_c = {:g}", reference.radius(), 2 * o.sigma_c));
   for (int it = 0; it < o.iterations; ++it) {
     const std::vector<Eigen::Vector3d> before = points.positions;
-    bilateral_step(before, points.normals, reference_tree, reference.normals, min_normal_cos, o, points.positions);
+    grid_project_step(before, points.normals, *reference.grid_, reference.normals_, min_normal_cos, o, points.positions);
   }
 }
 
@@ -171,13 +210,57 @@ std::vector<std::uint32_t> statistical_outlier_removal(const PointCloud& cloud, 
   return kept;
 }
 
+namespace {
+// The squared distance as the k-d tree sums it (x, then y, then z), so that a spacing
+// found by the grid equals the tree's to the bit.
+double tree_distance2(const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
+  double d = 0;
+  for (int k = 0; k < 3; ++k) d += (a[k] - b[k]) * (a[k] - b[k]);
+  return d;
+}
+}  // namespace
+
+// Each sample's nearest other point from a grid of cubes rather than a k-d tree over every
+// point (the tree's build was most of this function's time, for 2,000 queries). A nearest
+// distance of at most the cube's side is exact: nothing nearer can lie outside the 27
+// cubes around the sample's own. The side is the larger of the box's volume a point (cube
+// root) and its largest face a point (square root): about a surface's spacing or more,
+// and about one cube a point. A sample whose nearest is farther asks a k-d tree.
 double median_spacing(const PointCloud& c) {
-  const KdTree tree(c.positions);
+  const std::size_t n = c.size();
+  const std::size_t stride = std::max<std::size_t>(1, n / 2000);
   std::vector<double> d;
-  std::uint32_t idx[2];
-  double d2[2];
-  for (std::size_t i = 0; i < c.size(); i += std::max<std::size_t>(1, c.size() / 2000))
-    if (tree.knn(c.positions[i], 2, idx, d2) == 2) d.push_back(std::sqrt(d2[1]));
+  if (n >= 2) {
+    const BoundingBox box = bounding_box(c.positions);
+    const Eigen::Vector3d extent = (box.max - box.min).cwiseMax(1e-9 * (box.max - box.min).maxCoeff());
+    Eigen::Vector3d e = extent;
+    std::sort(e.data(), e.data() + 3);
+    const double per_point = 1 / static_cast<double>(n);
+    const double side = std::max(std::cbrt(e.prod() * per_point), std::sqrt(e[1] * e[2] * per_point));
+    std::unique_ptr<KdTree> tree;  // only for a sample the grid cannot answer
+    if (side > 0 && std::isfinite(side)) {
+      const detail::RadiusGrid grid(c.positions, side);
+      const detail::GridCells& g = grid.cells;
+      std::vector<std::uint32_t> near;
+      for (std::size_t i = 0; i < n; i += stride) {
+        detail::neighbour_cubes(g, grid.dense, detail::cube_cell(c.positions[i], g.grid), near);
+        double first = std::numeric_limits<double>::infinity(), second = first;  // the two smallest, the point itself among them
+        for (const std::uint32_t k : near)
+          for (std::uint32_t j = g.offsets[k]; j < g.offsets[k + 1]; ++j) {
+            const double d2 = tree_distance2(g.position[j], c.positions[i]);
+            if (d2 < second) second = std::max(first, d2), first = std::min(first, d2);
+          }
+        if (second <= side * side) {
+          d.push_back(std::sqrt(second));
+          continue;
+        }
+        if (!tree) tree = std::make_unique<KdTree>(c.positions);
+        std::uint32_t idx[2];
+        double d2[2];
+        if (tree->knn(c.positions[i], 2, idx, d2) == 2) d.push_back(std::sqrt(d2[1]));
+      }
+    }
+  }
   if (d.empty()) throw Error("", "denoise", "too few points to estimate the point spacing");
   std::nth_element(d.begin(), d.begin() + static_cast<long>(d.size() / 2), d.end());
   return d[d.size() / 2];

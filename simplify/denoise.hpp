@@ -2,6 +2,7 @@
 // Denoising before simplification (the paper, section 2: the method takes the largest
 // normal deviation in a cluster, so it is sensitive to noise; "denoise first").
 #include <cstdint>
+#include <memory>
 #include <vector>
 
 #include "core/kdtree.hpp"
@@ -30,15 +31,39 @@ struct BilateralOptions {
 // the result does not depend on the thread count).
 void bilateral_filter(PointCloud& cloud, const BilateralOptions& options, const Progress& progress = {});
 
+// The reference of a fusion (bilateral_project), indexed for its searches within `radius`:
+// its points and normals grouped by the cubes of a grid of that side, so that a point's
+// neighbours within it lie in the 27 cubes around its own. A grid rather than a k-d tree:
+// on the default scan's merge (1.37 M points) it is built in a fraction of the tree's time
+// and searched about as fast (docs/pipeline.md, "The fusion's grid"). Built apart from
+// the projection, so that a merge can build it beside its simplification. Needs normals;
+// throws Error otherwise, or for a radius that is not a positive length.
+namespace detail {
+struct RadiusGrid;
+}
+class ProjectionReference {
+ public:
+  ProjectionReference(const PointCloud& reference, double radius);
+  ~ProjectionReference();
+  ProjectionReference(ProjectionReference&&) noexcept;
+  ProjectionReference& operator=(ProjectionReference&&) noexcept;
+  double radius() const;
+  std::size_t size() const { return normals_.size(); }
+
+ private:
+  friend void bilateral_project(PointCloud&, const ProjectionReference&, const BilateralOptions&, double);
+  std::unique_ptr<const detail::RadiusGrid> grid_;
+  std::vector<Eigen::Vector3d> normals_;  // in the grid's order
+};
+
 // Fusion of registered views: each of `points` (kept points of a merge) moves along its
-// normal by the bilateral mean offset of the `reference` points (every view's, merged)
+// normal by the bilateral mean offset of the reference points (every view's, merged)
 // within 2 sigma_c whose normals agree with its own (cosine at least min_normal_cos, so
 // the far side of a thin wall or the other face of a sharp edge does not pull it). Where
 // views overlap, the point then lies on their mean surface instead of on one view's
-// noise; a view's outlier among good points is pulled onto them. `reference_tree` is
-// over reference.positions.
-void bilateral_project(PointCloud& points, const PointCloud& reference, const KdTree& reference_tree, const BilateralOptions& options,
-                       double min_normal_cos);
+// noise; a view's outlier among good points is pulled onto them. The reference must be
+// indexed for at least 2 sigma_c.
+void bilateral_project(PointCloud& points, const ProjectionReference& reference, const BilateralOptions& options, double min_normal_cos);
 
 // The median distance to the nearest neighbour (over up to 2,000 evenly chosen points):
 // the scale of the default widths. Throws Error when the cloud has too few points.

@@ -180,8 +180,9 @@ TEST(Denoise, BilateralProjectionFusesViewsAndIgnoresTheFarSide) {
   };
   double mean_before, rms_before, mean_after, rms_after;
   z_stats(mean_before, rms_before);
-  const KdTree tree(reference.positions);
-  bilateral_project(points, reference, tree, {0.01, 0.02, 1}, std::cos(std::numbers::pi / 4));
+  const ProjectionReference indexed(reference, 0.02);
+  EXPECT_EQ(indexed.size(), reference.size());
+  bilateral_project(points, indexed, {0.01, 0.02, 1}, std::cos(std::numbers::pi / 4));
   z_stats(mean_after, rms_after);
   std::printf("z rms %.5f -> %.5f, mean %.5f -> %.5f, outlier at %.5f\n", rms_before, rms_after, mean_before, mean_after, points.positions[3000].z());
   EXPECT_LT(rms_after, rms_before / 2);
@@ -189,10 +190,92 @@ TEST(Denoise, BilateralProjectionFusesViewsAndIgnoresTheFarSide) {
   // Where it lands depends on its few dozen neighbours' noise (0.0048 and 0.0063 with two
   // compilers' draws of the same seed): at least half way is what must hold.
   EXPECT_LT(std::abs(points.positions[3000].z()), 0.0075) << "pulled at least half of the way onto the plane";
-  expect_error([&] { bilateral_project(points, back, KdTree(points.positions), {0.01, 0.02, 1}, 0.7); }, {"tree"});
+  expect_error([&] { bilateral_project(points, indexed, {0.011, 0.02, 1}, 0.7); }, {"sigma_c", "0.02", "0.022"});
   PointCloud bare = reference;
   bare.normals.clear();
-  expect_error([&] { bilateral_project(points, bare, tree, {0.01, 0.02, 1}, 0.7); }, {"normals"});
+  expect_error([&] { ProjectionReference(bare, 0.02); }, {"normals"});
+  expect_error([&] { ProjectionReference(reference, 0); }, {"radius", "positive"});
+  PointCloud no_normals = points;
+  no_normals.normals.clear();
+  expect_error([&] { bilateral_project(no_normals, indexed, {0.01, 0.02, 1}, 0.7); }, {"normals"});
+}
+
+// The projection's grid finds exactly the reference points within 2 sigma_c: each point
+// moves as a brute-force sum over every reference point moves it, also for points outside
+// the reference's box and a reference indexed wider than it needs.
+TEST(Denoise, BilateralProjectionMatchesABruteForceSum) {
+  const PointCloud& f = fandisk();
+  PointCloud reference, points;
+  Random rng(21);
+  for (std::size_t i = 0; i < f.size(); i += 5) {
+    reference.positions.push_back(f.positions[i] + 0.002 * Eigen::Vector3d(rng.gaussian(), rng.gaussian(), rng.gaussian()));
+    reference.normals.push_back(f.normals[i]);
+  }
+  for (std::size_t i = 0; i < f.size(); i += 97) {
+    points.positions.push_back(f.positions[i]);
+    points.normals.push_back(f.normals[i]);
+  }
+  const BoundingBox box = bounding_box(reference.positions);
+  points.positions.push_back(box.max + Eigen::Vector3d(0.004, 0, 0));  // outside the box, still within reach of its corner's points
+  points.normals.emplace_back(1, 0, 0);
+  const BilateralOptions o{0.006, 0.004, 1};
+  const double cos_min = std::cos(std::numbers::pi / 4);
+  for (const double radius : {0.012, 0.03}) {
+    PointCloud moved = points;
+    bilateral_project(moved, ProjectionReference(reference, radius), o, cos_min);
+    double worst = 0, most = 0;
+    for (std::size_t i = 0; i < points.size(); ++i) {
+      const Eigen::Vector3d& p = points.positions[i];
+      const Eigen::Vector3d& n = points.normals[i];
+      double sum = 0, norm = 0;
+      for (std::size_t j = 0; j < reference.size(); ++j) {
+        const Eigen::Vector3d q = reference.positions[j] - p;
+        if (q.squaredNorm() >= 4 * o.sigma_c * o.sigma_c || n.dot(reference.normals[j]) < cos_min) continue;
+        const double h = n.dot(q), w = std::exp(-q.squaredNorm() / (2 * o.sigma_c * o.sigma_c) - h * h / (2 * o.sigma_s * o.sigma_s));
+        sum += w * h, norm += w;
+      }
+      const Eigen::Vector3d expected = norm > 0 ? Eigen::Vector3d(p + n * (sum / norm)) : p;
+      worst = std::max(worst, (moved.positions[i] - expected).norm());
+      most = std::max(most, (moved.positions[i] - p).norm());
+    }
+    EXPECT_LT(worst, 1e-12) << "radius " << radius;
+    EXPECT_GT(most, 0.001) << "the points did move";
+  }
+}
+
+// The median spacing from its grid equals the nearest-neighbour median a k-d tree gives,
+// on a sampled mesh, on close pairs, on a plane (no depth: the side from its face) and on a
+// cloud whose samples are mostly farther from their neighbours than the grid's side.
+TEST(Denoise, MedianSpacingIsTheTreesNearestNeighbourMedian) {
+  const auto by_tree = [](const PointCloud& c) {
+    const KdTree tree(c.positions);
+    std::vector<double> d;
+    std::uint32_t idx[2];
+    double d2[2];
+    for (std::size_t i = 0; i < c.size(); i += std::max<std::size_t>(1, c.size() / 2000))
+      if (tree.knn(c.positions[i], 2, idx, d2) == 2) d.push_back(std::sqrt(d2[1]));
+    std::nth_element(d.begin(), d.begin() + static_cast<long>(d.size() / 2), d.end());
+    return d[d.size() / 2];
+  };
+  PointCloud clumps;  // pairs of points 1e-3 apart, the pairs spread over a unit cube
+  Random rng(5);
+  for (int i = 0; i < 3000; ++i) {
+    const Eigen::Vector3d p(rng.uniform(), rng.uniform(), rng.uniform());
+    clumps.positions.push_back(p);
+    clumps.positions.push_back(p + Eigen::Vector3d(0, 0, 1e-3));
+  }
+  // A lattice of spacing 1 (most of the samples) and a dense clump: the grid's side (0.83)
+  // is under the lattice's spacing, so its samples take the tree's path.
+  PointCloud sparse;
+  for (int x = 0; x < 14; ++x)
+    for (int y = 0; y < 14; ++y)
+      for (int z = 0; z < 14; ++z) sparse.positions.emplace_back(x, y, z);
+  for (int i = 0; i < 2000; ++i) sparse.positions.emplace_back(0.01 * rng.uniform(), 0.01 * rng.uniform(), 0.01 * rng.uniform());
+  const PointCloud flat = plane(20000, 0, 4);
+  for (const PointCloud* c : std::initializer_list<const PointCloud*>{&fandisk(), &clumps, &sparse, &flat}) EXPECT_EQ(median_spacing(*c), by_tree(*c));
+  PointCloud one;
+  one.positions.emplace_back(0, 0, 0);
+  expect_error([&] { median_spacing(one); }, {"too few points"});
 }
 
 TEST(Denoise, OutlierRemovalDropsFarPoints) {
