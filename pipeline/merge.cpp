@@ -5,8 +5,6 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
-#include <future>
-#include <memory>
 #include <numbers>
 #include <unordered_set>
 
@@ -15,7 +13,6 @@
 #include "core/config.hpp"
 #include "core/error.hpp"
 #include "core/io_detail.hpp"
-#include "core/kdtree.hpp"
 #include "core/normals.hpp"
 #include "core/recording.hpp"
 #include "reconstruct/reconstruct.hpp"
@@ -57,22 +54,6 @@ PointCloud fuse(const std::vector<PointCloud>& views, const std::vector<ViewPose
     if (quality) std::copy(c.quality.begin(), c.quality.end(), out.quality.begin() + static_cast<long>(start[v]));
   }
   return out;
-}
-
-// What the kept points' fusion needs of the merge: the merged points' tree and a single
-// view's point spacing (the largest view's). Built while the merge is simplified, on a
-// thread of its own: the simplification leaves a core idle part of the time. Leaves of
-// 32 points rather than the tree's usual 10: on the default scan's merge (1.37 M points,
-// 137,266 kept), built in 0.33-0.34 s against 0.38-0.41 s, and the fusion's radius
-// searches, read in the tree's order, 0.10-0.11 s against 0.13-0.14 s (a driver, two rounds).
-constexpr std::size_t fusion_leaf_size = 32;
-struct FusionReference {
-  std::unique_ptr<KdTree> tree;
-  double spacing = 0;
-};
-std::future<FusionReference> fusion_reference(const PointCloud& merged, double spacing) {
-  return std::async(std::launch::async,
-                    [&merged, spacing] { return FusionReference{std::make_unique<KdTree>(merged.positions, fusion_leaf_size), spacing}; });
 }
 
 double largest_view_spacing(const std::vector<PointCloud>& views) {
@@ -125,13 +106,16 @@ void leave_out_low_quality(MergeResult& r, double min_quality, double cover) {
   keep_selected(m, kept);
 }
 
-// The kept points onto the views' mean surface: sigma_c one spacing, so that the mean is
-// taken where the surface's curvature has not yet bent it away (wider measured worse on
-// the built-in part's fillets), sigma_s two, and normals within 45 degrees.
-// docs/pipeline.md has the figures.
-void fuse_kept(MergeResult& r, std::future<FusionReference>& reference) {
-  const FusionReference ref = reference.get();
-  bilateral_project(r.reduced, r.merged, *ref.tree, {ref.spacing, 2 * ref.spacing, 1}, std::cos(std::numbers::pi / 4));
+// The kept points onto the views' mean surface: sigma_c one spacing (a single view's, the
+// largest's), so that the mean is taken where the surface's curvature has not yet bent it
+// away (wider measured worse on the built-in part's fillets), sigma_s two, and normals
+// within 45 degrees. The merge's grid for it is built here, after the simplification
+// rather than beside it: on the default recording's merge, the simplification took
+// 0.39-0.41 s alone against 0.51 s beside the build, which then took 0.04-0.07 s on both
+// cores (three replays each). docs/pipeline.md has the figures.
+void fuse_kept(MergeResult& r, double spacing) {
+  const ProjectionReference reference(r.merged, 2 * spacing);
+  bilateral_project(r.reduced, reference, {spacing, 2 * spacing, 1}, std::cos(std::numbers::pi / 4));
 }
 
 // Runs `step` and adds its wall time to `seconds`.
@@ -175,12 +159,8 @@ void merge_and_reduce(MergeResult& r, const std::vector<PointCloud>& views, cons
     spacing = largest_view_spacing(views);
     leave_out_low_quality(r, o.min_quality, o.quality_cover * spacing);
   });
-  std::future<FusionReference> reference;
-  timed(t.simplify, [&] {
-    if (o.fuse_kept) reference = fusion_reference(r.merged, spacing);
-    simplify_merged(r, o, progress);
-  });
-  if (o.fuse_kept) timed(t.fuse, [&] { fuse_kept(r, reference); });
+  timed(t.simplify, [&] { simplify_merged(r, o, progress); });
+  if (o.fuse_kept) timed(t.fuse, [&] { fuse_kept(r, spacing); });
 }
 }  // namespace
 

@@ -44,8 +44,8 @@ struct MergeOptions {
 
 // The merge's steps after registration, wall time each: the views moved into one cloud,
 // the low-quality points left out (with the largest view's point spacing, which their
-// cover and the fusion both use), the simplification (with the fusion's k-d tree built
-// beside it) and the kept points' fusion.
+// cover and the fusion both use), the simplification, and the kept points' fusion (with
+// its grid over the merge).
 struct MergeSeconds {
   double transform = 0, low_quality = 0, simplify = 0, fuse = 0;
 };
