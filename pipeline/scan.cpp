@@ -39,11 +39,11 @@ struct DecodedItem {
 // bounded queues. add() is the sequencer's sink; finish() waits for the last view.
 class ViewPipeline {
  public:
-  // `register_as_views_come`: each view's pairs aligned as it is ready (a scan, where the
-  // capture leaves the cores time between views), or all at the end (a replay, whose view
-  // thread is already the bottleneck).
-  ViewPipeline(const Manifest& m, int bit_depth, const ScanOptions& o, const std::vector<Eigen::Isometry3d>& priors, bool register_as_views_come,
-               const Progress& progress)
+  // Each view's pairs are aligned as it is ready, and the views so far refined together
+  // before the next, in a replay as in a scan: a replay then reproduces its scan's poses,
+  // and on three recordings it was as fast as registering at the end and more accurate
+  // (docs/pipeline.md, "Replay against its floor").
+  ViewPipeline(const Manifest& m, int bit_depth, const ScanOptions& o, const std::vector<Eigen::Isometry3d>& priors, const Progress& progress)
       : o_(o),
         decoder_(m.patterns, m.camera.width, m.camera.height, bit_depth, o.decode),
         rays_(ray_table(m)),
@@ -51,7 +51,6 @@ class ViewPipeline {
         views_(priors.size()),
         expected_(priors.size() * per_view_),
         priors_(priors),
-        incremental_(register_as_views_come),
         progress_(progress),
         frames_(o.frame_queue),
         decoded_(o.view_queue) {
@@ -172,7 +171,7 @@ class ViewPipeline {
   // The view into the registration, its frame set by the first view.
   void register_view(const PointCloud& view, std::size_t v) {
     const MergeOptions& m = o_.merge;
-    if (!incremental_ || !m.register_views || m.without_prior || views_ < 2) return;
+    if (!m.register_views || m.without_prior || views_ < 2) return;
     if (!registration) registration = std::make_unique<IncrementalRegistration>(m.registration, registration_frame(view, priors_[v]));
     registration->add(view, priors_[v]);
     // Until the next view is ready, the views so far refined together; after the last,
@@ -185,7 +184,6 @@ class ViewPipeline {
   RayTable rays_;
   std::size_t per_view_, views_, expected_;
   std::vector<Eigen::Isometry3d> priors_;
-  bool incremental_;
   Progress progress_;
   BoundedQueue<Frame> frames_;
   BoundedQueue<DecodedItem> decoded_;
@@ -269,7 +267,7 @@ ScanResult scan(const sim::Rig& rig_in, const std::string& rig_path, const ScanO
   std::unique_ptr<Recorder> rec;
   if (!o.record.empty()) rec = open_recorder(r, rig, o.record, o.record_format);
   ScanResult out;
-  ViewPipeline p(r.manifest, bit_depth, o, priors, true, progress);
+  ViewPipeline p(r.manifest, bit_depth, o, priors, progress);
   const Clock::time_point last = run_capture(*r.source, *r.projector, rig.patterns, order, r.position, p, rec.get(), [&](const ViewCapture& c) {
     if (rec) rec->view_done(c.view, static_cast<int>(c.view), rig.free_views.camera_from_mesh.empty() ? rig.turntable.angles_deg[c.view] : 0.0,
                             simulated ? sim::view_pose(rig, c.view).matrix() : Eigen::Matrix4d::Identity());
@@ -298,7 +296,7 @@ ScanResult replay(const std::string& dir, const ScanOptions& o, const Progress& 
     priors.emplace_back(Eigen::Isometry3d(m.views[v].pose).inverse());  // the manifest's pose maps the scene into the camera
   }
   ScanResult out;
-  ViewPipeline p(m, m.bit_depth, o, priors, false, progress);
+  ViewPipeline p(m, m.bit_depth, o, priors, progress);
   const Clock::time_point last = run_capture(source, projector, m.patterns, order, [](std::size_t) {}, p, nullptr, {});
   out.capture_seconds = since(t0);
   std::optional<Mesh> truth;

@@ -4,12 +4,12 @@
 // machine allows). One pipeline serves both: the sequencer hands each frame on as it
 // arrives; a decode thread folds it into the view's decoder and, at the view's last frame,
 // decodes and triangulates; a view thread estimates normals and denoises the view while
-// the next is captured, and in a scan aligns its pairs with the views before it and
-// refines the views so far together (IncrementalRegistration); after the last view the
-// poses are refined jointly once more, and the views merged and simplified
-// (pipeline/merge.hpp). A replay registers all views at the end: its view thread is
-// already the bottleneck. Stages are joined by bounded queues, so memory holds a few
-// frames and the finished views, however long the run. See docs/pipeline.md.
+// the next is captured, aligns its pairs with the views before it and refines the views
+// so far together (IncrementalRegistration); after the last view the poses are refined
+// jointly once more, and the views merged and simplified (pipeline/merge.hpp). A replay
+// registers the same way, so it reproduces its scan's poses. Stages are joined by
+// bounded queues, so memory holds a few frames and the finished views, however long the
+// run. See docs/pipeline.md.
 #include <optional>
 #include <string>
 #include <vector>

@@ -72,6 +72,14 @@ TEST(Pipeline, AScanThroughTheFakeCameraIsRecordedAndReplayedToTheSameCloud) {
   const ScanResult back = replay(s.path("rec"), ScanOptions{});
   EXPECT_EQ(back.merge.merged.size(), r.merge.merged.size());
   EXPECT_EQ(back.merge.reduced.size(), r.merge.reduced.size());
+  // Registered the same way, as the views came: the same poses (but for the last bits of
+  // parallel sums) and so the same distance to the part.
+  ASSERT_EQ(back.merge.registration.poses.size(), r.merge.registration.poses.size());
+  for (std::size_t v = 0; v < r.merge.registration.poses.size(); ++v)
+    EXPECT_LT(rotation_between_deg(back.merge.registration.poses[v].world_from_view, r.merge.registration.poses[v].world_from_view), 1e-6) << "view " << v;
+  ASSERT_TRUE(back.accuracy);
+  EXPECT_NEAR(back.accuracy->mean, r.accuracy->mean, 1e-6);
+  EXPECT_GT(back.merge.registration.incremental_seconds, 0) << "the replay's pairs aligned as its views came";
   const nlohmann::json j = scan_report(back, ScanOptions{});
   for (const char* key : {"parameters", "views", "seconds", "registration", "simplification", "accuracy", "best_single_view_accuracy", "unfused_accuracy"})
     EXPECT_TRUE(j.contains(key)) << key;
