@@ -34,10 +34,9 @@ void bilateral_filter(PointCloud& cloud, const BilateralOptions& options, const 
 // The reference of a fusion (bilateral_project), indexed for its searches within `radius`:
 // its points and normals grouped by the cubes of a grid of that side, so that a point's
 // neighbours within it lie in the 27 cubes around its own. A grid rather than a k-d tree:
-// on the default scan's merge (1.37 M points) it is built in a fraction of the tree's time
-// and searched about as fast (docs/pipeline.md, "The fusion's grid"). Built apart from
-// the projection, so that a merge can build it beside its simplification. Needs normals;
-// throws Error otherwise, or for a radius that is not a positive length.
+// on the default scan's merge (1.37 M points) it is built in 0.075-0.080 s, where the tree
+// took 0.33-0.34 s (docs/pipeline.md, "The fusion's grid"). Needs normals; throws Error
+// otherwise, or for a radius that is not a positive length.
 namespace detail {
 struct RadiusGrid;
 }
