@@ -1,4 +1,5 @@
 #include "acquire/recorder.hpp"
+#include "core/stopwatch.hpp"
 
 #include <chrono>
 #include <filesystem>
@@ -58,7 +59,7 @@ void Recorder::add(Frame&& f) {
 
 void Recorder::write_loop() {
   while (auto job = queue_.pop()) {
-    const auto t0 = std::chrono::steady_clock::now();
+    const auto t0 = SteadyClock::now();
     const std::string& file = job->file;
     const Frame* f = &job->frame;
     std::string problem;
@@ -72,7 +73,7 @@ void Recorder::write_loop() {
     }
     std::lock_guard lock(m_);
     bytes_ += size;
-    write_seconds_ += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    write_seconds_ += seconds_since(t0);
     if (!problem.empty() && error_.empty()) error_ = problem;
     ++written_;
     done_.notify_all();

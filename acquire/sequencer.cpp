@@ -1,4 +1,5 @@
 #include "acquire/sequencer.hpp"
+#include "core/stopwatch.hpp"
 
 #include <chrono>
 
@@ -32,7 +33,7 @@ void check_belongs(const FrameSource& source, const Frame& f, const Frame* previ
 namespace {
 // One view with the projector already loaded with `count` patterns.
 ViewCapture run_view(FrameSource& source, PatternProjector& projector, std::size_t count, std::size_t view, const FrameSink& sink) {
-  const auto t0 = std::chrono::steady_clock::now();
+  const auto t0 = SteadyClock::now();
   const bool software = !projector.hardware_trigger();
   Frame previous;
   for (std::size_t i = 0; i < count; ++i) {
@@ -48,7 +49,7 @@ ViewCapture run_view(FrameSource& source, PatternProjector& projector, std::size
   ViewCapture c;
   c.view = view;
   c.frames = count;
-  c.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  c.seconds = seconds_since(t0);
   c.stats = source.stats();
   return c;
 }

@@ -1,4 +1,5 @@
 #include "app/commands.hpp"
+#include "core/stopwatch.hpp"
 #include "app/options.hpp"
 
 #include <charconv>
@@ -73,10 +74,6 @@ Mesh read_any(const std::string& path) {
     case FileFormat::Off: return read_off(path);
     default: return Mesh{read_cloud(path), {}};
   }
-}
-
-double seconds_since(std::chrono::steady_clock::time_point t0) {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
 
 struct OutputFormat {
@@ -186,7 +183,7 @@ struct SimplifyArgs {
 // The baselines through the same command, so comparisons need no other tool.
 json run_baseline(const SimplifyArgs& a, const PointCloud& c, const json& pre, Context& ctx, OutputSet& outs,
                   const std::string& out, const std::string& report_path) {
-  const auto t0 = std::chrono::steady_clock::now();
+  const auto t0 = SteadyClock::now();
   report(ctx.progress, a.method, 0);
   const double parameter = a.method == "hierarchy" ? static_cast<double>(a.max_size) : a.interval;
   const std::vector<std::uint32_t> kept = about(a.in, [&] {
@@ -321,7 +318,7 @@ void add_normals(CLI::App& app, Context& ctx) {
       if (a->viewpoint.size() == 3) a->opt.viewpoint = Eigen::Vector3d(a->viewpoint[0], a->viewpoint[1], a->viewpoint[2]);
       a->opt.orient = !a->no_orient;
       a->opt.use_grid = !a->no_grid;
-      const auto t0 = std::chrono::steady_clock::now();
+      const auto t0 = SteadyClock::now();
       const bool grid = a->opt.use_grid && c.organized();
       about(a->in, [&] { estimate_normals(c, a->opt, ctx.progress); });
       const double secs = seconds_since(t0);
@@ -428,7 +425,7 @@ void add_simplify(CLI::App& app, Context& ctx) {
       }
       double normal_seconds = 0;
       if (!c.has_normals()) {
-        const auto t0 = std::chrono::steady_clock::now();
+        const auto t0 = SteadyClock::now();
         NormalOptions no;
         no.k = a->k;
         about(a->in, [&] { estimate_normals(c, no, ctx.progress); });
@@ -611,7 +608,7 @@ void add_sim(CLI::App& app, Context& ctx) {
       if (!a->scene.empty()) rig.scene.mesh = a->scene;
       if (a->scale > 0) rig.scene.scale = a->scale;
       if (a->turntable > 0) sim::set_turntable_run(rig, a->turntable);
-      const auto t0 = std::chrono::steady_clock::now();
+      const auto t0 = SteadyClock::now();
       const sim::Renderer ren(rig, sim::load_scene(rig));
       const Manifest m = sim::render_recording(ren, staged, ctx.progress);
       outs.commit();  // the recording appears under its name complete, or not at all
@@ -701,7 +698,7 @@ void add_reconstruct(CLI::App& app, Context& ctx) {
       const std::string out = outs.typed_file(a->out);
       const DecodeMapFiles maps = a->maps.empty() ? DecodeMapFiles{} : stage_maps(outs, a->maps);
       report(ctx.progress, "decode", 0);
-      const auto t0 = std::chrono::steady_clock::now();
+      const auto t0 = SteadyClock::now();
       Manifest calibration;
       if (!a->calib.empty()) read_calibration(a->calib, calibration);
       if (!a->response.empty()) {

@@ -1,4 +1,5 @@
 #include "pipeline/capture.hpp"
+#include "core/stopwatch.hpp"
 
 #include <chrono>
 #include <filesystem>
@@ -96,7 +97,7 @@ std::unique_ptr<Recorder> open_recorder(const CaptureRig& r, const sim::Rig& rig
 }
 
 RecordResult record(const sim::Rig& rig, const std::string& rig_path, const std::string& dir, const RecordOptions& options, const Progress& progress) {
-  const auto t0 = std::chrono::steady_clock::now();
+  const auto t0 = SteadyClock::now();
   CaptureRig r = open_rig(rig, rig_path, options.capture);
   std::vector<std::size_t> views = options.views;
   if (views.empty())
@@ -126,7 +127,7 @@ RecordResult record(const sim::Rig& rig, const std::string& rig_path, const std:
   out.frames = done;
   out.bytes = rec.bytes_written();
   out.write_seconds = rec.write_seconds();
-  out.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  out.seconds = seconds_since(t0);
   return out;
 }
 

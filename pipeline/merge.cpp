@@ -1,4 +1,5 @@
 #include "pipeline/merge.hpp"
+#include "core/stopwatch.hpp"
 
 #include <yaml-cpp/yaml.h>
 
@@ -121,9 +122,9 @@ void fuse_kept(MergeResult& r, double spacing) {
 // Runs `step` and adds its wall time to `seconds`.
 template <class Step>
 void timed(double& seconds, Step&& step) {
-  const auto t0 = std::chrono::steady_clock::now();
+  const auto t0 = SteadyClock::now();
   step();
-  seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  seconds += seconds_since(t0);
 }
 
 // The k-means simplification of the merge, at the interval or the count asked for.

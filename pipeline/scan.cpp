@@ -1,4 +1,5 @@
 #include "pipeline/scan.hpp"
+#include "core/stopwatch.hpp"
 
 #include <chrono>
 #include <exception>
@@ -26,8 +27,7 @@ MergeOptions scan_merge_options() {
 
 namespace {
 
-using Clock = std::chrono::steady_clock;
-double since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
+using Clock = SteadyClock;
 
 struct DecodedItem {
   PointCloud cloud;
@@ -129,7 +129,7 @@ class ViewPipeline {
       item.report.reasons = d.reason_counts();
       const auto t1 = Clock::now();
       triangulate(d, rays_, item.cloud, o_.triangulate);
-      item.report.triangulate_seconds = since(t1);
+      item.report.triangulate_seconds = seconds_since(t1);
       if (!decoded_.push(std::move(item))) return;
       item = {};
     }
@@ -149,13 +149,13 @@ class ViewPipeline {
       NormalOptions no;
       no.viewpoint = Eigen::Vector3d::Zero();
       estimate_normals(c, no);
-      r.normals_seconds = since(t);
+      r.normals_seconds = seconds_since(t);
       if (o_.denoise) {
         t = Clock::now();
         bilateral_filter(c, default_bilateral(c));
-        r.denoise_seconds = since(t);
+        r.denoise_seconds = seconds_since(t);
       }
-      r.ready_after_last_frame = since(item->last_frame);
+      r.ready_after_last_frame = seconds_since(item->last_frame);
       // A merge keeps positions, normals and quality; the rest of a view is not needed.
       PointCloud kept;
       kept.positions = std::move(c.positions);
@@ -198,7 +198,7 @@ class ViewPipeline {
 void conclude(ScanResult& r, ViewPipeline& p, const std::vector<Eigen::Isometry3d>& priors, const ScanOptions& o, const Mesh* truth,
               Clock::time_point last_frame, const Progress& progress) {
   p.finish();
-  r.last_view_seconds = since(last_frame);
+  r.last_view_seconds = seconds_since(last_frame);
   r.views = p.reports;
   r.frames = p.frames();
   r.max_frames_queued = p.max_queued();
@@ -206,7 +206,7 @@ void conclude(ScanResult& r, ViewPipeline& p, const std::vector<Eigen::Isometry3
   else r.merge = merge_views(std::move(p.views), priors, o.merge, progress);
   // After the last frame only: the pairs aligned as the views came are not counted.
   r.register_seconds = r.merge.registration.seconds - r.merge.registration.incremental_seconds + r.merge.coarse.seconds;
-  r.final_seconds = since(last_frame);
+  r.final_seconds = seconds_since(last_frame);
   r.merge_simplify_seconds = r.final_seconds - r.last_view_seconds - r.register_seconds;
   if (!truth) return;
   // Scored off the clock: the merge, and each view on its own placed by its prior (the
@@ -272,7 +272,7 @@ ScanResult scan(const sim::Rig& rig_in, const std::string& rig_path, const ScanO
     if (rec) rec->view_done(c.view, static_cast<int>(c.view), rig.free_views.camera_from_mesh.empty() ? rig.turntable.angles_deg[c.view] : 0.0,
                             simulated ? sim::view_pose(rig, c.view).matrix() : Eigen::Matrix4d::Identity());
   });
-  out.capture_seconds = since(t0);
+  out.capture_seconds = seconds_since(t0);
   out.capture = capture_report(r.camera, r.source->stats());
   if (rec) {
     rec->finish(out.capture);
@@ -280,7 +280,7 @@ ScanResult scan(const sim::Rig& rig_in, const std::string& rig_path, const ScanO
   }
   const std::optional<Mesh> truth = simulated ? std::optional<Mesh>(sim::load_scene(rig)) : std::nullopt;
   conclude(out, p, priors, o, truth ? &*truth : nullptr, last, progress);
-  out.seconds = since(t0);
+  out.seconds = seconds_since(t0);
   return out;
 }
 
@@ -298,11 +298,11 @@ ScanResult replay(const std::string& dir, const ScanOptions& o, const Progress& 
   ScanResult out;
   ViewPipeline p(m, m.bit_depth, o, priors, progress);
   const Clock::time_point last = run_capture(source, projector, m.patterns, order, [](std::size_t) {}, p, nullptr, {});
-  out.capture_seconds = since(t0);
+  out.capture_seconds = seconds_since(t0);
   std::optional<Mesh> truth;
   if (!m.scene.empty()) truth = read_mesh((std::filesystem::path(dir) / m.scene).string());
   conclude(out, p, priors, o, truth ? &*truth : nullptr, last, progress);
-  out.seconds = since(t0);
+  out.seconds = seconds_since(t0);
   return out;
 }
 

@@ -1,4 +1,5 @@
 #include "registration/coarse.hpp"
+#include "core/stopwatch.hpp"
 
 #include <Eigen/Geometry>
 
@@ -607,11 +608,11 @@ std::vector<CoarsePairReport> match_neighbours(const std::vector<PointCloud>& vi
 }
 
 CoarsePriors coarse_priors(const std::vector<PointCloud>& views, const CoarseOptions& o, std::size_t reach, const Progress& progress) {
-  const auto t0 = std::chrono::steady_clock::now();
+  const auto t0 = SteadyClock::now();
   CoarsePriors out;
   out.pairs = match_neighbours(views, o, reach, progress);
   out.world_from_view = chain_pairs(out.pairs, views.size());
-  out.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  out.seconds = seconds_since(t0);
   return out;
 }
 

@@ -1,4 +1,5 @@
 #include "registration/multiview.hpp"
+#include "core/stopwatch.hpp"
 
 #include <ceres/ceres.h>
 #include <ceres/rotation.h>
@@ -602,7 +603,7 @@ struct IncrementalRegistration::State {
   }
 
   MultiviewResult finish(const Progress& progress) {
-    const auto t0 = std::chrono::steady_clock::now();
+    const auto t0 = SteadyClock::now();
     if (views.size() < 2) throw Error("", "views", fmt::format("{} view(s): registration needs at least two", views.size()));
     if (o.fixed_view >= views.size()) throw Error("", "fixed_view", fmt::format("{} is not a view (there are {})", o.fixed_view, views.size()));
     keep_best_pairs();
@@ -610,21 +611,21 @@ struct IncrementalRegistration::State {
     MultiviewResult out;
     out.diagonal = frame.diagonal;
     out.pairs = pairs;
-    const auto t1 = std::chrono::steady_clock::now();
+    const auto t1 = SteadyClock::now();
     std::vector<Pose6> x = spanning_tree(out.pairs, motion, views.size(), o.fixed_view, warm);
     out.poses.resize(views.size());
     // Refined as they came (refine_so_far) up to the last view: its pairs are what is new.
     MultiviewOptions last = o;
     if (o.warm_refreshes > 0 && !warm.empty() && warm.size() + 1 >= views.size()) last.global_iterations = std::min(o.global_iterations, o.warm_refreshes);
     out.joint_refreshes = joint_refinement(views, out.pairs, x, last, frame.diagonal, out.poses, progress);
-    out.joint_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t1).count();
+    out.joint_seconds = seconds_since(t1);
     Eigen::Isometry3d to_centre = Eigen::Isometry3d::Identity(), from_centre = Eigen::Isometry3d::Identity();
     to_centre.translation() = -frame.centre;
     from_centre.translation() = frame.centre;
     for (std::size_t v = 0; v < views.size(); ++v) out.poses[v].world_from_view = from_centre * isometry(x[v]) * to_centre * priors[v];
     out.pairwise_seconds = setup_seconds + std::chrono::duration<double>(t1 - t0).count();
     out.incremental_seconds = incremental ? setup_seconds : 0;
-    out.seconds = setup_seconds + std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    out.seconds = setup_seconds + seconds_since(t0);
     return out;
   }
 };
@@ -644,7 +645,7 @@ IncrementalRegistration::~IncrementalRegistration() = default;
 std::size_t IncrementalRegistration::views() const { return s_->views.size(); }
 
 void IncrementalRegistration::add(const PointCloud& view, const Eigen::Isometry3d& prior) {
-  const auto t0 = std::chrono::steady_clock::now();
+  const auto t0 = SteadyClock::now();
   const std::size_t k = s_->views.size();
   check_view(view, k);
   s_->views.push_back(centred_view(view, prior, s_->frame.centre, s_->levels, s_->coarse_voxel));
@@ -655,20 +656,20 @@ void IncrementalRegistration::add(const PointCloud& view, const Eigen::Isometry3
   // in time the capture left idle.
   s_->align_pending({});
   s_->incremental = true;
-  s_->setup_seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  s_->setup_seconds += seconds_since(t0);
 }
 
 void IncrementalRegistration::refine_so_far() {
-  const auto t0 = std::chrono::steady_clock::now();
+  const auto t0 = SteadyClock::now();
   s_->warm_up();
-  s_->setup_seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  s_->setup_seconds += seconds_since(t0);
 }
 
 MultiviewResult IncrementalRegistration::finish(const Progress& progress) { return s_->finish(progress); }
 
 MultiviewResult register_views(const std::vector<PointCloud>& input, const std::vector<Eigen::Isometry3d>& priors, const MultiviewOptions& o,
                                const Progress& progress) {
-  const auto t0 = std::chrono::steady_clock::now();
+  const auto t0 = SteadyClock::now();
   if (input.size() < 2) throw Error("", "views", fmt::format("{} view(s): registration needs at least two", input.size()));
   if (priors.size() != input.size()) throw Error("", "priors", fmt::format("{} priors for {} views", priors.size(), input.size()));
   if (o.fixed_view >= input.size()) throw Error("", "fixed_view", fmt::format("{} is not a view (there are {})", o.fixed_view, input.size()));
@@ -681,7 +682,7 @@ MultiviewResult register_views(const std::vector<PointCloud>& input, const std::
   s.priors = priors;
   for (std::size_t i = 0; i < input.size(); ++i)
     for (std::size_t j = i + 1; j < input.size(); ++j) s.consider(i, j);
-  s.setup_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  s.setup_seconds = seconds_since(t0);
   return s.finish(progress);
 }
 

@@ -1,4 +1,5 @@
 #include "sim/record.hpp"
+#include "core/stopwatch.hpp"
 
 #include <chrono>
 #include <filesystem>
@@ -57,7 +58,7 @@ Manifest render_recording(const Renderer& ren, const std::string& dir, const Pro
   m.scene = "scene.ply";
   const auto frames = pattern_frames(rig.patterns);
   const auto& c = rig.camera;
-  const auto t0 = std::chrono::steady_clock::now();
+  const auto t0 = SteadyClock::now();
   const std::size_t views = view_count(rig);
   ViewGeometry g;
   for (std::size_t v = 0; v < views; ++v) {
@@ -74,7 +75,7 @@ Manifest render_recording(const Renderer& ren, const std::string& dir, const Pro
       const std::string file = fmt::format("{}/frame_{:03}.png", vdir, f);
       write_frame((fs::path(dir) / file).string(), img, c.width, c.height, c.bit_depth);
       rv.frames.push_back({file, frame_name(frames[f]), c.exposure,
-                           std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count()});
+                           seconds_since(t0)});
       report(progress, "render", (static_cast<double>(v) + static_cast<double>(f + 1) / static_cast<double>(frames.size())) / static_cast<double>(views));
     }
     rv.truth = vdir + "/truth.ply";

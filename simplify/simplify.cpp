@@ -3,6 +3,7 @@
 // plain arrays; the loops over clusters run in parallel and write only their own slot,
 // so the result does not depend on the thread count.
 #include "simplify/simplify.hpp"
+#include "core/stopwatch.hpp"
 #include "simplify/cube_grid.hpp"
 
 #include <algorithm>
@@ -92,8 +93,7 @@ std::uint32_t boundary_split_member(std::span<const Eigen::Vector3d> pts, const 
 namespace {
 using detail::CubeGrid, detail::GridCells, detail::RadiusGrid, detail::cube_grid, detail::cube_cell, detail::cube_key, detail::cube_keys,
     detail::radix_sort, detail::grid_cells, detail::dense_index, detail::neighbour_cubes;
-using Clock = std::chrono::steady_clock;
-double seconds_since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
+using Clock = SteadyClock;
 
 // Clusters as compressed rows: members of cluster k are members[offsets[k] .. offsets[k+1]).
 struct Clusters {
