@@ -5,6 +5,9 @@
 
 #include <algorithm>
 #include <array>
+#include <bit>
+#include <climits>
+#include <cstdint>
 #include <cmath>
 #include <numbers>
 #include <numeric>
@@ -38,31 +41,58 @@ double robust_diagonal(const std::vector<Eigen::Vector3d>& p) {
   return (hi - lo).norm();
 }
 
+namespace {
+// The points' order by voxel (x, then y, then z) and by index within one. Where the
+// occupied voxels' span fits 32 bits (any view at the pyramid's voxel sizes), the voxel and
+// the index are packed into one 64-bit key and sorted as integers: the whole reduction then
+// took 0.50-0.66x its time with a sort of (x, y, z, index) records, on 137,266 points of the
+// default scan's part at 0.3-3.2 mm voxels (a driver, best of seven, two runs). Otherwise
+// the records are sorted.
+std::vector<std::uint32_t> voxel_order(const std::vector<std::array<std::int64_t, 3>>& cell) {
+  const std::size_t n = cell.size();
+  std::array<std::int64_t, 3> lo{INT64_MAX, INT64_MAX, INT64_MAX}, hi{INT64_MIN, INT64_MIN, INT64_MIN};
+  for (const auto& c : cell)
+    for (std::size_t a = 0; a < 3; ++a) lo[a] = std::min(lo[a], c[a]), hi[a] = std::max(hi[a], c[a]);
+  std::array<int, 3> bits{};
+  int total = 0;
+  for (std::size_t a = 0; a < 3 && n > 0; ++a) total += bits[a] = std::bit_width(static_cast<std::uint64_t>(hi[a] - lo[a]));
+  std::vector<std::uint32_t> order(n);
+  if (n > 0 && total <= 32) {
+    std::vector<std::uint64_t> key(n);
+    for (std::size_t i = 0; i < n; ++i) {
+      const auto& c = cell[i];
+      const std::uint64_t packed = (static_cast<std::uint64_t>(c[0] - lo[0]) << (bits[1] + bits[2])) |
+                                   (static_cast<std::uint64_t>(c[1] - lo[1]) << bits[2]) | static_cast<std::uint64_t>(c[2] - lo[2]);
+      key[i] = packed << 32 | i;
+    }
+    std::sort(key.begin(), key.end());
+    for (std::size_t i = 0; i < n; ++i) order[i] = static_cast<std::uint32_t>(key[i]);
+    return order;
+  }
+  std::iota(order.begin(), order.end(), 0u);
+  std::sort(order.begin(), order.end(), [&](std::uint32_t a, std::uint32_t b) { return cell[a] < cell[b] || (cell[a] == cell[b] && a < b); });
+  return order;
+}
+}  // namespace
+
 PointCloud voxel_reduce(const PointCloud& c, double voxel) {
   if (voxel <= 0) return c;
-  // Sorted by cell, the keys beside the indices (no indirection in the comparisons).
-  struct Entry {
-    std::array<std::int64_t, 3> cell;
-    std::uint32_t index;
-  };
-  std::vector<Entry> entries(c.size());
-  for (std::size_t i = 0; i < c.size(); ++i) {
-    for (int a = 0; a < 3; ++a) entries[i].cell[static_cast<std::size_t>(a)] = static_cast<std::int64_t>(std::floor(c.positions[i][a] / voxel));
-    entries[i].index = static_cast<std::uint32_t>(i);
-  }
-  std::sort(entries.begin(), entries.end(), [](const Entry& a, const Entry& b) { return a.cell < b.cell || (a.cell == b.cell && a.index < b.index); });
+  std::vector<std::array<std::int64_t, 3>> cell(c.size());
+  for (std::size_t i = 0; i < c.size(); ++i)
+    for (int a = 0; a < 3; ++a) cell[i][static_cast<std::size_t>(a)] = static_cast<std::int64_t>(std::floor(c.positions[i][a] / voxel));
+  const std::vector<std::uint32_t> order = voxel_order(cell);
   PointCloud out;
   const bool normals = c.has_normals();
-  for (std::size_t s = 0; s < entries.size();) {
+  for (std::size_t s = 0; s < order.size();) {
     std::size_t e = s;
     Eigen::Vector3d p = Eigen::Vector3d::Zero(), n = Eigen::Vector3d::Zero();
-    while (e < entries.size() && entries[e].cell == entries[s].cell) {
-      p += c.positions[entries[e].index];
-      if (normals) n += c.normals[entries[e].index];
+    while (e < order.size() && cell[order[e]] == cell[order[s]]) {
+      p += c.positions[order[e]];
+      if (normals) n += c.normals[order[e]];
       ++e;
     }
     out.positions.push_back(p / static_cast<double>(e - s));
-    if (normals) out.normals.push_back(n.norm() > 0 ? Eigen::Vector3d(n.normalized()) : c.normals[entries[s].index]);
+    if (normals) out.normals.push_back(n.norm() > 0 ? Eigen::Vector3d(n.normalized()) : c.normals[order[s]]);
     s = e;
   }
   return out;

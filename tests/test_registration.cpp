@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <cstdio>
 #include <cstdlib>
+#include <map>
 #include <numbers>
 #include <random>
 #include <string>
@@ -94,6 +95,48 @@ TEST(Registration, ThePairFormIsTheSumOfTheSquaredResiduals) {
         for (int k = 0; k < 16; ++k)
           EXPECT_NEAR(jac[b][6 * k + c], (ru[k] - rd[k]) / 2e-6, 1e-5 * F.norm()) << "block " << b << ", column " << c << ", residual " << k;
       }
+  }
+}
+
+// The voxel reduction equals a plain one (a map of voxels, each point added in index
+// order) exactly: on a sampled mesh, where the voxels are sorted as packed keys, and on a
+// cloud whose voxels span too far for them (two clumps 2^40 voxels apart), sorted as records.
+TEST(Registration, VoxelReductionIsTheMeanOfEachVoxel) {
+  const auto plain = [](const PointCloud& c, double voxel) {
+    std::map<std::array<std::int64_t, 3>, std::vector<std::size_t>> cells;
+    for (std::size_t i = 0; i < c.size(); ++i) {
+      std::array<std::int64_t, 3> k;
+      for (int a = 0; a < 3; ++a) k[static_cast<std::size_t>(a)] = static_cast<std::int64_t>(std::floor(c.positions[i][a] / voxel));
+      cells[k].push_back(i);
+    }
+    PointCloud out;
+    for (const auto& [k, idx] : cells) {
+      Eigen::Vector3d p = Eigen::Vector3d::Zero(), n = Eigen::Vector3d::Zero();
+      for (const std::size_t i : idx) p += c.positions[i], n += c.normals[i];
+      out.positions.push_back(p / static_cast<double>(idx.size()));
+      out.normals.push_back(n.norm() > 0 ? Eigen::Vector3d(n.normalized()) : c.normals[idx.front()]);
+    }
+    return out;
+  };
+  const PointCloud mesh = sample_mesh(read_mesh(data_file("meshes/fandisk.off")), {30000, 1, 0.0});
+  PointCloud far;
+  std::mt19937_64 rng(3);
+  std::uniform_real_distribution<double> u(0, 1);
+  for (int i = 0; i < 4000; ++i) {
+    const double offset = i % 2 ? 0x1p40 * 1e-3 : 0;
+    far.positions.emplace_back(offset + 0.05 * u(rng), offset + 0.05 * u(rng), offset + 0.05 * u(rng));
+    far.normals.emplace_back(0, 0, i % 3 ? 1 : -1);
+  }
+  const std::vector<std::pair<const PointCloud*, double>> cases{{&mesh, 0.02}, {&mesh, 0.003}, {&far, 1e-3}};
+  for (const auto& [cloud, voxel] : cases) {
+    const PointCloud got = voxel_reduce(*cloud, voxel);
+    const PointCloud want = plain(*cloud, voxel);
+    ASSERT_EQ(got.size(), want.size()) << "voxel " << voxel;
+    EXPECT_LT(got.size(), cloud->size());
+    for (std::size_t i = 0; i < got.size(); ++i) {
+      EXPECT_EQ(got.positions[i], want.positions[i]) << i;
+      EXPECT_EQ(got.normals[i], want.normals[i]) << i;
+    }
   }
 }
 
