@@ -68,4 +68,7 @@ set_tests_properties(ReadmeExamples.RunAsWritten PROPERTIES TIMEOUT 900 RUN_SERI
 add_executable(test_pipeline test_pipeline.cpp)
 target_link_libraries(test_pipeline PRIVATE scanpipe_test_support scanpipe_pipeline opencv_imgproc GTest::gtest_main scanpipe_warnings)
 add_dependencies(test_pipeline scanpipe)
-gtest_discover_tests(test_pipeline DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
+# Alone, as the camera tests are: its scans stream from the fake GigE camera, and beside the
+# registration tests on both cores a trigger once went unanswered four times (the stream's
+# packets late); the suite takes about 13 s.
+gtest_discover_tests(test_pipeline DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300 RUN_SERIAL TRUE)
