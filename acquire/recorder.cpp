@@ -1,5 +1,4 @@
 #include "acquire/recorder.hpp"
-#include "core/stopwatch.hpp"
 
 #include <chrono>
 #include <filesystem>
@@ -7,6 +6,7 @@
 #include <fmt/format.h>
 
 #include "core/error.hpp"
+#include "core/stopwatch.hpp"
 
 namespace scanpipe {
 

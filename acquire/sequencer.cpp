@@ -1,11 +1,11 @@
 #include "acquire/sequencer.hpp"
-#include "core/stopwatch.hpp"
 
 #include <chrono>
 
 #include <fmt/format.h>
 
 #include "core/error.hpp"
+#include "core/stopwatch.hpp"
 
 namespace scanpipe {
 

@@ -1,5 +1,4 @@
 #include "app/commands.hpp"
-#include "core/stopwatch.hpp"
 #include "app/options.hpp"
 
 #include <charconv>
@@ -21,6 +20,7 @@
 #include "core/normals.hpp"
 #include "core/outputs.hpp"
 #include "core/sampling.hpp"
+#include "core/stopwatch.hpp"
 #include "reconstruct/calibrate.hpp"
 #include "reconstruct/reconstruct.hpp"
 #include "simplify/baselines.hpp"

@@ -1,5 +1,4 @@
 #include "pipeline/capture.hpp"
-#include "core/stopwatch.hpp"
 
 #include <chrono>
 #include <filesystem>
@@ -10,6 +9,7 @@
 #include "acquire/window_projector.hpp"
 #include "core/error.hpp"
 #include "core/io.hpp"
+#include "core/stopwatch.hpp"
 #include "sim/camera.hpp"
 #include "sim/record.hpp"
 #include "sim/render.hpp"

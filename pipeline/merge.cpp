@@ -1,5 +1,4 @@
 #include "pipeline/merge.hpp"
-#include "core/stopwatch.hpp"
 
 #include <yaml-cpp/yaml.h>
 
@@ -16,6 +15,7 @@
 #include "core/io_detail.hpp"
 #include "core/normals.hpp"
 #include "core/recording.hpp"
+#include "core/stopwatch.hpp"
 #include "reconstruct/reconstruct.hpp"
 #include "simplify/denoise.hpp"
 

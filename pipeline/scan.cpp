@@ -1,5 +1,4 @@
 #include "pipeline/scan.hpp"
-#include "core/stopwatch.hpp"
 
 #include <chrono>
 #include <exception>
@@ -14,6 +13,7 @@
 #include "core/error.hpp"
 #include "core/io.hpp"
 #include "core/normals.hpp"
+#include "core/stopwatch.hpp"
 #include "simplify/denoise.hpp"
 #include "sim/render.hpp"
 

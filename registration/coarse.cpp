@@ -1,5 +1,4 @@
 #include "registration/coarse.hpp"
-#include "core/stopwatch.hpp"
 
 #include <Eigen/Geometry>
 
@@ -14,6 +13,7 @@
 
 #include "core/error.hpp"
 #include "core/random.hpp"
+#include "core/stopwatch.hpp"
 #include "registration/registration.hpp"
 
 namespace scanpipe {

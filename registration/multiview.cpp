@@ -1,5 +1,4 @@
 #include "registration/multiview.hpp"
-#include "core/stopwatch.hpp"
 
 #include <ceres/ceres.h>
 #include <ceres/rotation.h>
@@ -17,6 +16,7 @@
 
 #include "core/error.hpp"
 #include "core/kdtree.hpp"
+#include "core/stopwatch.hpp"
 #include "registration/pair_form.hpp"
 
 namespace scanpipe {

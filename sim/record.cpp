@@ -1,5 +1,4 @@
 #include "sim/record.hpp"
-#include "core/stopwatch.hpp"
 
 #include <chrono>
 #include <filesystem>
@@ -8,6 +7,7 @@
 
 #include "core/error.hpp"
 #include "core/io.hpp"
+#include "core/stopwatch.hpp"
 
 namespace scanpipe::sim {
 

@@ -4,6 +4,8 @@
 #include <cmath>
 #include <limits>
 #include <memory>
+#include <optional>
+#include <span>
 
 #include <fmt/format.h>
 
@@ -218,48 +220,48 @@ double tree_distance2(const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
   for (int k = 0; k < 3; ++k) d += (a[k] - b[k]) * (a[k] - b[k]);
   return d;
 }
+
+// The distance from point i to its nearest other point, when the 27 cubes around its own
+// can certify it (at most the cube's side: nothing nearer lies outside them); else -1.
+double grid_nearest(const detail::RadiusGrid& grid, std::span<const Eigen::Vector3d> pts, std::size_t i, std::vector<std::uint32_t>& near) {
+  const detail::GridCells& g = grid.cells;
+  detail::neighbour_cubes(g, grid.dense, detail::cube_cell(pts[i], g.grid), near);
+  double first = std::numeric_limits<double>::infinity(), second = first;  // the two smallest, the point itself among them
+  for (const std::uint32_t k : near)
+    for (std::uint32_t j = g.offsets[k]; j < g.offsets[k + 1]; ++j) {
+      const double d2 = tree_distance2(g.position[j], pts[i]);
+      if (d2 < second) second = std::max(first, d2), first = std::min(first, d2);
+    }
+  return second <= grid.r * grid.r ? std::sqrt(second) : -1;
+}
 }  // namespace
 
 // Each sample's nearest other point from a grid of cubes rather than a k-d tree over every
-// point (the tree's build was most of this function's time, for 2,000 queries). A nearest
-// distance of at most the cube's side is exact: nothing nearer can lie outside the 27
-// cubes around the sample's own. The side is the larger of the box's volume a point (cube
-// root) and its largest face a point (square root): about a surface's spacing or more,
-// and about one cube a point. A sample whose nearest is farther asks a k-d tree.
+// point (the tree's build was most of this function's time, for 2,000 queries). The side
+// is the larger of the box's volume a point (cube root) and its largest face a point
+// (square root): about a surface's spacing or more, and about one cube a point. A sample
+// the grid cannot answer, or every sample of a cloud with no extent, asks a k-d tree.
 double median_spacing(const PointCloud& c) {
   const std::size_t n = c.size();
-  const std::size_t stride = std::max<std::size_t>(1, n / 2000);
+  const BoundingBox box = bounding_box(c.positions);
+  Eigen::Vector3d e = (box.max - box.min).cwiseMax(1e-9 * (box.max - box.min).maxCoeff());
+  std::sort(e.data(), e.data() + 3);
+  const double per_point = 1 / static_cast<double>(std::max<std::size_t>(n, 1));
+  const double side = std::max(std::cbrt(e.prod() * per_point), std::sqrt(e[1] * e[2] * per_point));
+  std::optional<detail::RadiusGrid> grid;
+  if (n >= 2 && side > 0 && std::isfinite(side)) grid.emplace(c.positions, side);
+  std::unique_ptr<KdTree> tree;  // only for a sample the grid cannot answer
   std::vector<double> d;
-  if (n >= 2) {
-    const BoundingBox box = bounding_box(c.positions);
-    const Eigen::Vector3d extent = (box.max - box.min).cwiseMax(1e-9 * (box.max - box.min).maxCoeff());
-    Eigen::Vector3d e = extent;
-    std::sort(e.data(), e.data() + 3);
-    const double per_point = 1 / static_cast<double>(n);
-    const double side = std::max(std::cbrt(e.prod() * per_point), std::sqrt(e[1] * e[2] * per_point));
-    std::unique_ptr<KdTree> tree;  // only for a sample the grid cannot answer
-    if (side > 0 && std::isfinite(side)) {
-      const detail::RadiusGrid grid(c.positions, side);
-      const detail::GridCells& g = grid.cells;
-      std::vector<std::uint32_t> near;
-      for (std::size_t i = 0; i < n; i += stride) {
-        detail::neighbour_cubes(g, grid.dense, detail::cube_cell(c.positions[i], g.grid), near);
-        double first = std::numeric_limits<double>::infinity(), second = first;  // the two smallest, the point itself among them
-        for (const std::uint32_t k : near)
-          for (std::uint32_t j = g.offsets[k]; j < g.offsets[k + 1]; ++j) {
-            const double d2 = tree_distance2(g.position[j], c.positions[i]);
-            if (d2 < second) second = std::max(first, d2), first = std::min(first, d2);
-          }
-        if (second <= side * side) {
-          d.push_back(std::sqrt(second));
-          continue;
-        }
-        if (!tree) tree = std::make_unique<KdTree>(c.positions);
-        std::uint32_t idx[2];
-        double d2[2];
-        if (tree->knn(c.positions[i], 2, idx, d2) == 2) d.push_back(std::sqrt(d2[1]));
-      }
+  std::vector<std::uint32_t> near;
+  for (std::size_t i = 0; i < n; i += std::max<std::size_t>(1, n / 2000)) {
+    if (const double g = grid ? grid_nearest(*grid, c.positions, i, near) : -1; g >= 0) {
+      d.push_back(g);
+      continue;
     }
+    if (!tree) tree = std::make_unique<KdTree>(c.positions);
+    std::uint32_t idx[2];
+    double d2[2];
+    if (tree->knn(c.positions[i], 2, idx, d2) == 2) d.push_back(std::sqrt(d2[1]));
   }
   if (d.empty()) throw Error("", "denoise", "too few points to estimate the point spacing");
   std::nth_element(d.begin(), d.begin() + static_cast<long>(d.size() / 2), d.end());

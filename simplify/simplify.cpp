@@ -3,7 +3,6 @@
 // plain arrays; the loops over clusters run in parallel and write only their own slot,
 // so the result does not depend on the thread count.
 #include "simplify/simplify.hpp"
-#include "core/stopwatch.hpp"
 #include "simplify/cube_grid.hpp"
 
 #include <algorithm>
@@ -22,6 +21,7 @@
 #include "core/error.hpp"
 #include "core/kdtree.hpp"
 #include "core/random.hpp"
+#include "core/stopwatch.hpp"
 #include "simplify/baselines.hpp"
 
 namespace scanpipe {

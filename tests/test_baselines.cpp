@@ -272,7 +272,10 @@ TEST(Denoise, MedianSpacingIsTheTreesNearestNeighbourMedian) {
       for (int z = 0; z < 14; ++z) sparse.positions.emplace_back(x, y, z);
   for (int i = 0; i < 2000; ++i) sparse.positions.emplace_back(0.01 * rng.uniform(), 0.01 * rng.uniform(), 0.01 * rng.uniform());
   const PointCloud flat = plane(20000, 0, 4);
-  for (const PointCloud* c : std::initializer_list<const PointCloud*>{&fandisk(), &clumps, &sparse, &flat}) EXPECT_EQ(median_spacing(*c), by_tree(*c));
+  PointCloud same;  // no extent at all: every sample asks the tree, which finds a twin at 0
+  same.positions.assign(50, Eigen::Vector3d(1, 2, 3));
+  for (const PointCloud* c : std::initializer_list<const PointCloud*>{&fandisk(), &clumps, &sparse, &flat, &same})
+    EXPECT_EQ(median_spacing(*c), by_tree(*c));
   PointCloud one;
   one.positions.emplace_back(0, 0, 0);
   expect_error([&] { median_spacing(one); }, {"too few points"});
