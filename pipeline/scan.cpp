@@ -40,9 +40,10 @@ struct DecodedItem {
 class ViewPipeline {
  public:
   // Each view's pairs are aligned as it is ready, and the views so far refined together
-  // before the next, in a replay as in a scan: a replay then reproduces its scan's poses,
-  // and on three recordings it was as fast as registering at the end and more accurate
-  // (docs/pipeline.md, "Replay against its floor").
+  // before the next, in a replay as in a scan: a replay then reproduces its scan's poses.
+  // On three recordings it was more accurate than registering at the end, faster on two
+  // and slower on one (docs/pipeline.md, "The fusion's grid, the low-quality step in
+  // place, and the allocator").
   ViewPipeline(const Manifest& m, int bit_depth, const ScanOptions& o, const std::vector<Eigen::Isometry3d>& priors, const Progress& progress)
       : o_(o),
         decoder_(m.patterns, m.camera.width, m.camera.height, bit_depth, o.decode),

@@ -86,14 +86,21 @@ struct RadiusGrid {
   double r;
   RadiusGrid(std::span<const Eigen::Vector3d> pts, double r)
       : cells(grid_cells(pts, r, bounding_box(pts))), dense(dense_index(cells, pts.size())), r(r) {}
-  // The points within r of `q`, as (index, squared distance), cube by cube (the same order
-  // for the same set: results do not depend on the thread count).
-  void radius(const Eigen::Vector3d& q, std::vector<std::pair<std::uint32_t, double>>& out, std::vector<std::uint32_t>& near) const {
+  // Calls visit(j) for every slot j (a place in cells.points and cells.position) of the 27
+  // cubes around q's own: every point within r of q among them, cube by cube (the same
+  // order for the same set: results do not depend on the thread count).
+  template <class Visit>
+  void for_each_near(const Eigen::Vector3d& q, std::vector<std::uint32_t>& near, Visit&& visit) const {
     neighbour_cubes(cells, dense, cube_cell(q, cells.grid), near);
-    out.clear();
     for (const auto c : near)
-      for (std::uint32_t j = cells.offsets[c]; j < cells.offsets[c + 1]; ++j)
-        if (const double d2 = (cells.position[j] - q).squaredNorm(); d2 < r * r) out.emplace_back(cells.points[j], d2);
+      for (std::uint32_t j = cells.offsets[c]; j < cells.offsets[c + 1]; ++j) visit(j);
+  }
+  // The points within r of `q`, as (index, squared distance).
+  void radius(const Eigen::Vector3d& q, std::vector<std::pair<std::uint32_t, double>>& out, std::vector<std::uint32_t>& near) const {
+    out.clear();
+    for_each_near(q, near, [&](std::uint32_t j) {
+      if (const double d2 = (cells.position[j] - q).squaredNorm(); d2 < r * r) out.emplace_back(cells.points[j], d2);
+    });
   }
 };
 

@@ -162,14 +162,12 @@ void grid_project_step(std::span<const Eigen::Vector3d> from, std::span<const Ei
       const std::size_t i = static_cast<std::size_t>(ii);
       const Eigen::Vector3d& p = from[i];
       const Eigen::Vector3d& nrm = normals[i];
-      detail::neighbour_cubes(cells, g.dense, detail::cube_cell(p, cells.grid), near);
       BilateralMean mean(o);
-      for (const std::uint32_t c : near)
-        for (std::uint32_t j = cells.offsets[c]; j < cells.offsets[c + 1]; ++j) {
-          const Eigen::Vector3d q = cells.position[j] - p;
-          const double d2 = q.squaredNorm();
-          if (d2 < r2 && nrm.dot(reference_normals[j]) >= min_normal_cos) mean.add(d2, nrm.dot(q));
-        }
+      g.for_each_near(p, near, [&](std::uint32_t j) {
+        const Eigen::Vector3d q = cells.position[j] - p;
+        const double d2 = q.squaredNorm();
+        if (d2 < r2 && nrm.dot(reference_normals[j]) >= min_normal_cos) mean.add(d2, nrm.dot(q));
+      });
       to[i] = mean.moved(p, nrm);
     }
   }
@@ -224,14 +222,11 @@ double tree_distance2(const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
 // The distance from point i to its nearest other point, when the 27 cubes around its own
 // can certify it (at most the cube's side: nothing nearer lies outside them); else -1.
 double grid_nearest(const detail::RadiusGrid& grid, std::span<const Eigen::Vector3d> pts, std::size_t i, std::vector<std::uint32_t>& near) {
-  const detail::GridCells& g = grid.cells;
-  detail::neighbour_cubes(g, grid.dense, detail::cube_cell(pts[i], g.grid), near);
   double first = std::numeric_limits<double>::infinity(), second = first;  // the two smallest, the point itself among them
-  for (const std::uint32_t k : near)
-    for (std::uint32_t j = g.offsets[k]; j < g.offsets[k + 1]; ++j) {
-      const double d2 = tree_distance2(g.position[j], pts[i]);
-      if (d2 < second) second = std::max(first, d2), first = std::min(first, d2);
-    }
+  grid.for_each_near(pts[i], near, [&](std::uint32_t j) {
+    const double d2 = tree_distance2(grid.cells.position[j], pts[i]);
+    if (d2 < second) second = std::max(first, d2), first = std::min(first, d2);
+  });
   return second <= grid.r * grid.r ? std::sqrt(second) : -1;
 }
 }  // namespace
