@@ -24,11 +24,12 @@ class ReplaySource final : public FrameSource {
 };
 
 // The projector of a replay, for the sequencer: nothing to show, the frames are already
-// there (replay runs as fast as reading allows).
+// there (replay runs as fast as reading allows), so no pattern images are rendered for it.
 class NoProjector final : public PatternProjector {
  public:
   void load(const std::vector<std::vector<std::uint8_t>>&, int, int) override {}
   void show(std::size_t) override {}
+  bool shows_images() const override { return false; }
   std::string name() const override { return "no projector (replay)"; }
 };
 

@@ -53,24 +53,30 @@ ViewCapture run_view(FrameSource& source, PatternProjector& projector, std::size
   c.stats = source.stats();
   return c;
 }
+
+// The projector loaded with the pattern images, when it shows them; returns their number.
+// Rendering them took about 0.2 s of a replay's start, for a projector that ignored them.
+std::size_t load_patterns(PatternProjector& projector, const PatternSet& patterns) {
+  if (!projector.shows_images()) return pattern_frames(patterns).size();
+  const auto images = projector_images(patterns);
+  projector.load(images, patterns.width, patterns.height);
+  return images.size();
+}
 }  // namespace
 
 ViewCapture capture_view(FrameSource& source, PatternProjector& projector, const PatternSet& patterns, std::size_t view, const FrameSink& sink) {
-  const auto images = projector_images(patterns);
-  projector.load(images, patterns.width, patterns.height);
-  return run_view(source, projector, images.size(), view, sink);
+  return run_view(source, projector, load_patterns(projector, patterns), view, sink);
 }
 
 std::vector<ViewCapture> capture_views(FrameSource& source, PatternProjector& projector, const PatternSet& patterns,
                                        const std::vector<std::size_t>& views, const Positioner& position, const FrameSink& sink,
                                        const std::function<void(const ViewCapture&)>& view_done) {
   // The pattern images and the projector's sequence are the same for every view: once.
-  const auto images = projector_images(patterns);
-  projector.load(images, patterns.width, patterns.height);
+  const std::size_t count = load_patterns(projector, patterns);
   std::vector<ViewCapture> out;
   for (std::size_t v : views) {
     if (position) position(v);
-    out.push_back(run_view(source, projector, images.size(), v, sink));
+    out.push_back(run_view(source, projector, count, v, sink));
     if (view_done) view_done(out.back());
   }
   return out;

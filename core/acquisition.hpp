@@ -59,6 +59,9 @@ class PatternProjector {
   virtual void show(std::size_t pattern) = 0;
   virtual void stop() {}
   virtual bool hardware_trigger() const { return false; }
+  // False for a projector with nothing to show (a replay's): the sequencer then renders no
+  // images for it, and load() is not called.
+  virtual bool shows_images() const { return true; }
   virtual std::string name() const = 0;
 };
 

@@ -230,6 +230,17 @@ void write_calibration_file(const std::string& path) {
              "R: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ 1., 0., 0., 0., 1., 0., 0., 0., 1. ]\n"
              "T: !!opencv-matrix\n   rows: 3\n   cols: 1\n   dt: d\n   data: [ -100., 0., 0. ]\n");
 }
+
+// A projector that counts what it was loaded with.
+struct LoadCounter final : PatternProjector {
+  bool shows;
+  std::size_t loads = 0, images = 0;
+  explicit LoadCounter(bool s) : shows(s) {}
+  void load(const std::vector<std::vector<std::uint8_t>>& i, int, int) override { ++loads, images = i.size(); }
+  void show(std::size_t) override {}
+  bool shows_images() const override { return shows; }
+  std::string name() const override { return "load counter"; }
+};
 }  // namespace
 
 TEST(ImageFolder, NumberedImagesReplayAsViews) {
@@ -261,6 +272,16 @@ TEST(ImageFolder, NumberedImagesReplayAsViews) {
     ++k;
   });
   EXPECT_EQ(k, 2 * n);
+  // The pattern images are rendered for a projector that shows them, once for the run,
+  // and not for one that has nothing to show (a replay's): the frames come the same.
+  for (const bool shows : {true, false}) {
+    LoadCounter counter(shows);
+    std::size_t frames = 0;
+    capture_views(replay, counter, m.patterns, {0, 1}, {}, [&](Frame&&) { ++frames; });
+    EXPECT_EQ(frames, 2 * n);
+    EXPECT_EQ(counter.loads, shows ? 1u : 0u);
+    EXPECT_EQ(counter.images, shows ? n : 0u);
+  }
   fs::remove(dir / ("img_" + std::to_string(2 * n - 1) + ".pgm"));
   expect_error([&] { read_manifest(dir.string()); }, {"images.yaml", "not whole views"});
   write_frame((dir / "img_007.png").string(), std::vector<std::uint16_t>(48, 0), 8, 6, 8);

@@ -152,6 +152,7 @@ struct TimedProjector final : PatternProjector {
   std::vector<std::chrono::steady_clock::time_point> shown;
   explicit TimedProjector(PatternProjector& p) : inner(p) {}
   void load(const std::vector<std::vector<std::uint8_t>>& i, int w, int h) override { inner.load(i, w, h); }
+  bool shows_images() const override { return inner.shows_images(); }
   void show(std::size_t p) override {
     shown.push_back(std::chrono::steady_clock::now());
     inner.show(p);
