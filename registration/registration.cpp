@@ -174,12 +174,21 @@ IcpPyramid icp_pyramid(PointCloud cloud, const std::vector<IcpLevel>& levels) {
   for (const auto& q : cloud.positions) p.centroid += q;
   p.centroid /= static_cast<double>(cloud.size());
   p.diagonal = bounding_box(cloud.positions).diagonal();
-  p.clouds.reserve(levels.size());  // the trees keep views of these clouds' points
-  for (std::size_t l = 0; l < levels.size(); ++l) {
-    // A full-resolution last level is the cloud itself, not a copy of it.
-    const bool last_full = l + 1 == levels.size() && levels[l].voxel <= 0;
-    p.clouds.push_back(last_full ? std::move(cloud) : voxel_reduce(cloud, levels[l].voxel));
-    p.trees.push_back(std::make_unique<KdTree>(p.clouds.back().positions));
+  // The levels are independent: each on a thread of its own (the full cloud's tree on one,
+  // the reductions and their small trees on the other, with two). The clouds are in
+  // place before any tree keeps a view of one.
+  const std::size_t n = levels.size();
+  p.clouds.resize(n);
+  p.trees.resize(n);
+  // A full-resolution last level is the cloud itself, not a copy of it.
+  const bool last_full = levels.back().voxel <= 0;
+  if (last_full) p.clouds.back() = std::move(cloud);
+  const PointCloud& full = last_full ? p.clouds.back() : cloud;
+#pragma omp parallel for schedule(dynamic)
+  for (std::size_t k = 0; k < n; ++k) {
+    const std::size_t l = n - 1 - k;  // the finest, largest level first
+    if (!(last_full && l + 1 == n)) p.clouds[l] = voxel_reduce(full, levels[l].voxel);
+    p.trees[l] = std::make_unique<KdTree>(p.clouds[l].positions);
   }
   return p;
 }

@@ -140,6 +140,33 @@ TEST(Registration, VoxelReductionIsTheMeanOfEachVoxel) {
   }
 }
 
+// Each level of a pyramid (built on threads of their own) is the cloud reduced by that
+// level's voxel, or the cloud itself at full resolution, and each tree indexes its level.
+TEST(Registration, APyramidsLevelsAreTheCloudReducedWithATreeEach) {
+  const PointCloud mesh = sample_mesh(read_mesh(data_file("meshes/fandisk.off")), {20000, 1, 0.0});
+  const std::vector<IcpLevel> levels{{0.03, 0.1, 5}, {0.01, 0.03, 5}, {0.004, 0.01, 5}, {0, 0.004, 5}};
+  for (const std::size_t count : {levels.size(), levels.size() - 1}) {
+    const std::vector<IcpLevel> used(levels.begin(), levels.begin() + static_cast<std::ptrdiff_t>(count));
+    const IcpPyramid p = icp_pyramid(mesh, used);
+    ASSERT_EQ(p.clouds.size(), count);
+    ASSERT_EQ(p.trees.size(), count);
+    for (std::size_t l = 0; l < count; ++l) {
+      const PointCloud want = used[l].voxel > 0 ? voxel_reduce(mesh, used[l].voxel) : mesh;
+      ASSERT_EQ(p.clouds[l].size(), want.size()) << "level " << l;
+      EXPECT_EQ(p.clouds[l].positions, want.positions) << "level " << l;
+      EXPECT_EQ(p.clouds[l].normals, want.normals) << "level " << l;
+      ASSERT_EQ(p.trees[l]->size(), want.size()) << "level " << l;
+      for (std::size_t i = 0; i < want.size(); i += 97) {
+        std::uint32_t j = 0;
+        double d2 = 0;
+        ASSERT_TRUE(p.trees[l]->nearest_within(want.positions[i], 1e-12, j, d2)) << "level " << l << " point " << i;
+        EXPECT_EQ(p.clouds[l].positions[j], want.positions[i]);
+      }
+    }
+    EXPECT_LT(p.clouds.front().size(), p.clouds.back().size());
+  }
+}
+
 TEST(Registration, RecoversAKnownMotionOfTheFandisk) {
   const Mesh m = read_mesh(data_file("meshes/fandisk.off"));
   const PointCloud target = sample_mesh(m, {40000, 1, 0.0});
