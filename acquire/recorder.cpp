@@ -10,14 +10,6 @@
 
 namespace scanpipe {
 
-FrameFormat frame_format_from_name(const std::string& name) {
-  if (name == "png") return FrameFormat::png;
-  if (name == "pgm") return FrameFormat::pgm;
-  throw Error("", "frame format", fmt::format("'{}' is neither png nor pgm", name));
-}
-
-const char* extension(FrameFormat f) { return f == FrameFormat::png ? ".png" : ".pgm"; }
-
 Recorder::Recorder(const std::string& dir, Manifest base, FrameFormat format, int bit_depth)
     : dir_(dir), manifest_(std::move(base)), format_(format) {
   namespace fs = std::filesystem;

@@ -14,10 +14,6 @@
 
 namespace scanpipe {
 
-enum class FrameFormat { png, pgm };
-FrameFormat frame_format_from_name(const std::string& name);  // "png" or "pgm"; throws otherwise
-const char* extension(FrameFormat f);
-
 class Recorder {
  public:
   // `dir` must not exist or be empty: it is written in place, not staged, so that an

@@ -580,7 +580,7 @@ void add_sim(CLI::App& app, Context& ctx) {
   auto* sim = app.add_subcommand("sim", "The virtual scanner rig: render recordings, or serve frames as a GigE Vision camera");
   sim->require_subcommand(1);
   struct Args {
-    std::string rig = sim::default_rig_path(), scene, out;
+    std::string rig = sim::default_rig_path(), scene, out, format = "png";
     double scale = 0;
     int turntable = 0;
   };
@@ -593,6 +593,9 @@ void add_sim(CLI::App& app, Context& ctx) {
       ->check(positive_number());
   render->add_option("--turntable", a->turntable, "A full turn of N equally spaced views instead of the rig's angles (8, 12 ...)")
       ->check(CLI::Range(1, 3600));
+  render->add_option("--frame-format", a->format, "Frame files: png (40% the size) or pgm (what scan --record writes; faster to read)")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"pgm", "png"}));
   render->add_option("-o,--output", a->out, "Recording folder")->required();
   render->callback([&ctx, a, render] {
     ctx.check = [render] {
@@ -610,7 +613,7 @@ void add_sim(CLI::App& app, Context& ctx) {
       if (a->turntable > 0) sim::set_turntable_run(rig, a->turntable);
       const auto t0 = SteadyClock::now();
       const sim::Renderer ren(rig, sim::load_scene(rig));
-      const Manifest m = sim::render_recording(ren, staged, ctx.progress);
+      const Manifest m = sim::render_recording(ren, staged, ctx.progress, frame_format_from_name(a->format));
       outs.commit();  // the recording appears under its name complete, or not at all
       const double secs = seconds_since(t0);
       std::size_t frames = 0;

@@ -1,6 +1,7 @@
 // The replay job end to end against its floor, in the same run: an 8-view turntable
 // recording of the default rig (1280 x 1024, the default pattern set) rendered by the
-// simulator, then
+// simulator, its frames as PGM files (what `scan --record` writes) and then the same
+// frames as PNG (what `sim render` writes by default), each
 //   baseline: only reading the recording's image files and decoding them, the views shared
 //             out over the same 2 threads;
 //   replay:   scanpipe's replay() (read, decode, triangulate, normals, denoise, register,
@@ -51,6 +52,52 @@ double read_and_decode(const std::string& dir, const Manifest& m) {
   return since(t0);
 }
 
+// One recording of the scene in the format: the baseline, the replay, and what it found.
+void bench_recording(const std::string& scene, const sim::Renderer& renderer, FrameFormat format) {
+  const std::string dir = "/tmp/scanpipe-bench-scan";
+  fs::remove_all(dir);
+  const Manifest m = sim::render_recording(renderer, dir, {}, format);
+  std::printf("%s, %s frames: %zu views of %d x %d, %zu frames each\n", scene.c_str(), extension(format) + 1, m.views.size(), m.camera.width,
+              m.camera.height, m.views[0].frames.size());
+  const double floor_s = read_and_decode(dir, m);
+  const ScanResult r = replay(dir, ScanOptions{});
+  double decode = 0, triangulate = 0, normals = 0, denoise = 0;
+  for (const auto& v : r.views) {
+    decode += v.decode_seconds;
+    triangulate += v.triangulate_seconds;
+    normals += v.normals_seconds;
+    denoise += v.denoise_seconds;
+  }
+  // The replay's own work ends at the simplified cloud; scoring it against the true
+  // part, which only a simulated recording allows, comes after and is not counted.
+  const double replay_s = r.capture_seconds + r.final_seconds;
+  std::printf("  replay %.2f s to the simplified cloud (%.2f s with the accuracy scoring after it), read+decode %.2f s: %.2fx\n", replay_s,
+              r.seconds, floor_s, replay_s / floor_s);
+  std::printf("  the last frame read at %.2f s; stages (thread busy time, overlapped): decode %.2f s, triangulate %.2f s, normals %.2f s, "
+              "denoise %.2f s; after the last frame: the last view %.2f s, register %.2f s, merge and simplify %.2f s (transform %.2f s, "
+              "low-quality points %.2f s, simplify %.2f s, fusion %.2f s)\n",
+              r.capture_seconds, decode, triangulate, normals, denoise, r.last_view_seconds, r.register_seconds, r.merge_simplify_seconds,
+              r.merge.seconds.transform, r.merge.seconds.low_quality, r.merge.seconds.simplify, r.merge.seconds.fuse);
+  double worst = 0, mean = 0;
+  std::size_t misplaced = 0;
+  for (std::size_t v = 1; v < m.views.size(); ++v) {
+    const Eigen::Isometry3d truth = Eigen::Isometry3d(m.views[v].pose).inverse();
+    const double deg = rotation_between_deg(truth, r.merge.registration.poses[v].world_from_view);
+    worst = std::max(worst, deg);
+    mean += deg / static_cast<double>(m.views.size() - 1);
+    misplaced += deg > 1.0;
+  }
+  std::printf("  poses: mean %.4f deg, worst %.4f deg from the truth, %zu misplaced\n", mean, worst, misplaced);
+  if (r.accuracy && r.best_view_accuracy)
+    std::printf("  accuracy: %zu points kept, mean distance to the true part %.4f mm = %.4f%% of its diagonal; best single view %.4f mm (%.4f%%)\n",
+                r.merge.reduced.size(), r.accuracy->mean, 100 * r.accuracy->mean / r.accuracy->diagonal, r.best_view_accuracy->mean,
+                100 * r.best_view_accuracy->mean / r.best_view_accuracy->diagonal);
+  if (r.accuracy && r.unfused_accuracy)  // the same kept points as the views measured them: what the fusion gained
+    std::printf("  fusion of the kept points: %.4f mm unfused -> %.4f mm fused (%.2fx), %.2f s\n", r.unfused_accuracy->mean, r.accuracy->mean,
+                r.accuracy->mean / r.unfused_accuracy->mean, r.merge.seconds.fuse);
+  std::fflush(stdout);
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -66,49 +113,9 @@ int main(int argc, char** argv) {
       rig.scene.scale = 100;  // CGAL's meshes are about 1.5 units across: about 150 mm
     }
     sim::set_turntable_run(rig, 8);
-    const std::string dir = "/tmp/scanpipe-bench-scan";
-    fs::remove_all(dir);
     const sim::Renderer renderer(rig, sim::load_scene(rig));
-    const Manifest m = sim::render_recording(renderer, dir);
-    std::printf("%s: %zu views of %d x %d, %zu frames each\n", scene.c_str(), m.views.size(), m.camera.width, m.camera.height,
-                m.views[0].frames.size());
-    const double floor_s = read_and_decode(dir, m);
-    const ScanResult r = replay(dir, ScanOptions{});
-    double decode = 0, triangulate = 0, normals = 0, denoise = 0;
-    for (const auto& v : r.views) {
-      decode += v.decode_seconds;
-      triangulate += v.triangulate_seconds;
-      normals += v.normals_seconds;
-      denoise += v.denoise_seconds;
-    }
-    // The replay's own work ends at the simplified cloud; scoring it against the true
-    // part, which only a simulated recording allows, comes after and is not counted.
-    const double replay_s = r.capture_seconds + r.final_seconds;
-    std::printf("  replay %.2f s to the simplified cloud (%.2f s with the accuracy scoring after it), read+decode %.2f s: %.2fx\n", replay_s,
-                r.seconds, floor_s, replay_s / floor_s);
-    std::printf("  stages (thread busy time, overlapped): decode %.2f s, triangulate %.2f s, normals %.2f s, denoise %.2f s; "
-                "after the last frame: the last view %.2f s, register %.2f s, merge and simplify %.2f s (transform %.2f s, low-quality "
-                "points %.2f s, simplify %.2f s, fusion %.2f s)\n",
-                decode, triangulate, normals, denoise, r.last_view_seconds, r.register_seconds, r.merge_simplify_seconds,
-                r.merge.seconds.transform, r.merge.seconds.low_quality, r.merge.seconds.simplify, r.merge.seconds.fuse);
-    double worst = 0, mean = 0;
-    std::size_t misplaced = 0;
-    for (std::size_t v = 1; v < m.views.size(); ++v) {
-      const Eigen::Isometry3d truth = Eigen::Isometry3d(m.views[v].pose).inverse();
-      const double deg = rotation_between_deg(truth, r.merge.registration.poses[v].world_from_view);
-      worst = std::max(worst, deg);
-      mean += deg / static_cast<double>(m.views.size() - 1);
-      misplaced += deg > 1.0;
-    }
-    std::printf("  poses: mean %.4f deg, worst %.4f deg from the truth, %zu misplaced\n", mean, worst, misplaced);
-    if (r.accuracy && r.best_view_accuracy)
-      std::printf("  accuracy: %zu points kept, mean distance to the true part %.4f mm = %.4f%% of its diagonal; best single view %.4f mm (%.4f%%)\n",
-                  r.merge.reduced.size(), r.accuracy->mean, 100 * r.accuracy->mean / r.accuracy->diagonal, r.best_view_accuracy->mean,
-                  100 * r.best_view_accuracy->mean / r.best_view_accuracy->diagonal);
-    if (r.accuracy && r.unfused_accuracy)  // the same kept points as the views measured them: what the fusion gained
-      std::printf("  fusion of the kept points: %.4f mm unfused -> %.4f mm fused (%.2fx), %.2f s\n", r.unfused_accuracy->mean, r.accuracy->mean,
-                  r.accuracy->mean / r.unfused_accuracy->mean, r.merge.seconds.fuse);
-    std::fflush(stdout);
+    // The same frames both ways (the renderer is seeded): only the files differ.
+    for (const FrameFormat format : {FrameFormat::pgm, FrameFormat::png}) bench_recording(scene, renderer, format);
   }
   return 0;
 }

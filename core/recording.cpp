@@ -385,6 +385,14 @@ Manifest parse_manifest(std::string_view text, const std::string& path) {
   return m;
 }
 
+FrameFormat frame_format_from_name(const std::string& name) {
+  if (name == "png") return FrameFormat::png;
+  if (name == "pgm") return FrameFormat::pgm;
+  throw Error("", "frame format", fmt::format("'{}' is neither png nor pgm", name));
+}
+
+const char* extension(FrameFormat f) { return f == FrameFormat::png ? ".png" : ".pgm"; }
+
 namespace {
 bool is_pgm_name(const std::string& path) { return std::filesystem::path(path).extension() == ".pgm"; }
 

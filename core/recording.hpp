@@ -103,6 +103,12 @@ void read_calibration(const std::string& path, Manifest& into);
 // name the file, the view and the frame.
 std::vector<std::uint16_t> read_recorded_frame(const std::string& dir, const Manifest& m, std::size_t view, std::size_t index);
 
+// A recording's frame files: PGM keeps up with 30 fps where PNG does not, PNG is 40% the
+// size (docs/acquisition.md).
+enum class FrameFormat { png, pgm };
+FrameFormat frame_format_from_name(const std::string& name);  // "png" or "pgm"; throws otherwise
+const char* extension(FrameFormat f);                           // ".png" or ".pgm"
+
 // Frames as 16-bit values of `bit_depth` bits (8-bit image for 8, 16-bit otherwise), in
 // the format the file name says: .png (lossless, compressed) or .pgm (binary Netpbm,
 // uncompressed: several times faster to write and read, docs/acquisition.md).

@@ -47,7 +47,7 @@ PointCloud truth_cloud(const ViewGeometry& g) {
   return c;
 }
 
-Manifest render_recording(const Renderer& ren, const std::string& dir, const Progress& progress) {
+Manifest render_recording(const Renderer& ren, const std::string& dir, const Progress& progress, FrameFormat format) {
   namespace fs = std::filesystem;
   const Rig& rig = ren.rig();
   std::error_code ec;
@@ -72,7 +72,7 @@ Manifest render_recording(const Renderer& ren, const std::string& dir, const Pro
     std::vector<std::uint16_t> img;
     for (std::size_t f = 0; f < frames.size(); ++f) {
       ren.shade(g, frames[f], v, f, img);
-      const std::string file = fmt::format("{}/frame_{:03}.png", vdir, f);
+      const std::string file = fmt::format("{}/frame_{:03}{}", vdir, f, extension(format));
       write_frame((fs::path(dir) / file).string(), img, c.width, c.height, c.bit_depth);
       rv.frames.push_back({file, frame_name(frames[f]), c.exposure,
                            seconds_since(t0)});

@@ -294,6 +294,15 @@ TEST(Cli, HeterodyneRecordingRoundTripsAndReconstructs) {
   EXPECT_EQ(m.patterns.heterodyne_periods, std::vector<double>{13.2});
   ASSERT_EQ(m.views[0].frames.size(), 2u + 2 * 4);
   EXPECT_EQ(m.views[0].frames.back().pattern, "phase-col-f1-3");
+  // The same frames as PGM files (what a scan records), value for value.
+  const RunResult pgm = run_scanpipe("sim render --frame-format pgm --rig " + s.path("rig.yaml") + " -o " + s.path("rec_pgm"));
+  ASSERT_EQ(pgm.exit_code, 0) << pgm.err;
+  const Manifest mp = read_manifest(s.path("rec_pgm"));
+  ASSERT_EQ(mp.views[0].frames.size(), m.views[0].frames.size());
+  for (std::size_t k = 0; k < m.views[0].frames.size(); ++k) {
+    EXPECT_EQ(std::filesystem::path(mp.views[0].frames[k].file).extension(), ".pgm");
+    EXPECT_EQ(read_recorded_frame(s.path("rec_pgm"), mp, 0, k), read_recorded_frame(s.path("rec"), m, 0, k)) << "frame " << k;
+  }
   const RunResult rec = run_scanpipe("--json reconstruct " + s.path("rec") + "/view_000 -o " + s.path("v0.ply"));
   ASSERT_EQ(rec.exit_code, 0) << rec.err;
   EXPECT_GT(read_cloud(s.path("v0.ply")).size(), 1000u);
