@@ -279,6 +279,10 @@ ScanResult scan(const sim::Rig& rig_in, const std::string& rig_path, const ScanO
     rec->finish(out.capture);
     out.recording = o.record;
   }
+  // The devices closed as soon as the last frame is in, beside the last view's processing:
+  // the simulator's camera thread polls its sockets until it is closed, about a tenth of a
+  // core through the merge (docs/pipeline.md).
+  r.devices.reset();
   const std::optional<Mesh> truth = simulated ? std::optional<Mesh>(sim::load_scene(rig)) : std::nullopt;
   conclude(out, p, priors, o, truth ? &*truth : nullptr, last, progress);
   out.seconds = seconds_since(t0);
