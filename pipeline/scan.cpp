@@ -35,8 +35,16 @@ struct DecodedItem {
   Clock::time_point last_frame;
 };
 
-// The per-view stages behind the capture: a decode thread and a view thread, joined by
-// bounded queues. add() is the sequencer's sink; finish() waits for the last view.
+// A view with its normals, denoised: what the merge keeps of it (positions, normals,
+// quality), for the registration.
+struct PreparedItem {
+  PointCloud view;
+  ViewReport report;
+};
+
+// The per-view stages behind the capture: a decode thread, a view thread (normals,
+// denoising) and a registration thread, joined by bounded queues. add() is the
+// sequencer's sink; finish() waits for the last view.
 class ViewPipeline {
  public:
   // Each view's pairs are aligned as it is ready, and the views so far refined together
@@ -54,9 +62,11 @@ class ViewPipeline {
         priors_(priors),
         progress_(progress),
         frames_(o.frame_queue),
-        decoded_(o.view_queue) {
+        decoded_(o.view_queue),
+        prepared_(o.view_queue) {
     decode_thread_ = std::thread([this] { guarded([this] { decode_loop(); }); });
     view_thread_ = std::thread([this] { guarded([this] { view_loop(); }); });
+    register_thread_ = std::thread([this] { guarded([this] { register_loop(); }); });
   }
   ~ViewPipeline() { stop(); }
   ViewPipeline(const ViewPipeline&) = delete;
@@ -93,6 +103,7 @@ class ViewPipeline {
       if (!error_) error_ = std::current_exception();
       frames_.close();
       decoded_.close();
+      prepared_.close();
     }
   }
   void rethrow() {
@@ -103,6 +114,7 @@ class ViewPipeline {
     frames_.close();
     if (decode_thread_.joinable()) decode_thread_.join();
     if (view_thread_.joinable()) view_thread_.join();
+    if (register_thread_.joinable()) register_thread_.join();
   }
 
   // Folds each frame in as it arrives; at a view's last frame, decodes and triangulates.
@@ -158,13 +170,23 @@ class ViewPipeline {
       }
       r.ready_after_last_frame = seconds_since(item->last_frame);
       // A merge keeps positions, normals and quality; the rest of a view is not needed.
-      PointCloud kept;
-      kept.positions = std::move(c.positions);
-      kept.normals = std::move(c.normals);
-      kept.quality = std::move(c.quality);
-      register_view(kept, r.view);
-      views.push_back(std::move(kept));
-      reports.push_back(r);
+      PreparedItem prepared{{}, r};
+      prepared.view.positions = std::move(c.positions);
+      prepared.view.normals = std::move(c.normals);
+      prepared.view.quality = std::move(c.quality);
+      if (!prepared_.push(std::move(prepared))) return;
+    }
+    prepared_.close();
+  }
+
+  // Each view into the registration on a thread of its own: a replay's views come faster
+  // than they are registered, and the view thread's next normals and denoising fill the
+  // core the registration's serial steps (its k-d trees) leave idle (docs/pipeline.md).
+  void register_loop() {
+    while (auto item = prepared_.pop()) {
+      register_view(item->view, item->report.view);
+      views.push_back(std::move(item->view));
+      reports.push_back(item->report);
       report(progress_, fmt::format("view {}/{} ready", views.size(), views_), static_cast<double>(views.size()) / static_cast<double>(views_));
     }
   }
@@ -188,7 +210,8 @@ class ViewPipeline {
   Progress progress_;
   BoundedQueue<Frame> frames_;
   BoundedQueue<DecodedItem> decoded_;
-  std::thread decode_thread_, view_thread_;
+  BoundedQueue<PreparedItem> prepared_;
+  std::thread decode_thread_, view_thread_, register_thread_;
   std::mutex m_;
   std::exception_ptr error_;
   std::size_t added_ = 0, max_queued_ = 0;
