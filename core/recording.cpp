@@ -505,22 +505,29 @@ PgmImage pgm_header(std::string_view b, const std::string& path, const std::stri
   return img;
 }
 
+// 8-bit samples are widened straight into the vector, not written over a zeroed one.
 std::vector<std::uint16_t> pgm_pixels(std::string_view b, const PgmImage& img) {
-  std::vector<std::uint16_t> px(std::size_t{img.width} * img.height);
+  const std::size_t n = std::size_t{img.width} * img.height;
   const auto* d = reinterpret_cast<const unsigned char*>(b.data() + img.data);
-  if (img.maxval > 255)
-    for (std::size_t i = 0; i < px.size(); ++i) px[i] = static_cast<std::uint16_t>((d[2 * i] << 8) | d[2 * i + 1]);
-  else
-    for (std::size_t i = 0; i < px.size(); ++i) px[i] = d[i];
+  if (img.maxval <= 255) return std::vector<std::uint16_t>(d, d + n);
+  std::vector<std::uint16_t> px(n);
+  for (std::size_t i = 0; i < n; ++i) px[i] = static_cast<std::uint16_t>((d[2 * i] << 8) | d[2 * i + 1]);
   return px;
 }
 
+// Row by row (a decoded Mat's rows may be padded), each row widened as a range.
 std::vector<std::uint16_t> pixels_of(const cv::Mat& img) {
-  std::vector<std::uint16_t> px(img.total());
-  for (int y = 0; y < img.rows; ++y)
-    for (int x = 0; x < img.cols; ++x)
-      px[static_cast<std::size_t>(y) * static_cast<std::size_t>(img.cols) + static_cast<std::size_t>(x)] =
-          img.depth() == CV_8U ? img.at<std::uint8_t>(y, x) : img.at<std::uint16_t>(y, x);
+  std::vector<std::uint16_t> px;
+  px.reserve(img.total());
+  for (int y = 0; y < img.rows; ++y) {
+    if (img.depth() == CV_8U) {
+      const auto* row = img.ptr<std::uint8_t>(y);
+      px.insert(px.end(), row, row + img.cols);
+    } else {
+      const auto* row = img.ptr<std::uint16_t>(y);
+      px.insert(px.end(), row, row + img.cols);
+    }
+  }
   return px;
 }
 }  // namespace

@@ -296,6 +296,17 @@ TEST(Frames, PgmFramesAreCheckedLikePngOnes) {
   int w = 0, h = 0;
   EXPECT_EQ(read_frame(s.path("f.pgm"), w, h), px);
   EXPECT_EQ(w, 4);
+  // Both formats at both depths, an odd width: every value back in its place.
+  for (const int depth : {8, 16})
+    for (const std::string ext : {".pgm", ".png"}) {
+      std::vector<std::uint16_t> odd(7 * 3);
+      for (std::size_t i = 0; i < odd.size(); ++i) odd[i] = static_cast<std::uint16_t>(depth == 8 ? (i * 37 + 11) % 256 : (i * 3001 + 11) % 65536);
+      const std::string path = s.path("odd" + std::to_string(depth) + ext);
+      write_frame(path, odd, 7, 3, depth);
+      EXPECT_EQ(read_frame(path, w, h), odd) << path;
+      EXPECT_EQ(w, 7);
+      EXPECT_EQ(h, 3);
+    }
   write_text(s.path("short.pgm"), "P5\n4 3\n255\nabc");
   expect_error([&] { read_frame(s.path("short.pgm"), w, h); }, {"short.pgm", "3 bytes of samples", "12 expected"});
   write_text(s.path("odd.pgm"), "P5\n4 3\n1023\n" + std::string(24, 'x'));
