@@ -34,7 +34,7 @@ struct ScanOptions {
   bool denoise = true;            // bilateral filter along the normals, widths from each view's spacing
   MergeOptions merge = scan_merge_options();  // registration, fusion and the final simplification
   std::size_t frame_queue = 64;   // frames waiting for the decoder (two views' worth of the default set)
-  std::size_t view_queue = 2;     // decoded views waiting for normals and denoising
+  std::size_t view_queue = 2;     // views waiting for normals and denoising, and denoised ones for the registration (each)
   std::string record;             // also keep the raw frames as a recording here (scan only)
   FrameFormat record_format = FrameFormat::pgm;
   CaptureOptions capture;
