@@ -50,13 +50,18 @@ Matrix16 sum_of_outer_products(std::size_t count, const Coefficient& coefficient
   std::vector<Matrix16> partial(chunks, Matrix16::Zero());
 #pragma omp parallel for schedule(static)
   for (std::size_t c = 0; c < chunks; ++c) {
+    // A chunk's coefficients side by side, then one symmetric rank-k update (a blocked
+    // product over the lower half) instead of an outer product per pair.
+    Eigen::Matrix<double, 16, Eigen::Dynamic> columns(16, static_cast<Eigen::Index>(chunk));
+    Eigen::Index used = 0;
     Vector16 a;
     for (std::size_t k = c * chunk; k < std::min(count, (c + 1) * chunk); ++k)
-      if (coefficient(k, a)) partial[c].noalias() += a * a.transpose();  // fixed size: unrolled, vectorized
+      if (coefficient(k, a)) columns.col(used++) = a;
+    partial[c].selfadjointView<Eigen::Lower>().rankUpdate(columns.leftCols(used));
   }
   Matrix16 A = Matrix16::Zero();
   for (const Matrix16& P : partial) A += P;
-  return A;
+  return A.selfadjointView<Eigen::Lower>();
 }
 
 // The 16 residuals F z(x_i, x_j) of one set of pairs between two views; F is read at each
