@@ -186,7 +186,7 @@ class ViewPipeline {
     while (auto item = prepared_.pop()) {
       register_view(item->view, item->report.view);
       views.push_back(std::move(item->view));
-      reports.push_back(item->report);
+      reports.push_back(std::move(item->report));
       report(progress_, fmt::format("view {}/{} ready", views.size(), views_), static_cast<double>(views.size()) / static_cast<double>(views_));
     }
   }

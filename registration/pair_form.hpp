@@ -48,16 +48,20 @@ Matrix16 sum_of_outer_products(std::size_t count, const Coefficient& coefficient
   constexpr std::size_t chunk = 512;
   const std::size_t chunks = (count + chunk - 1) / chunk;
   std::vector<Matrix16> partial(chunks, Matrix16::Zero());
-#pragma omp parallel for schedule(static)
-  for (std::size_t c = 0; c < chunks; ++c) {
-    // A chunk's coefficients side by side, then one symmetric rank-k update (a blocked
-    // product over the lower half) instead of an outer product per pair.
+#pragma omp parallel
+  {
+    // A chunk's coefficients side by side (one buffer per thread), then one symmetric
+    // rank-k update (a blocked product over the lower half) instead of an outer product
+    // per pair.
     Eigen::Matrix<double, 16, Eigen::Dynamic> columns(16, static_cast<Eigen::Index>(chunk));
-    Eigen::Index used = 0;
     Vector16 a;
-    for (std::size_t k = c * chunk; k < std::min(count, (c + 1) * chunk); ++k)
-      if (coefficient(k, a)) columns.col(used++) = a;
-    partial[c].selfadjointView<Eigen::Lower>().rankUpdate(columns.leftCols(used));
+#pragma omp for schedule(static)
+    for (std::size_t c = 0; c < chunks; ++c) {
+      Eigen::Index used = 0;
+      for (std::size_t k = c * chunk; k < std::min(count, (c + 1) * chunk); ++k)
+        if (coefficient(k, a)) columns.col(used++) = a;
+      partial[c].selfadjointView<Eigen::Lower>().rankUpdate(columns.leftCols(used));
+    }
   }
   Matrix16 A = Matrix16::Zero();
   for (const Matrix16& P : partial) A += P;
