@@ -23,6 +23,7 @@
 #include <random>
 #include <stdexcept>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <nlohmann/json.hpp>
@@ -268,10 +269,14 @@ int main(int argc, char** argv) {
       no_prior(views, truth, diag, dir);
       continue;
     }
-    // Ours with the defaults, ours without the final pass over more samples, Open3D.
-    MultiviewOptions no_final;
+    // Ours with the defaults, then two variants: the final pass with the refreshes' own
+    // symmetric residual (final_symmetry 1), and no final pass over more samples; Open3D.
+    MultiviewOptions symmetric_final, no_final;
+    symmetric_final.final_symmetry = 1;
     no_final.final_samples = 0;
-    Summary ours, ours_no_final, theirs;
+    const std::vector<std::pair<const char*, MultiviewOptions>> variants{{"symmetric final", symmetric_final}, {"no final pass", no_final}};
+    Summary ours, theirs;
+    std::vector<Summary> ours_variant(variants.size());
     std::size_t accepted = 0, candidates = 0;
     double pairwise = 0, joint = 0;
     for (int seed = 0; seed < seeds; ++seed) {
@@ -282,11 +287,13 @@ int main(int argc, char** argv) {
         return est;
       };
       const MultiviewResult a = register_views(views, priors);
-      const MultiviewResult b = register_views(views, priors, no_final);
+      for (std::size_t k = 0; k < variants.size(); ++k) {
+        const MultiviewResult b = register_views(views, priors, variants[k].second);
+        ours_variant[k].add(errors(truth, poses(b), views, diag), b.seconds, seeds);
+      }
       double o3d_s = 0;
       const std::vector<Eigen::Isometry3d> c = open3d_poses(views, priors, diag, dir, o3d_s);
       ours.add(errors(truth, poses(a), views, diag), a.seconds, seeds);
-      ours_no_final.add(errors(truth, poses(b), views, diag), b.seconds, seeds);
       theirs.add(errors(truth, c, views, diag), o3d_s, seeds);
       for (const auto& p : a.pairs) accepted += p.accepted;
       candidates += a.pairs.size();
@@ -294,7 +301,7 @@ int main(int argc, char** argv) {
       joint += a.joint_seconds / seeds;
     }
     print(mesh.c_str(), "scanpipe", ours, theirs.seconds);
-    print("", "no final pass", ours_no_final, theirs.seconds);
+    for (std::size_t k = 0; k < variants.size(); ++k) print("", variants[k].first, ours_variant[k], theirs.seconds);
     print("", "open3d", theirs, theirs.seconds);
     std::printf("%-22s scanpipe accepted %zu of %zu candidate pairs over the seeds; %.2f s pairwise, %.2f s joint (mean)\n", "", accepted, candidates,
                 pairwise, joint);

@@ -232,7 +232,7 @@ std::vector<Pose6> spanning_tree(const std::vector<PairReport>& pairs, const std
 // tracked (kdtree.hpp): as the poses converge, most samples have not moved far enough to
 // change their nearest point, and are not searched again.
 constexpr double search_bound = 1.5;  // times the reach: searches made, then skipped, measured 1.25-2 alike
-double refresh(Edge& e, const std::vector<View>& views, const std::vector<Pose6>& x, double reach, double tukey_c, bool symmetric) {
+double refresh(Edge& e, const std::vector<View>& views, const std::vector<Pose6>& x, double reach, double tukey_c, double symmetry) {
   const Eigen::Isometry3d Ti = isometry(x[e.i]), Tj = isometry(x[e.j]), Tj_inv = Tj.inverse();
   const PointCloud &source = views[e.i].full(), &target = views[e.j].full();
   // Tukey's loss, rho = c^2/6 (1 - (1 - u^2)^3) for u = r/c < 1 and c^2/6 beyond (a sample
@@ -260,7 +260,7 @@ double refresh(Edge& e, const std::vector<View>& views, const std::vector<Pose6>
     const Pair& pr = e.pairs[k];
     if (pr.weight == 0) return false;
     a = pair_form::coefficients(source.positions[k * e.stride], source.normals[k * e.stride], target.positions[pr.target],
-                                target.normals[pr.target], pr.weight, symmetric);
+                                target.normals[pr.target], pr.weight, symmetry);
     return true;
   });
   e.F = pair_form::square_root(e.A);
@@ -399,9 +399,10 @@ struct Anderson {
 
 // One Ceres problem over every view's correction, the fixed view held; the pairs refreshed
 // and the problem solved until no view moves more than the convergence. Returns the
-// refreshes; `cost` is the final cost.
+// refreshes; `cost` is the final cost. `symmetry` weighs the source's normal in the
+// residual (pair_form::coefficients).
 int refine_jointly(std::vector<Edge>& edges, const std::vector<View>& views, std::vector<Pose6>& x, const MultiviewOptions& o, double reach,
-                   double diagonal, double& cost, const Progress& progress) {
+                   double symmetry, double diagonal, double& cost, const Progress& progress) {
   ceres::Problem problem;
   for (Edge& e : edges) problem.AddResidualBlock(new pair_form::FormCost(e.F), nullptr, x[e.i].data(), x[e.j].data());
   problem.SetParameterBlockConstant(x[o.fixed_view].data());
@@ -418,7 +419,7 @@ int refine_jointly(std::vector<Edge>& edges, const std::vector<View>& views, std
   const auto refresh_all = [&] {
     double energy = 0;
 #pragma omp parallel for schedule(dynamic) reduction(+ : energy)
-    for (std::size_t k = 0; k < edges.size(); ++k) energy += refresh(edges[k], views, x, reach, 0.5 * reach, o.symmetric);
+    for (std::size_t k = 0; k < edges.size(); ++k) energy += refresh(edges[k], views, x, reach, 0.5 * reach, symmetry);
     return energy;
   };
   Anderson anderson(o.global_acceleration, diagonal);
@@ -474,7 +475,7 @@ int joint_refinement(const std::vector<View>& views, std::vector<PairReport>& pa
   std::vector<std::size_t> edge_pair;
   std::vector<Edge> edges = joint_edges(views, pairs, o.global_samples, edge_pair);
   double cost = 0;
-  int refreshes = refine_jointly(edges, views, x, o, reach, diagonal, cost, progress);
+  int refreshes = refine_jointly(edges, views, x, o, reach, o.symmetric ? 1.0 : 0.0, diagonal, cost, progress);
   if (o.final_samples > o.global_samples) {
     // The final pass: new samples, so plain (nothing to extrapolate from), at most
     // final_refreshes refreshes. With one refresh the samples are searched once and not
@@ -484,7 +485,7 @@ int joint_refinement(const std::vector<View>& views, std::vector<PairReport>& pa
     last.global_iterations = o.final_refreshes;
     last.global_acceleration = 0;
     edges = joint_edges(views, pairs, o.final_samples, edge_pair, o.final_refreshes > 1);
-    refreshes += refine_jointly(edges, views, x, last, reach, diagonal, cost, progress);
+    refreshes += refine_jointly(edges, views, x, last, reach, o.symmetric ? o.final_symmetry : 0.0, diagonal, cost, progress);
   }
   std::size_t active = 0;
   for (std::size_t k = 0; k < edges.size(); ++k) {
@@ -519,6 +520,8 @@ struct IncrementalRegistration::State {
     // Before any view is set up: a bad share is an error, not minutes of work first.
     if (!(o.candidate_share > 0 && o.candidate_share <= 1))
       throw Error("", "candidate_share", fmt::format("{} is not a share in (0, 1]", o.candidate_share));
+    if (!(o.final_symmetry >= 0 && o.final_symmetry <= 1))
+      throw Error("", "final_symmetry", fmt::format("{} is not a weight in [0, 1]", o.final_symmetry));
   }
 
   // Within reach of a prior off by 5 degrees and 2% of the diagonal (the turntable's

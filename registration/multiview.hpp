@@ -42,6 +42,11 @@ struct MultiviewOptions {
   // happen to carry: more samples at the end average it down (docs/registration.md).
   std::size_t final_samples = 20000;
   int final_refreshes = 3;            // ... at most this many refreshes (one left it short of converged)
+  // ... and its residual, with `symmetric`: the source's normal weighted by this, 1 the
+  // symmetric residual of the refreshes before, 0 point to plane. At 0.75 the translations
+  // came out nearer the truth on 13 of 15 sets (five meshes, two never tuned on), the
+  // rotations at most 0.0005 degrees worse (docs/registration.md, "The final pass's residual").
+  double final_symmetry = 0.75;
   // IncrementalRegistration::refine_so_far: the views so far refined jointly with this
   // many refreshes while the next view is captured; finish() then takes at most this many
   // too, the last view's pairs being all that is new (0: none, finish() starts from the

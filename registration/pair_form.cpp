@@ -7,9 +7,9 @@
 namespace scanpipe::pair_form {
 
 Vector16 coefficients(const Eigen::Vector3d& p, const Eigen::Vector3d& np, const Eigen::Vector3d& q, const Eigen::Vector3d& n, double w,
-                      bool symmetric) {
+                      double symmetry) {
   Vector16 a;
-  const Eigen::Vector3d m = symmetric ? np : Eigen::Vector3d::Zero();
+  const Eigen::Vector3d m = symmetry * np;
   for (int r = 0; r < 3; ++r)
     for (int c = 0; c < 3; ++c) a[3 * r + c] = w * (p[r] * n[c] - m[r] * q[c]);  // p^T M n - n_p^T M q
   a.segment<3>(9) = w * m;

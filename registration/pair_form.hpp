@@ -28,10 +28,11 @@ namespace scanpipe::pair_form {
 using Vector16 = Eigen::Matrix<double, 16, 1>;
 using Matrix16 = Eigen::Matrix<double, 16, 16>;
 
-// The coefficients a of one weighted pair (see above). `symmetric` false: point to plane,
-// n_p unused.
+// The coefficients a of one weighted pair (see above), the source's normal weighted by
+// `symmetry`: r = w (symmetry R_i n_p + R_j n) . (...), so 1 is the symmetric residual, 0
+// point to plane (n_p unused) and values between a blend (MultiviewOptions::final_symmetry).
 Vector16 coefficients(const Eigen::Vector3d& p, const Eigen::Vector3d& np, const Eigen::Vector3d& q, const Eigen::Vector3d& n,
-                      double weight, bool symmetric);
+                      double weight, double symmetry);
 
 // z(x_i, x_j) and, when dz is given, its derivative (16 x 12: w_i, t_i, w_j, t_j), for
 // poses as angle-axis and translation.

@@ -47,8 +47,8 @@ TEST(Registration, TheRotationJacobianMatchesFiniteDifferences) {
 
 // The pairs' cost as a 16 x 16 form (pair_form.hpp): at poses far from the identity, the
 // form's residuals have the same sum of squares as the residuals summed pair by pair (for
-// the symmetric and the point-to-plane residual), and its Jacobian matches central
-// differences.
+// the symmetric residual, point to plane, and the final pass's blend of the two), and its
+// Jacobian matches central differences.
 TEST(Registration, ThePairFormIsTheSumOfTheSquaredResiduals) {
   std::mt19937 rng(11);
   std::uniform_real_distribution<double> u(-1, 1);
@@ -60,9 +60,9 @@ TEST(Registration, ThePairFormIsTheSumOfTheSquaredResiduals) {
   std::vector<P> pairs(300);
   for (auto& x : pairs) x = {vec(60), vec(1).normalized(), vec(60), vec(1).normalized(), 0.5 + 0.5 * u(rng)};
   const std::array<double, 6> xi{0.3, -0.2, 0.5, 4, -7, 2}, xj{-0.6, 0.1, 0.2, -3, 5, 9};
-  for (const bool symmetric : {true, false}) {
+  for (const double symmetry : {1.0, 0.0, MultiviewOptions{}.final_symmetry}) {
     const pair_form::Matrix16 A = pair_form::sum_of_outer_products(pairs.size(), [&](std::size_t k, pair_form::Vector16& a) {
-      a = pair_form::coefficients(pairs[k].p, pairs[k].np, pairs[k].q, pairs[k].n, pairs[k].w, symmetric);
+      a = pair_form::coefficients(pairs[k].p, pairs[k].np, pairs[k].q, pairs[k].n, pairs[k].w, symmetry);
       return k % 7 != 0;  // skipped pairs count for nothing
     });
     const Eigen::Matrix3d Ri = so3::rotation(xi.data()), Rj = so3::rotation(xj.data());
@@ -71,7 +71,7 @@ TEST(Registration, ThePairFormIsTheSumOfTheSquaredResiduals) {
     for (std::size_t k = 0; k < pairs.size(); ++k) {
       if (k % 7 == 0) continue;
       const P& x = pairs[k];
-      const Eigen::Vector3d m = (symmetric ? Eigen::Vector3d(Ri * x.np) : Eigen::Vector3d::Zero()) + Rj * x.n;
+      const Eigen::Vector3d m = symmetry * (Ri * x.np) + Rj * x.n;
       const double r = x.w * m.dot(Ri * x.p + ti - Rj * x.q - tj);
       direct += r * r;
     }
@@ -81,7 +81,7 @@ TEST(Registration, ThePairFormIsTheSumOfTheSquaredResiduals) {
     double r[16], Ja[96], Jb[96];
     double* jac[2] = {Ja, Jb};
     ASSERT_TRUE(cost.Evaluate(params, r, jac));
-    EXPECT_NEAR(Eigen::Map<pair_form::Vector16>(r).squaredNorm(), direct, 1e-9 * direct) << (symmetric ? "symmetric" : "point to plane");
+    EXPECT_NEAR(Eigen::Map<pair_form::Vector16>(r).squaredNorm(), direct, 1e-9 * direct) << "symmetry " << symmetry;
     for (int b = 0; b < 2; ++b)
       for (int c = 0; c < 6; ++c) {
         std::array<double, 6> up = b ? xj : xi, down = up;
@@ -348,6 +348,11 @@ TEST(Multiview, CandidatesAreEachViewsLargestOverlapsUpToTheShare) {
     MultiviewOptions o;
     o.candidate_share = bad;
     expect_error([&] { register_views(t.views, priors, o); }, {"candidate_share"});
+  }
+  for (const double bad : {-0.25, 1.5}) {
+    MultiviewOptions o;
+    o.final_symmetry = bad;
+    expect_error([&] { register_views(t.views, priors, o); }, {"final_symmetry", "[0, 1]"});
   }
 }
 
