@@ -3,7 +3,9 @@
 // 145-160 mm diagonal), decoded, with point noise of a share of the diagonal added, and a
 // prior off by 2-5 degrees and 1-2% of the diagonal per view (about the part). Prints each
 // method's mean and worst rotation error per view, mean and worst translation error (as a
-// share of the diagonal, at the view's points' centroid), seconds, and the time ratio. Then the same views with
+// share of the diagonal, at the view's points' centroid), seconds, the time ratio, and the
+// mean errors again after the one rigid motion of the set that best fits it to the truth
+// (view 0 is then scored too; its own error no longer counts against the others). Then the same views with
 // no prior: neighbouring pairs placed by features (ours: FPFH, mutual matches, RANSAC,
 // ICP; Open3D's FPFH and RANSAC with its mutual filter, then ICP), each pair counted as
 // placed (within 1 degree of the truth), refused (a failure reported as one), or
@@ -45,21 +47,46 @@ namespace fs = std::filesystem;
 
 namespace {
 
+// Each view's rotation error, and its translation error at its centroid as a share of
+// the diagonal: with view 0 held at its true pose (as the registration holds it), and
+// "aligned", after the one rigid motion of the whole set that best fits it to the truth.
 struct Errors {
   double mean_deg = 0, worst_deg = 0, mean_translation = 0, worst_translation = 0;
+  double aligned_mean_deg = 0, aligned_mean_translation = 0;
 };
+
+// The rigid motion taking the estimated set onto the true one, least squares over up to
+// 200 points of each view (Umeyama): the frame a set is scored in when no view is special.
+Eigen::Isometry3d common_motion(const std::vector<Eigen::Isometry3d>& truth, const std::vector<Eigen::Isometry3d>& est,
+                                const std::vector<PointCloud>& views) {
+  std::vector<Eigen::Vector3d> from, to;
+  for (std::size_t v = 0; v < views.size(); ++v)
+    for (std::size_t i = 0; i < views[v].size(); i += std::max<std::size_t>(1, views[v].size() / 200)) {
+      from.push_back(est[v] * views[v].positions[i]);
+      to.push_back(truth[v] * views[v].positions[i]);
+    }
+  const auto n = static_cast<Eigen::Index>(from.size());
+  const Eigen::Matrix3Xd A = Eigen::Map<const Eigen::Matrix3Xd>(from.data()->data(), 3, n);
+  const Eigen::Matrix3Xd B = Eigen::Map<const Eigen::Matrix3Xd>(to.data()->data(), 3, n);
+  return Eigen::Isometry3d(Eigen::umeyama(A, B, false));
+}
 
 Errors errors(const std::vector<Eigen::Isometry3d>& truth, const std::vector<Eigen::Isometry3d>& est, const std::vector<PointCloud>& views,
               double diag) {
   Errors e;
-  for (std::size_t v = 1; v < truth.size(); ++v) {
-    const double deg = rotation_between_deg(truth[v], est[v]);
-    e.mean_deg += deg / static_cast<double>(truth.size() - 1);
-    e.worst_deg = std::max(e.worst_deg, deg);
+  const Eigen::Isometry3d G = common_motion(truth, est, views);
+  const double n = static_cast<double>(truth.size());
+  for (std::size_t v = 0; v < truth.size(); ++v) {
     Eigen::Vector3d c = Eigen::Vector3d::Zero();
     for (const auto& p : views[v].positions) c += p / static_cast<double>(views[v].size());
+    e.aligned_mean_deg += rotation_between_deg(truth[v], G * est[v]) / n;
+    e.aligned_mean_translation += (G * est[v] * c - truth[v] * c).norm() / diag / n;
+    if (v == 0) continue;
+    const double deg = rotation_between_deg(truth[v], est[v]);
+    e.mean_deg += deg / (n - 1);
+    e.worst_deg = std::max(e.worst_deg, deg);
     const double t = (est[v] * c - truth[v] * c).norm() / diag;
-    e.mean_translation += t / static_cast<double>(truth.size() - 1);
+    e.mean_translation += t / (n - 1);
     e.worst_translation = std::max(e.worst_translation, t);
   }
   return e;
@@ -143,7 +170,10 @@ void no_prior(const std::vector<PointCloud>& views, const std::vector<Eigen::Iso
 // view of any seed, and the mean seconds.
 struct Summary {
   double mean_deg = 0, worst_seed_deg = 0, worst_deg = 0, mean_translation = 0, worst_translation = 0, seconds = 0;
+  double aligned_deg = 0, aligned_translation = 0;
   void add(const Errors& e, double seconds, int seeds) {
+    aligned_deg += e.aligned_mean_deg / seeds;
+    aligned_translation += e.aligned_mean_translation / seeds;
     mean_deg += e.mean_deg / seeds;
     worst_seed_deg = std::max(worst_seed_deg, e.mean_deg);
     worst_deg = std::max(worst_deg, e.worst_deg);
@@ -154,9 +184,9 @@ struct Summary {
 };
 
 void print(const char* mesh, const char* method, const Summary& s, double o3d_seconds) {
-  std::printf("%-22s %-15s %10.4f %10.4f %10.4f %10.4f %12.4f %8.2f %7.2fx\n", mesh, method, s.mean_deg, s.worst_seed_deg, s.worst_deg,
-              100 * s.mean_translation, 100 * s.worst_translation,
-              s.seconds, s.seconds / o3d_seconds);
+  std::printf("%-22s %-15s %10.4f %10.4f %10.4f %10.4f %12.4f %8.2f %7.2fx %11.4f %11.4f\n", mesh, method, s.mean_deg, s.worst_seed_deg,
+              s.worst_deg, 100 * s.mean_translation, 100 * s.worst_translation, s.seconds, s.seconds / o3d_seconds, s.aligned_deg,
+              100 * s.aligned_translation);
 }
 
 // Open3D's multiway registration of the views in `dir` from `priors`.
@@ -227,8 +257,8 @@ int main(int argc, char** argv) {
   if (meshes.empty()) meshes = {"meshes/fandisk.off", "meshes/bunny00.off", "meshes/couplingdown.off"};
   std::printf("%d views, point noise %.3g%% of the diagonal, priors 2-5 deg and 1-2%% off, %d seeds of noise and priors; "
               "Open3D 0.16 multiway (tuned) in the same run\n", n, 100 * noise, seeds);
-  std::printf("%-22s %-15s %10s %10s %10s %10s %12s %8s %8s\n", "mesh", "method", "mean deg", "worst seed", "worst view", "mean t %", "worst t %", "seconds",
-              "time/o3d");
+  std::printf("%-22s %-15s %10s %10s %10s %10s %12s %8s %8s %11s %11s\n", "mesh", "method", "mean deg", "worst seed", "worst view", "mean t %",
+              "worst t %", "seconds", "time/o3d", "aligned deg", "aligned t %");
   for (const std::string& mesh : meshes) {
     sim::Rig rig = sim::load_rig(sim::default_rig_path());
     rig.camera.width = 640;
