@@ -15,7 +15,11 @@
 // Each set is registered from several seeds of noise and priors (--seeds=N, default 4):
 // one seed's error moves by a third from seed to seed, more than most changes measured.
 //
-//   bench_registration [--seeds=N] [views = 8] [noise = 0.0005] [meshes ...]
+// Each view's normals are estimated after the noise is added, on its pixel grid as a scan
+// estimates them; --normals-before-noise estimates them on the decoded view before it (the
+// protocol of the runs before session 24; Open3D's script estimates its own either way).
+//
+//   bench_registration [--seeds=N] [--normals-before-noise] [views = 8] [noise = 0.0005] [meshes ...]
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
@@ -209,15 +213,38 @@ std::vector<Eigen::Isometry3d> open3d_poses(const std::vector<PointCloud>& views
   return theirs;
 }
 
+// The views as the bench registers them: positions and normals, the normals estimated as
+// a scan does (on the pixel grid, oriented to the camera) from the positions given.
+std::vector<PointCloud> with_normals(const std::vector<PointCloud>& organized) {
+  std::vector<PointCloud> views;
+  for (PointCloud c : organized) {
+    NormalOptions no;
+    no.viewpoint = Eigen::Vector3d::Zero();
+    estimate_normals(c, no);
+    PointCloud kept;
+    kept.positions = std::move(c.positions);
+    kept.normals = std::move(c.normals);
+    views.push_back(std::move(kept));
+  }
+  return views;
+}
+
 // Point noise and priors of one seed (seed 0: the bench's single set of earlier runs).
+// `clean` holds the decoded views on their pixel grids; the views' normals are estimated
+// after the noise, as they would be from a noisier scanner, unless `normals_before_noise`
+// (the bench's protocol before session 24: ours then had normals the added noise never
+// reached, where Open3D's script estimates its own from the noisy points).
 void noisy_set(const std::vector<PointCloud>& clean, const std::vector<Eigen::Isometry3d>& truth, double noise, double diag, int seed,
-               std::vector<PointCloud>& views, std::vector<Eigen::Isometry3d>& priors) {
+               bool normals_before_noise, std::vector<PointCloud>& views, std::vector<Eigen::Isometry3d>& priors) {
   std::mt19937 rng(static_cast<unsigned>(17 + 101 * seed));
   std::uniform_real_distribution<double> u(-1, 1);
   std::normal_distribution<double> g(0, noise * diag);
-  views = clean;
-  for (auto& view : views)
+  std::vector<PointCloud> noisy = clean;
+  for (auto& view : noisy)
     for (auto& p : view.positions) p += Eigen::Vector3d(g(rng), g(rng), g(rng));
+  views = with_normals(normals_before_noise ? clean : noisy);
+  if (normals_before_noise)
+    for (std::size_t v = 0; v < views.size(); ++v) views[v].positions = noisy[v].positions;
   priors.clear();
   for (std::size_t v = 0; v < views.size(); ++v) {
     Eigen::Isometry3d off = Eigen::Isometry3d::Identity();
@@ -236,6 +263,7 @@ int main(int argc, char** argv) {
   // SCANPIPE_NO_PRIOR_ONLY: only the no-prior part (no Open3D multiway run).
   const bool only_no_prior = std::getenv("SCANPIPE_NO_PRIOR_ONLY") != nullptr;
   int seeds = 4;
+  bool normals_before_noise = false;
   std::vector<std::string> args;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
@@ -247,6 +275,8 @@ int main(int argc, char** argv) {
         return 2;
       }
       seeds = static_cast<int>(s);
+    } else if (a == "--normals-before-noise") {
+      normals_before_noise = true;
     } else {
       args.push_back(a);
     }
@@ -255,8 +285,8 @@ int main(int argc, char** argv) {
   const double noise = args.size() > 1 ? std::atof(args[1].c_str()) : 0.0005;
   std::vector<std::string> meshes(args.begin() + std::min<std::ptrdiff_t>(2, static_cast<std::ptrdiff_t>(args.size())), args.end());
   if (meshes.empty()) meshes = {"meshes/fandisk.off", "meshes/bunny00.off", "meshes/couplingdown.off"};
-  std::printf("%d views, point noise %.3g%% of the diagonal, priors 2-5 deg and 1-2%% off, %d seeds of noise and priors; "
-              "Open3D 0.16 multiway (tuned) in the same run\n", n, 100 * noise, seeds);
+  std::printf("%d views, point noise %.3g%% of the diagonal, normals estimated %s it, priors 2-5 deg and 1-2%% off, %d seeds of noise and "
+              "priors; Open3D 0.16 multiway (tuned) in the same run\n", n, 100 * noise, normals_before_noise ? "before" : "after", seeds);
   std::printf("%-22s %-15s %10s %10s %10s %10s %12s %8s %8s %11s %11s\n", "mesh", "method", "mean deg", "worst seed", "worst view", "mean t %",
               "worst t %", "seconds", "time/o3d", "aligned deg", "aligned t %");
   for (const std::string& mesh : meshes) {
@@ -278,19 +308,12 @@ int main(int argc, char** argv) {
     std::vector<Eigen::Isometry3d> truth, priors;
     double diag = 0;
     for (std::size_t v = 0; v < m.views.size(); ++v) {
-      PointCloud c = reconstruct_view(dir + "/rec", v);
-      NormalOptions no;
-      no.viewpoint = Eigen::Vector3d::Zero();
-      estimate_normals(c, no);
-      PointCloud kept;
-      kept.positions = c.positions;
-      kept.normals = c.normals;
-      clean.push_back(std::move(kept));
+      clean.push_back(reconstruct_view(dir + "/rec", v));
       truth.emplace_back(Eigen::Isometry3d(m.views[v].pose).inverse());
       diag = std::max(diag, bounding_box(clean.back().positions).diagonal());
     }
     if (only_no_prior) {
-      noisy_set(clean, truth, noise, diag, 0, views, priors);
+      noisy_set(clean, truth, noise, diag, 0, normals_before_noise, views, priors);
       for (std::size_t v = 0; v < views.size(); ++v) write_cloud(dir + "/view_" + std::to_string(v) + ".ply", views[v]);
       nlohmann::json jt = nlohmann::json::array();
       for (const auto& T : truth) jt.push_back(std::vector<double>(T.matrix().data(), T.matrix().data() + 16));
@@ -310,7 +333,7 @@ int main(int argc, char** argv) {
     std::size_t accepted = 0, candidates = 0;
     double pairwise = 0, joint = 0;
     for (int seed = 0; seed < seeds; ++seed) {
-      noisy_set(clean, truth, noise, diag, seed, views, priors);
+      noisy_set(clean, truth, noise, diag, seed, normals_before_noise, views, priors);
       const auto poses = [](const MultiviewResult& r) {
         std::vector<Eigen::Isometry3d> est;
         for (const auto& p : r.poses) est.push_back(p.world_from_view);
@@ -335,7 +358,7 @@ int main(int argc, char** argv) {
     print("", "open3d", theirs, theirs.seconds);
     std::printf("%-22s scanpipe accepted %zu of %zu candidate pairs over the seeds; %.2f s pairwise, %.2f s joint (mean)\n", "", accepted, candidates,
                 pairwise, joint);
-    noisy_set(clean, truth, noise, diag, 0, views, priors);
+    noisy_set(clean, truth, noise, diag, 0, normals_before_noise, views, priors);
     no_prior(views, truth, diag, dir);
     std::fflush(stdout);
   }
