@@ -215,9 +215,9 @@ std::vector<Eigen::Isometry3d> open3d_poses(const std::vector<PointCloud>& views
 
 // The views as the bench registers them: positions and normals, the normals estimated as
 // a scan does (on the pixel grid, oriented to the camera) from the positions given.
-std::vector<PointCloud> with_normals(const std::vector<PointCloud>& organized) {
+std::vector<PointCloud> with_normals(std::vector<PointCloud> organized) {
   std::vector<PointCloud> views;
-  for (PointCloud c : organized) {
+  for (PointCloud& c : organized) {
     NormalOptions no;
     no.viewpoint = Eigen::Vector3d::Zero();
     estimate_normals(c, no);
@@ -242,9 +242,12 @@ void noisy_set(const std::vector<PointCloud>& clean, const std::vector<Eigen::Is
   std::vector<PointCloud> noisy = clean;
   for (auto& view : noisy)
     for (auto& p : view.positions) p += Eigen::Vector3d(g(rng), g(rng), g(rng));
-  views = with_normals(normals_before_noise ? clean : noisy);
-  if (normals_before_noise)
-    for (std::size_t v = 0; v < views.size(); ++v) views[v].positions = noisy[v].positions;
+  if (normals_before_noise) {
+    views = with_normals(clean);
+    for (std::size_t v = 0; v < views.size(); ++v) views[v].positions = std::move(noisy[v].positions);
+  } else {
+    views = with_normals(std::move(noisy));
+  }
   priors.clear();
   for (std::size_t v = 0; v < views.size(); ++v) {
     Eigen::Isometry3d off = Eigen::Isometry3d::Identity();
