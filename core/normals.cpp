@@ -3,6 +3,8 @@
 #include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <cmath>
+#include <limits>
+#include <numbers>
 #include <queue>
 #include <tuple>
 
@@ -113,28 +115,145 @@ void orient_by_propagation(std::span<Eigen::Vector3d> normals, std::span<const E
   }
 }
 
-std::vector<Eigen::Vector3d> grid_normals(const PointCloud& c, double max_edge_factor, const Eigen::Vector3d& vp) {
+namespace {
+// Point index by pixel (-1: no point) and the median horizontal grid edge, which sets the
+// scale of a depth jump.
+struct PixelGrid {
+  int width = 0, height = 0;
+  std::vector<std::int32_t> at;
+  double median_edge = std::numeric_limits<double>::infinity();
+  std::int32_t id(int u, int v) const {
+    if (u < 0 || v < 0 || u >= width || v >= height) return -1;
+    return at[static_cast<std::size_t>(v) * static_cast<std::size_t>(width) + static_cast<std::size_t>(u)];
+  }
+};
+
+PixelGrid pixel_grid(const PointCloud& c) {
   if (!c.organized()) throw Error("", "grid normals", "the cloud is not organized (no pixel grid)");
-  const int W = c.width, H = c.height;
-  std::vector<std::int32_t> at(static_cast<std::size_t>(W) * static_cast<std::size_t>(H), -1);
+  PixelGrid g{c.width, c.height, std::vector<std::int32_t>(static_cast<std::size_t>(c.width) * static_cast<std::size_t>(c.height), -1)};
   for (std::size_t i = 0; i < c.size(); ++i) {
     const auto& px = c.pixels[i];
-    if (px.x() < 0 || px.y() < 0 || px.x() >= W || px.y() >= H)
+    if (px.x() < 0 || px.y() < 0 || px.x() >= g.width || px.y() >= g.height)
       throw Error("", "pixels", "a source pixel lies outside the image");
-    at[static_cast<std::size_t>(px.y()) * static_cast<std::size_t>(W) + static_cast<std::size_t>(px.x())] =
+    g.at[static_cast<std::size_t>(px.y()) * static_cast<std::size_t>(g.width) + static_cast<std::size_t>(px.x())] =
         static_cast<std::int32_t>(i);
   }
-  auto id = [&](int u, int v) { return at[static_cast<std::size_t>(v) * static_cast<std::size_t>(W) + static_cast<std::size_t>(u)]; };
-  // The median horizontal grid edge sets the scale of a depth jump.
   std::vector<double> edges;
-  for (int v = 0; v < H; v += std::max(1, H / 64))
-    for (int u = 0; u + 1 < W; ++u)
-      if (id(u, v) >= 0 && id(u + 1, v) >= 0) edges.push_back((c.positions[id(u, v)] - c.positions[id(u + 1, v)]).norm());
-  double max_edge = std::numeric_limits<double>::infinity();
+  for (int v = 0; v < g.height; v += std::max(1, g.height / 64))
+    for (int u = 0; u + 1 < g.width; ++u)
+      if (g.id(u, v) >= 0 && g.id(u + 1, v) >= 0) edges.push_back((c.positions[g.id(u, v)] - c.positions[g.id(u + 1, v)]).norm());
   if (!edges.empty()) {
     std::nth_element(edges.begin(), edges.begin() + static_cast<long>(edges.size() / 2), edges.end());
-    max_edge = max_edge_factor * edges[edges.size() / 2];
+    g.median_edge = edges[edges.size() / 2];
   }
+  return g;
+}
+
+struct WindowFit {
+  Eigen::Vector3d normal = Eigen::Vector3d::Zero();  // zero: under 3 usable pixels
+  Eigen::Vector3d centroid = Eigen::Vector3d::Zero();
+  double rms = 0;       // distance to the plane (root of the least eigenvalue)
+  double angle_sd = 0;  // the normal's expected error (radians): slope variance of a plane fit
+};
+
+// The (2r+1)^2 window's pixel offsets, each with its Gaussian weight in pixels and the
+// squared distance beyond which its pixel lies across a depth jump (`max_edge` per step).
+struct Window {
+  struct Offset {
+    int du, dv;
+    double weight, max_squared;
+  };
+  std::vector<Offset> offsets;
+};
+
+Window window(int r, double max_edge) {
+  Window w;
+  const double spatial = 2 * std::pow(std::max(1.0, r / 1.5), 2);
+  for (int dv = -r; dv <= r; ++dv)
+    for (int du = -r; du <= r; ++du) {
+      const double reach = max_edge * std::max(std::abs(du), std::abs(dv));
+      w.offsets.push_back({du, dv, std::exp(-(du * du + dv * dv) / spatial), reach * reach});
+    }
+  return w;
+}
+
+// One weighted plane fit over the window of point i. Given a previous fit, each pixel's
+// weight is also Tukey's biweight of its distance to that plane, zero from `cutoff` on, so
+// that pixels across a crease drop out.
+WindowFit fit_window(const PointCloud& c, const PixelGrid& g, std::size_t i, const Window& w, const WindowFit* previous, double cutoff) {
+  const int u0 = c.pixels[i].x(), v0 = c.pixels[i].y();
+  const Eigen::Vector3d& p = c.positions[i];
+  const double inv = previous ? 1 / (cutoff * cutoff) : 0;
+  double sw = 0, sww = 0;
+  int count = 0;
+  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+  Eigen::Matrix3d scatter = Eigen::Matrix3d::Zero();
+  for (const auto& o : w.offsets) {
+    const std::int32_t j = g.id(u0 + o.du, v0 + o.dv);
+    if (j < 0) continue;
+    const Eigen::Vector3d d = c.positions[j] - p;
+    if (d.squaredNorm() > o.max_squared) continue;
+    double weight = o.weight;
+    if (previous) {
+      const double e = previous->normal.dot(c.positions[j] - previous->centroid);
+      const double x = 1 - inv * e * e;  // Tukey's biweight: zero from the cutoff on
+      if (x <= 0) continue;
+      weight *= x * x;
+    }
+    sw += weight;
+    sww += weight * weight;
+    ++count;
+    mean += weight * d;
+    scatter.noalias() += weight * d * d.transpose();
+  }
+  WindowFit fit;
+  if (count < 3 || !(sw > 0)) return fit;
+  mean /= sw;
+  const Eigen::Matrix3d cov = scatter / sw - mean * mean.transpose();
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es;
+  es.computeDirect(cov);
+  const auto& l = es.eigenvalues();
+  fit.normal = es.eigenvectors().col(0).normalized();
+  fit.centroid = p + mean;
+  fit.rms = std::sqrt(std::max(0.0, l(0)));
+  fit.angle_sd = l(1) > 0 ? std::sqrt(std::max(0.0, l(0)) / ((sw * sw / sww) * l(1))) : 0;
+  return fit;
+}
+
+double median(std::vector<double> v) {
+  if (v.empty()) return 0;
+  std::nth_element(v.begin(), v.begin() + static_cast<long>(v.size() / 2), v.end());
+  return v[v.size() / 2];
+}
+
+// A few thousand points spread over the cloud stand for it in the window's choice.
+std::vector<std::size_t> spread_sample(std::size_t n) {
+  const std::size_t step = std::max<std::size_t>(1, n / 20000);
+  std::vector<std::size_t> s;
+  for (std::size_t i = 0; i < n; i += step) s.push_back(i);
+  return s;
+}
+
+double median_angle_sd(const PointCloud& c, const PixelGrid& g, int r, double max_edge) {
+  std::vector<double> sd;
+  const Window w = window(r, max_edge);
+  for (std::size_t i : spread_sample(c.size())) {
+    const WindowFit f = fit_window(c, g, i, w, nullptr, 0);
+    if (f.normal.squaredNorm() > 0) sd.push_back(f.angle_sd);
+  }
+  return median(std::move(sd));
+}
+
+void check_grid_options(const NormalOptions& o) {
+  if (o.grid_radius < -1) throw Error("", "grid_radius", fmt::format("{} is not -1 (chosen from the data), 0 or a radius", o.grid_radius));
+  if (o.grid_max_radius < 1) throw Error("", "grid_max_radius", fmt::format("{} must be at least 1", o.grid_max_radius));
+  if (!(o.grid_normal_error_deg > 0)) throw Error("", "grid_normal_error_deg", "must be positive");
+  if (o.crease_iterations < 0) throw Error("", "crease_iterations", "must not be negative");
+  if (!(o.crease_scale > 0)) throw Error("", "crease_scale", "must be positive");
+}
+
+std::vector<Eigen::Vector3d> triangle_normals(const PointCloud& c, const PixelGrid& g, double max_edge_factor, const Eigen::Vector3d& vp) {
+  const double max_edge = max_edge_factor * g.median_edge;
   std::vector<Eigen::Vector3d> n(c.size(), Eigen::Vector3d::Zero());
   auto add_triangle = [&](std::int32_t a, std::int32_t b, std::int32_t d) {
     if (a < 0 || b < 0 || d < 0) return;
@@ -145,10 +264,10 @@ std::vector<Eigen::Vector3d> grid_normals(const PointCloud& c, double max_edge_f
     n[b] += w;
     n[d] += w;
   };
-  for (int v = 0; v + 1 < H; ++v)
-    for (int u = 0; u + 1 < W; ++u) {
-      add_triangle(id(u, v), id(u, v + 1), id(u + 1, v));
-      add_triangle(id(u + 1, v), id(u, v + 1), id(u + 1, v + 1));
+  for (int v = 0; v + 1 < g.height; ++v)
+    for (int u = 0; u + 1 < g.width; ++u) {
+      add_triangle(g.id(u, v), g.id(u, v + 1), g.id(u + 1, v));
+      add_triangle(g.id(u + 1, v), g.id(u, v + 1), g.id(u + 1, v + 1));
     }
   for (std::size_t i = 0; i < n.size(); ++i) {
     const double len = n[i].norm();
@@ -160,6 +279,59 @@ std::vector<Eigen::Vector3d> grid_normals(const PointCloud& c, double max_edge_f
   return n;
 }
 
+int chosen_radius(const PointCloud& c, const PixelGrid& g, const NormalOptions& o) {
+  if (o.grid_radius >= 0) return o.grid_radius;
+  const double target = o.grid_normal_error_deg * std::numbers::pi / 180;
+  const double max_edge = o.max_edge_factor * g.median_edge;
+  // A 3 x 3 window is about as precise as the triangles: if it is within the target the
+  // triangles (the paper's choice) are kept.
+  for (int r = 1; r <= o.grid_max_radius; ++r)
+    if (median_angle_sd(c, g, r, max_edge) <= target) return r == 1 ? 0 : r;
+  return o.grid_max_radius;
+}
+
+std::vector<Eigen::Vector3d> window_fits(const PointCloud& c, const PixelGrid& g, int r, const NormalOptions& o, const Eigen::Vector3d& vp) {
+  const Window w = window(r, o.max_edge_factor * g.median_edge);
+  const long n = static_cast<long>(c.size());
+  std::vector<WindowFit> fits(c.size());
+#pragma omp parallel for schedule(dynamic, 4096)
+  for (long i = 0; i < n; ++i) fits[i] = fit_window(c, g, static_cast<std::size_t>(i), w, nullptr, 0);
+  std::vector<double> rms;
+  for (std::size_t i : spread_sample(c.size()))
+    if (fits[i].normal.squaredNorm() > 0) rms.push_back(fits[i].rms);
+  // Most windows lie on one smooth face: their median rms is the noise along the normal.
+  const double cutoff = o.crease_scale * median(std::move(rms));
+  for (int it = 0; it < o.crease_iterations && cutoff > 0; ++it) {
+    std::vector<WindowFit> next(c.size());
+#pragma omp parallel for schedule(dynamic, 4096)
+    for (long i = 0; i < n; ++i)
+      next[i] = fits[i].normal.squaredNorm() > 0 ? fit_window(c, g, static_cast<std::size_t>(i), w, &fits[i], cutoff) : fits[i];
+    fits = std::move(next);
+  }
+  std::vector<Eigen::Vector3d> normals(c.size());
+  for (std::size_t i = 0; i < c.size(); ++i) {
+    normals[i] = fits[i].normal;
+    if (normals[i].dot(vp - c.positions[i]) < 0) normals[i] = -normals[i];
+  }
+  return normals;
+}
+}  // namespace
+
+std::vector<Eigen::Vector3d> grid_normals(const PointCloud& c, double max_edge_factor, const Eigen::Vector3d& vp) {
+  return triangle_normals(c, pixel_grid(c), max_edge_factor, vp);
+}
+
+int grid_window_radius(const PointCloud& c, const NormalOptions& o) {
+  check_grid_options(o);
+  return chosen_radius(c, pixel_grid(c), o);
+}
+
+std::vector<Eigen::Vector3d> window_normals(const PointCloud& c, int r, const NormalOptions& o, const Eigen::Vector3d& vp) {
+  check_grid_options(o);
+  if (r < 1) throw Error("", "grid_radius", fmt::format("a window needs a radius of at least 1, not {}", r));
+  return window_fits(c, pixel_grid(c), r, o, vp);
+}
+
 void estimate_normals(PointCloud& cloud, const NormalOptions& opt, const Progress& progress) {
   if (cloud.empty()) throw Error("", "cloud", "is empty: no normals to estimate");
   if (cloud.size() < 3)
@@ -169,8 +341,11 @@ void estimate_normals(PointCloud& cloud, const NormalOptions& opt, const Progres
   if (!(opt.max_edge_factor > 0)) throw Error("", "max_edge_factor", "must be positive");
   if (opt.use_grid && cloud.organized()) {
     const Eigen::Vector3d vp = opt.viewpoint.value_or(Eigen::Vector3d::Zero());
-    auto n = grid_normals(cloud, opt.max_edge_factor, vp);
-    // Isolated pixels have no grid triangle: fall back to PCA for those only.
+    check_grid_options(opt);
+    const PixelGrid g = pixel_grid(cloud);
+    const int radius = chosen_radius(cloud, g, opt);
+    auto n = radius == 0 ? triangle_normals(cloud, g, opt.max_edge_factor, vp) : window_fits(cloud, g, radius, opt, vp);
+    // Isolated pixels have no grid triangle (or window plane): PCA for those only.
     std::vector<std::uint32_t> missing;
     for (std::size_t i = 0; i < n.size(); ++i)
       if (n[i].squaredNorm() == 0) missing.push_back(static_cast<std::uint32_t>(i));

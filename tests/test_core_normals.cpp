@@ -3,6 +3,7 @@
 
 #include <cmath>
 #include <numbers>
+#include <random>
 
 #include "core/io.hpp"
 #include "core/normals.hpp"
@@ -93,8 +94,92 @@ TEST(Normals, GridNormalsAreAreaWeightedAndSkipDepthJumps) {
 
     }
   }
+  NormalOptions chosen;
+  chosen.grid_radius = -1;
+  EXPECT_EQ(grid_window_radius(c, chosen), 0) << "noise-free planes: the triangles are precise enough";
   estimate_normals(c, NormalOptions{});
   EXPECT_EQ(c.normals.size(), c.size());
+}
+
+namespace {
+// An organized scan of a roof, z = 100 + |x| mm (a right-angled crease along x = 0), 0.2 mm
+// between pixels, with Gaussian noise of 0.1 mm per axis: as large against the spacing as a noisy
+// scanner's. Camera at the origin looking down +z.
+struct Roof {
+  PointCloud cloud;
+  std::vector<Eigen::Vector3d> truth;  // toward the camera
+};
+Roof noisy_roof() {
+  Roof r;
+  r.cloud.width = 160;
+  r.cloud.height = 100;
+  std::mt19937 rng(5);
+  std::normal_distribution<double> g(0, 0.1);
+  for (int v = 0; v < r.cloud.height; ++v)
+    for (int u = 0; u < r.cloud.width; ++u) {
+      const double x = (u - 79.5) * 0.2, y = (v - 49.5) * 0.2;
+      r.cloud.positions.emplace_back(x + g(rng), y + g(rng), 100 + std::abs(x) + g(rng));
+      r.cloud.pixels.emplace_back(u, v);
+      r.truth.push_back(Eigen::Vector3d(x < 0 ? -1 : 1, 0, -1).normalized());
+    }
+  return r;
+}
+double mean_error(const std::vector<Eigen::Vector3d>& n, const Roof& r, int min_column, int max_column) {
+  double sum = 0;
+  int count = 0;
+  for (std::size_t i = 0; i < n.size(); ++i) {
+    const int u = r.cloud.pixels[i].x(), v = r.cloud.pixels[i].y();
+    if (u < min_column || u > max_column || v < 10 || v >= r.cloud.height - 10) continue;
+    sum += angle_deg(n[i], r.truth[i]);
+    ++count;
+  }
+  return sum / count;
+}
+}  // namespace
+
+TEST(Normals, TheGridWindowGrowsWithTheNoiseAndKeepsToItsSideOfACrease) {
+  const Roof roof = noisy_roof();
+  NormalOptions o;
+  EXPECT_EQ(grid_window_radius(roof.cloud, o), 0) << "the triangles unless asked";
+  o.grid_radius = -1;
+  const int radius = grid_window_radius(roof.cloud, o);
+  EXPECT_GE(radius, 2) << "noise half the pixel spacing: a 3 x 3 fit is not precise enough";
+  EXPECT_LE(radius, o.grid_max_radius);
+  const auto triangles = grid_normals(roof.cloud, o.max_edge_factor);
+  const auto window = window_normals(roof.cloud, radius, o);
+  // Away from the crease and the image's border: the window far nearer the truth.
+  const double t_faces = mean_error(triangles, roof, 20, 60), w_faces = mean_error(window, roof, 20, 60);
+  std::printf("roof: window radius %d; faces %.2f deg (triangles %.2f)\n", radius, w_faces, t_faces);
+  EXPECT_LT(w_faces, 0.4 * t_faces);
+  EXPECT_LT(w_faces, 3.0);
+  // Within the window's reach of the crease the refits keep each pixel's fit to its side.
+  NormalOptions no_refits = o;
+  no_refits.crease_iterations = 0;
+  const auto plain = window_normals(roof.cloud, radius, no_refits);
+  const int near_lo = 80 - radius - 1, near_hi = 79 + radius + 1;
+  const double w_crease = mean_error(window, roof, near_lo, near_hi), p_crease = mean_error(plain, roof, near_lo, near_hi);
+  std::printf("roof: at the crease %.2f deg with the refits, %.2f without\n", w_crease, p_crease);
+  EXPECT_LT(w_crease, 0.8 * p_crease);
+  // estimate_normals takes the same path, oriented toward the camera.
+  PointCloud c = roof.cloud;
+  estimate_normals(c, o);
+  for (std::size_t i = 0; i < c.size(); ++i) ASSERT_GT(c.normals[i].dot(-c.positions[i]), 0) << i;
+}
+
+TEST(Normals, BadGridWindowOptionsAreRefusedByName) {
+  const Roof roof = noisy_roof();
+  const auto refused = [&](auto set, std::initializer_list<std::string> words) {
+    NormalOptions o;
+    set(o);
+    PointCloud c = roof.cloud;
+    expect_error([&] { estimate_normals(c, o); }, words);
+  };
+  refused([](NormalOptions& o) { o.grid_radius = -2; }, {"grid_radius", "-2"});
+  refused([](NormalOptions& o) { o.grid_max_radius = 0; }, {"grid_max_radius"});
+  refused([](NormalOptions& o) { o.grid_normal_error_deg = 0; }, {"grid_normal_error_deg", "positive"});
+  refused([](NormalOptions& o) { o.crease_iterations = -1; }, {"crease_iterations"});
+  refused([](NormalOptions& o) { o.crease_scale = 0; }, {"crease_scale", "positive"});
+  expect_error([&] { window_normals(roof.cloud, 0, NormalOptions{}); }, {"grid_radius", "at least 1"});
 }
 
 TEST(Normals, BadInput) {
