@@ -17,13 +17,41 @@ namespace {
 struct JobArgs {
   std::string out;
   bool no_denoise = false;
+  std::string normal_window = std::to_string(ScanOptions{}.normals.grid_radius);
   ScanOptions opt;
+  // What the parsed options set that is not theirs directly.
+  void finish() {
+    opt.denoise = !no_denoise;
+    opt.normals.grid_radius = normal_window == "auto" ? -1 : std::stoi(normal_window);
+  }
 };
+
+// "auto", or a window radius in pixels (0: the pixel-grid triangles, the paper's choice).
+CLI::Validator normal_window_value() {
+  return CLI::Validator(
+      [](const std::string& v) -> std::string {
+        if (v == "auto") return {};
+        std::size_t used = 0;
+        int r = -1;
+        try {
+          r = std::stoi(v, &used);
+        } catch (const std::exception&) {
+        }
+        if (used != v.size() || r < 0 || r > 20) return "'" + v + "' is not auto or a radius from 0 to 20 pixels";
+        return {};
+      },
+      "auto|0..20");
+}
 
 void add_job_options(CLI::App* sub, JobArgs& a) {
   sub->add_option("-o,--output", a.out, "The simplified merged cloud (.ply, .pcd, .xyz); its .report.json and .poses.yaml beside it")->required();
   add_reduce_options(sub, a.opt.merge);
   sub->add_flag("--no-denoise", a.no_denoise, "Keep each view as decoded (no bilateral filter along the normals)");
+  sub->add_option("--normal-window", a.normal_window,
+                  "Each view's normals: 0 (the pixel-grid triangles, the paper's choice), auto (a plane fit over a pixel window as "
+                  "large as the view's noise needs) or a window radius in pixels")
+      ->capture_default_str()
+      ->check(normal_window_value());
 }
 
 // A job's outputs, registered before the work starts (a missing folder is found before
@@ -90,7 +118,7 @@ void add_scan(CLI::App& app, Context& ctx) {
       OutputSet outs({a->rig});
       const JobFiles files = stage_job(*a, outs);
       const sim::Rig rig = sim::load_rig(a->rig);
-      a->opt.denoise = !a->no_denoise;
+      a->finish();
       a->opt.record = a->record;
       a->opt.record_format = frame_format_from_name(a->format);
       a->opt.capture.sim_address = a->address;
@@ -115,7 +143,7 @@ void add_replay(CLI::App& app, Context& ctx) {
     ctx.action = [&ctx, a] {
       OutputSet outs({a->dir});
       const JobFiles files = stage_job(*a, outs);
-      a->opt.denoise = !a->no_denoise;
+      a->finish();
       const ScanResult r = replay(a->dir, a->opt, ctx.progress);
       json j = write_job(r, *a, files, outs, "replay of " + a->dir);
       j["recording"] = a->dir;

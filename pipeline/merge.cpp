@@ -206,10 +206,7 @@ MergeResult merge_registered(const std::vector<PointCloud>& views, MultiviewResu
 void recording_views(const std::string& dir, std::vector<PointCloud>& views, std::vector<Eigen::Isometry3d>& poses, const Progress& progress) {
   const Manifest m = read_manifest(dir);
   for (std::size_t v = 0; v < m.views.size(); ++v) {
-    PointCloud c = reconstruct_view(dir, v);
-    NormalOptions no;
-    no.viewpoint = Eigen::Vector3d::Zero();
-    estimate_normals(c, no);
+    PointCloud c = reconstruct_view(dir, v);  // with its normals, toward its camera
     views.push_back(std::move(c));
     // The manifest's pose maps the scene into the camera: the view's world_from_view is its inverse.
     poses.emplace_back(Eigen::Isometry3d(m.views[v].pose).inverse());

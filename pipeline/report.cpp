@@ -98,12 +98,12 @@ void write_scan_html(const std::string& path, const nlohmann::json& j, const Sca
   h += "<h2>Time (seconds)</h2>\n" + table(nlohmann::json::array({j["seconds"]}), {"total", "capture", "after_last_frame", "last_view", "register", "merge_and_simplify"});
   h += "<p>Of the merge and simplification:</p>\n" + table(nlohmann::json::array({j["seconds"]["merge"]}), {"transform", "low_quality", "simplify", "fuse"});
   h += "<h2>Views</h2>\n" + table(j["views"], {"view", "frames", "points", "capture_seconds", "decode_seconds", "triangulate_seconds", "normals_seconds",
-                                               "denoise_seconds", "ready_after_last_frame"});
+                                               "normal_window", "denoise_seconds", "ready_after_last_frame"});
   h += "<h2>Registration pairs</h2>\n" + table(j["registration"]["pairs"], {"source", "target", "accepted", "why", "overlap", "rms", "final_rms", "correction_deg"});
   h += "<h2>Simplification (the paper's Table 1)</h2>\n" +
        table(nlohmann::json::array({j["simplification"]}), {"input_points", "initial_centroids", "boundary_clusters", "boundary_splits", "clusters", "leaves",
                                                             "refined_clusters", "kept", "max_depth"});
-  h += "<h2>Parameters</h2>\n" + table(nlohmann::json::array({j["parameters"]}), {"denoise", "normal_tolerance", "ratio", "target", "space_interval"});
+  h += "<h2>Parameters</h2>\n" + table(nlohmann::json::array({j["parameters"]}), {"normal_window", "denoise", "normal_tolerance", "ratio", "target", "space_interval"});
   h += "</body></html>\n";
   detail::write_file_atomically(path, [&](std::FILE* f) { detail::write_all(f, h.data(), h.size(), path); });
 }

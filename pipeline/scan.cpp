@@ -159,8 +159,10 @@ class ViewPipeline {
       if (c.size() < 100)
         throw Error("", fmt::format("view {}", r.view), fmt::format("{} points decoded: the part is not in view, or not lit", c.size()));
       auto t = Clock::now();
-      NormalOptions no;
-      no.viewpoint = Eigen::Vector3d::Zero();
+      NormalOptions no = o_.normals;
+      no.viewpoint = Eigen::Vector3d::Zero();  // a view's points are in its camera's frame
+      r.normal_window = grid_window_radius(c, no);
+      no.grid_radius = r.normal_window;
       estimate_normals(c, no);
       r.normals_seconds = seconds_since(t);
       if (o_.denoise) {
@@ -348,11 +350,11 @@ nlohmann::json scan_report(const ScanResult& r, const ScanOptions& o) {
     for (std::size_t k = 0; k < kReasons; ++k) reasons[reason_name(static_cast<Invalid>(k))] = v.reasons[k];
     views.push_back({{"view", v.view}, {"frames", v.frames}, {"points", v.points}, {"capture_seconds", v.capture_seconds},
                      {"decode_seconds", v.decode_seconds}, {"triangulate_seconds", v.triangulate_seconds}, {"normals_seconds", v.normals_seconds},
-                     {"denoise_seconds", v.denoise_seconds}, {"ready_after_last_frame", v.ready_after_last_frame}, {"pixels", reasons}});
+                     {"normal_window", v.normal_window}, {"denoise_seconds", v.denoise_seconds}, {"ready_after_last_frame", v.ready_after_last_frame}, {"pixels", reasons}});
   }
   const SimplifyStats& s = r.merge.simplify;
   json j{{"parameters",
-          {{"denoise", o.denoise}, {"normal_tolerance", o.merge.normal_tolerance}, {"ratio", o.merge.ratio}, {"target", o.merge.target},
+          {{"normal_window", o.normals.grid_radius < 0 ? json("auto") : json(o.normals.grid_radius)}, {"denoise", o.denoise}, {"normal_tolerance", o.merge.normal_tolerance}, {"ratio", o.merge.ratio}, {"target", o.merge.target},
            {"space_interval", r.merge.space_interval}, {"fuse_kept", o.merge.fuse_kept}, {"min_quality", o.merge.min_quality}, {"frame_queue", o.frame_queue}, {"view_queue", o.view_queue}}},
          {"views", views},
          {"frames", r.frames},

@@ -15,6 +15,7 @@
 #include <vector>
 
 #include "acquire/recorder.hpp"
+#include "core/normals.hpp"
 #include "core/progress.hpp"
 #include "pipeline/capture.hpp"
 #include "pipeline/merge.hpp"
@@ -31,6 +32,7 @@ MergeOptions scan_merge_options();
 struct ScanOptions {
   DecodeOptions decode;
   TriangulateOptions triangulate;
+  NormalOptions normals;          // each view's, on its pixel grid (the triangles unless told)
   bool denoise = true;            // bilateral filter along the normals, widths from each view's spacing
   MergeOptions merge = scan_merge_options();  // registration, fusion and the final simplification
   std::size_t frame_queue = 64;   // frames waiting for the decoder (two views' worth of the default set)
@@ -49,6 +51,7 @@ struct ViewReport {
   double capture_seconds = 0;   // first trigger to last frame
   double decode_seconds = 0;    // folding frames in and decoding (the decode thread's busy time)
   double triangulate_seconds = 0, normals_seconds = 0, denoise_seconds = 0;
+  int normal_window = 0;        // the grid window's radius its normals took (0: the pixel-grid triangles)
   double ready_after_last_frame = 0;  // the view's last frame to its processed cloud
   std::array<std::size_t, kReasons> reasons{};  // pixels by why they have no point
 };

@@ -36,6 +36,12 @@ TEST(Cli, UsageErrorsExitTwo) {
   const RunResult none = run_scanpipe("simplify " + data_file("points_3/kitten.xyz") + " -o /tmp/k.ply --normal-tol 0.3");
   EXPECT_EQ(none.exit_code, 2);
   EXPECT_NE(none.err.find("--interval"), std::string::npos) << none.err;
+  for (const char* window : {"21", "-1", "2x", "big"}) {
+    const RunResult w = run_scanpipe(std::string("replay /tmp --normal-window ") + window + " -o /tmp/w.ply");
+    EXPECT_EQ(w.exit_code, 2) << window;
+    EXPECT_NE(w.err.find("--normal-window"), std::string::npos) << w.err;
+    EXPECT_NE(w.err.find("0 to 20"), std::string::npos) << w.err;
+  }
 }
 
 // A point count or a share alone is enough: NT has a default in the paper's range, which

@@ -86,6 +86,8 @@ TEST(Pipeline, AScanThroughTheFakeCameraIsRecordedAndReplayedToTheSameCloud) {
   EXPECT_EQ(j["simplification"]["kept"], back.merge.reduced.size());
   EXPECT_EQ(j["low_quality_left_out"], back.merge.left_out.size());
   EXPECT_EQ(j["parameters"]["min_quality"], ScanOptions{}.merge.min_quality);
+  EXPECT_EQ(j["parameters"]["normal_window"], 0) << "a scan's normals are the grid triangles unless told otherwise";
+  for (const auto& v : j["views"]) EXPECT_EQ(v["normal_window"], 0);
   EXPECT_EQ(back.merge.left_out.size(), back.merge.left_out.view_ids.size());
   // The merge's steps, each timed; together no longer than the merge and simplification.
   double steps = 0;
@@ -94,6 +96,18 @@ TEST(Pipeline, AScanThroughTheFakeCameraIsRecordedAndReplayedToTheSameCloud) {
     steps += j["seconds"]["merge"][step].get<double>();
   }
   EXPECT_LE(steps, j["seconds"]["merge_and_simplify"].get<double>());
+  // The window chosen from the data: each view reports the radius its normals took.
+  ScanOptions windowed;
+  windowed.normals.grid_radius = -1;
+  const ScanResult w = replay(s.path("rec"), windowed);
+  const nlohmann::json jw = scan_report(w, windowed);
+  EXPECT_EQ(jw["parameters"]["normal_window"], "auto");
+  for (const auto& v : w.views) {
+    EXPECT_GE(v.normal_window, 0);
+    EXPECT_LE(v.normal_window, windowed.normals.grid_max_radius);
+  }
+  ASSERT_TRUE(w.accuracy);
+  EXPECT_LT(w.accuracy->mean / w.accuracy->diagonal, 0.001);
 }
 
 TEST(Pipeline, AScanRegistersWithoutTheFinalPassAMergeWithIt) {
