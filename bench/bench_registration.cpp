@@ -15,8 +15,10 @@
 // Each set is registered from several seeds of noise and priors (--seeds=N, default 4):
 // one seed's error moves by a third from seed to seed, more than most changes measured.
 //
-// Each view's normals are estimated after the noise is added, on its pixel grid as a scan
-// estimates them; --normals-before-noise estimates them on the decoded view before it (the
+// Each view's normals are estimated after the noise is added, on its pixel grid, by the
+// window fit whose size follows the view's noise (`--normal-window auto`); the row "grid
+// triangles" registers the same noise and priors with the triangles' normals (a scan's
+// default). --normals-before-noise estimates them on the decoded view before the noise (the
 // protocol of the runs before session 24; Open3D's script estimates its own either way).
 //
 //   bench_registration [--seeds=N] [--normals-before-noise] [views = 8] [noise = 0.0005] [meshes ...]
@@ -35,6 +37,7 @@
 #include <nlohmann/json.hpp>
 
 #include "bench_common.hpp"
+#include "bench_rig.hpp"
 #include "core/error.hpp"
 #include "core/io.hpp"
 #include "core/memory.hpp"
@@ -213,13 +216,15 @@ std::vector<Eigen::Isometry3d> open3d_poses(const std::vector<PointCloud>& views
   return theirs;
 }
 
-// The views as the bench registers them: positions and normals, the normals estimated as
-// a scan does (on the pixel grid, oriented to the camera) from the positions given.
-std::vector<PointCloud> with_normals(std::vector<PointCloud> organized) {
+// The views as the bench registers them: positions and normals, the normals estimated on
+// the pixel grid (oriented to the camera) from the positions given; `grid_radius` -1: the
+// window chosen from the view's noise (`--normal-window auto`), 0: the grid triangles.
+std::vector<PointCloud> with_normals(std::vector<PointCloud> organized, int grid_radius) {
   std::vector<PointCloud> views;
   for (PointCloud& c : organized) {
     NormalOptions no;
     no.viewpoint = Eigen::Vector3d::Zero();
+    no.grid_radius = grid_radius;
     estimate_normals(c, no);
     PointCloud kept;
     kept.positions = std::move(c.positions);
@@ -235,7 +240,7 @@ std::vector<PointCloud> with_normals(std::vector<PointCloud> organized) {
 // (the bench's protocol before session 24: ours then had normals the added noise never
 // reached, where Open3D's script estimates its own from the noisy points).
 void noisy_set(const std::vector<PointCloud>& clean, const std::vector<Eigen::Isometry3d>& truth, double noise, double diag, int seed,
-               bool normals_before_noise, std::vector<PointCloud>& views, std::vector<Eigen::Isometry3d>& priors) {
+               bool normals_before_noise, int grid_radius, std::vector<PointCloud>& views, std::vector<Eigen::Isometry3d>& priors) {
   std::mt19937 rng(static_cast<unsigned>(17 + 101 * seed));
   std::uniform_real_distribution<double> u(-1, 1);
   std::normal_distribution<double> g(0, noise * diag);
@@ -243,10 +248,10 @@ void noisy_set(const std::vector<PointCloud>& clean, const std::vector<Eigen::Is
   for (auto& view : noisy)
     for (auto& p : view.positions) p += Eigen::Vector3d(g(rng), g(rng), g(rng));
   if (normals_before_noise) {
-    views = with_normals(clean);
+    views = with_normals(clean, grid_radius);
     for (std::size_t v = 0; v < views.size(); ++v) views[v].positions = std::move(noisy[v].positions);
   } else {
-    views = with_normals(std::move(noisy));
+    views = with_normals(std::move(noisy), grid_radius);
   }
   priors.clear();
   for (std::size_t v = 0; v < views.size(); ++v) {
@@ -293,16 +298,7 @@ int main(int argc, char** argv) {
   std::printf("%-22s %-15s %10s %10s %10s %10s %12s %8s %8s %11s %11s\n", "mesh", "method", "mean deg", "worst seed", "worst view", "mean t %",
               "worst t %", "seconds", "time/o3d", "aligned deg", "aligned t %");
   for (const std::string& mesh : meshes) {
-    sim::Rig rig = sim::load_rig(sim::default_rig_path());
-    rig.camera.width = 640;
-    rig.camera.height = 512;
-    rig.camera.fx = rig.camera.fy = 1500;
-    rig.camera.cx = 319.5;
-    rig.camera.cy = 255.5;
-    rig.scene.mesh = bench::data_file(mesh);
-    // CGAL's meshes are about 1.5 units across: about 150 mm.
-    rig.scene.scale = 100;
-    sim::set_turntable_run(rig, n);
+    const sim::Rig rig = bench::turntable_rig(mesh, n, true);
     const std::string dir = "/tmp/scanpipe-bench-registration";
     fs::remove_all(dir);
     const sim::Renderer ren(rig, sim::load_scene(rig));
@@ -316,7 +312,7 @@ int main(int argc, char** argv) {
       diag = std::max(diag, bounding_box(clean.back().positions).diagonal());
     }
     if (only_no_prior) {
-      noisy_set(clean, truth, noise, diag, 0, normals_before_noise, views, priors);
+      noisy_set(clean, truth, noise, diag, 0, normals_before_noise, -1, views, priors);
       for (std::size_t v = 0; v < views.size(); ++v) write_cloud(dir + "/view_" + std::to_string(v) + ".ply", views[v]);
       nlohmann::json jt = nlohmann::json::array();
       for (const auto& T : truth) jt.push_back(std::vector<double>(T.matrix().data(), T.matrix().data() + 16));
@@ -331,12 +327,12 @@ int main(int argc, char** argv) {
     symmetric_final.final_symmetry = 1;
     no_final.final_samples = 0;
     const std::vector<std::pair<const char*, MultiviewOptions>> variants{{"symmetric final", symmetric_final}, {"no final pass", no_final}};
-    Summary ours, theirs;
+    Summary ours, theirs, triangles;
     std::vector<Summary> ours_variant(variants.size());
     std::size_t accepted = 0, candidates = 0;
     double pairwise = 0, joint = 0;
     for (int seed = 0; seed < seeds; ++seed) {
-      noisy_set(clean, truth, noise, diag, seed, normals_before_noise, views, priors);
+      noisy_set(clean, truth, noise, diag, seed, normals_before_noise, -1, views, priors);
       const auto poses = [](const MultiviewResult& r) {
         std::vector<Eigen::Isometry3d> est;
         for (const auto& p : r.poses) est.push_back(p.world_from_view);
@@ -346,6 +342,13 @@ int main(int argc, char** argv) {
       for (std::size_t k = 0; k < variants.size(); ++k) {
         const MultiviewResult b = register_views(views, priors, variants[k].second);
         ours_variant[k].add(errors(truth, poses(b), views, diag), b.seconds, seeds);
+      }
+      {  // the same noise and priors, the views' normals from the grid triangles
+        std::vector<PointCloud> tri_views;
+        std::vector<Eigen::Isometry3d> tri_priors;
+        noisy_set(clean, truth, noise, diag, seed, normals_before_noise, 0, tri_views, tri_priors);
+        const MultiviewResult t = register_views(tri_views, tri_priors);
+        triangles.add(errors(truth, poses(t), tri_views, diag), t.seconds, seeds);
       }
       double o3d_s = 0;
       const std::vector<Eigen::Isometry3d> c = open3d_poses(views, priors, diag, dir, o3d_s);
@@ -358,10 +361,11 @@ int main(int argc, char** argv) {
     }
     print(mesh.c_str(), "scanpipe", ours, theirs.seconds);
     for (std::size_t k = 0; k < variants.size(); ++k) print("", variants[k].first, ours_variant[k], theirs.seconds);
+    print("", "grid triangles", triangles, theirs.seconds);
     print("", "open3d", theirs, theirs.seconds);
     std::printf("%-22s scanpipe accepted %zu of %zu candidate pairs over the seeds; %.2f s pairwise, %.2f s joint (mean)\n", "", accepted, candidates,
                 pairwise, joint);
-    noisy_set(clean, truth, noise, diag, 0, normals_before_noise, views, priors);
+    noisy_set(clean, truth, noise, diag, 0, normals_before_noise, -1, views, priors);
     no_prior(views, truth, diag, dir);
     std::fflush(stdout);
   }

@@ -8,7 +8,8 @@
 //             merge, simplify to 10%), timed from its start to the simplified cloud.
 // Prints the ratio, the breakdown by stage, the final cloud's mean distance to the true
 // part as a share of its diagonal (with the best single view's), and each view's pose
-// error after registration (a view more than 1 degree off counts as misplaced).
+// error after registration (a view more than 1 degree off counts as misplaced). The PGM
+// recording is also replayed with each view's normals from the pixel window (auto).
 //
 //   bench_scan [scene ...]     (default: builtin:part meshes/fandisk.off meshes/bunny00.off)
 #include <omp.h>
@@ -52,7 +53,74 @@ double read_and_decode(const std::string& dir, const Manifest& m) {
   return since(t0);
 }
 
-// One recording of the scene in the format: the baseline, the replay, and what it found.
+struct PoseErrors {
+  double mean = 0, worst = 0;
+  std::size_t misplaced = 0;
+};
+
+PoseErrors pose_errors(const ScanResult& r, const Manifest& m) {
+  PoseErrors e;
+  for (std::size_t v = 1; v < m.views.size(); ++v) {
+    const Eigen::Isometry3d truth = Eigen::Isometry3d(m.views[v].pose).inverse();
+    const double deg = rotation_between_deg(truth, r.merge.registration.poses[v].world_from_view);
+    e.worst = std::max(e.worst, deg);
+    e.mean += deg / static_cast<double>(m.views.size() - 1);
+    e.misplaced += deg > 1.0;
+  }
+  return e;
+}
+
+// The replay's own work ends at the simplified cloud; scoring it against the true part,
+// which only a simulated recording allows, comes after and is not counted.
+double replay_seconds(const ScanResult& r) { return r.capture_seconds + r.final_seconds; }
+
+void print_replay(const ScanResult& r, const Manifest& m, double floor_s) {
+  double decode = 0, triangulate = 0, normals = 0, denoise = 0;
+  for (const auto& v : r.views) {
+    decode += v.decode_seconds;
+    triangulate += v.triangulate_seconds;
+    normals += v.normals_seconds;
+    denoise += v.denoise_seconds;
+  }
+  std::printf("  replay %.2f s to the simplified cloud (%.2f s with the accuracy scoring after it), read+decode %.2f s: %.2fx\n", replay_seconds(r),
+              r.seconds, floor_s, replay_seconds(r) / floor_s);
+  std::printf("  the last frame read at %.2f s; stages (thread busy time, overlapped): decode %.2f s, triangulate %.2f s, normals %.2f s "
+              "(window radius %d on view 0), denoise %.2f s; after the last frame: the last view %.2f s, register %.2f s, merge and simplify "
+              "%.2f s (transform %.2f s, low-quality points %.2f s, simplify %.2f s, fusion %.2f s)\n",
+              r.capture_seconds, decode, triangulate, normals, r.views.empty() ? 0 : r.views[0].normal_window, denoise, r.last_view_seconds,
+              r.register_seconds, r.merge_simplify_seconds, r.merge.seconds.transform, r.merge.seconds.low_quality, r.merge.seconds.simplify,
+              r.merge.seconds.fuse);
+  const PoseErrors e = pose_errors(r, m);
+  std::printf("  poses: mean %.4f deg, worst %.4f deg from the truth, %zu misplaced\n", e.mean, e.worst, e.misplaced);
+  if (r.accuracy && r.best_view_accuracy)
+    std::printf("  accuracy: %zu points kept, mean distance to the true part %.4f mm = %.4f%% of its diagonal; best single view %.4f mm (%.4f%%)\n",
+                r.merge.reduced.size(), r.accuracy->mean, 100 * r.accuracy->mean / r.accuracy->diagonal, r.best_view_accuracy->mean,
+                100 * r.best_view_accuracy->mean / r.best_view_accuracy->diagonal);
+  if (r.accuracy && r.unfused_accuracy)  // the same kept points as the views measured them: what the fusion gained
+    std::printf("  fusion of the kept points: %.4f mm unfused -> %.4f mm fused (%.2fx), %.2f s\n", r.unfused_accuracy->mean, r.accuracy->mean,
+                r.accuracy->mean / r.unfused_accuracy->mean, r.merge.seconds.fuse);
+}
+
+// The same recording with each view's normals from the pixel window chosen from the data
+// (--normal-window auto), against the default replay `r` (the grid triangles).
+void print_window_normals(const std::string& dir, const ScanResult& r, const Manifest& m) {
+  ScanOptions o;
+  o.normals.grid_radius = -1;
+  const ScanResult t = replay(dir, o);
+  const PoseErrors e = pose_errors(t, m);
+  double normals_seconds = 0;
+  for (const auto& v : t.views) normals_seconds += v.normals_seconds;
+  std::printf("  with the window's normals (radius %d on view 0): replay %.2f s (%.2fx the default's), normals %.2f s, poses mean %.4f deg",
+              t.views.empty() ? 0 : t.views[0].normal_window, replay_seconds(t),
+              replay_seconds(t) / replay_seconds(r), normals_seconds, e.mean);
+  if (t.accuracy && t.best_view_accuracy)
+    std::printf(", mean distance %.4f mm (the default's %.4f), best single view %.4f mm (%.4f)", t.accuracy->mean, r.accuracy->mean,
+                t.best_view_accuracy->mean, r.best_view_accuracy->mean);
+  std::printf("\n");
+}
+
+// One recording of the scene in the format: the baseline, the replay, and what it found;
+// for PGM also the replay with the window's normals.
 void bench_recording(const std::string& scene, const sim::Renderer& renderer, FrameFormat format) {
   const std::string dir = "/tmp/scanpipe-bench-scan";
   fs::remove_all(dir);
@@ -61,40 +129,8 @@ void bench_recording(const std::string& scene, const sim::Renderer& renderer, Fr
               m.camera.height, m.views[0].frames.size());
   const double floor_s = read_and_decode(dir, m);
   const ScanResult r = replay(dir, ScanOptions{});
-  double decode = 0, triangulate = 0, normals = 0, denoise = 0;
-  for (const auto& v : r.views) {
-    decode += v.decode_seconds;
-    triangulate += v.triangulate_seconds;
-    normals += v.normals_seconds;
-    denoise += v.denoise_seconds;
-  }
-  // The replay's own work ends at the simplified cloud; scoring it against the true
-  // part, which only a simulated recording allows, comes after and is not counted.
-  const double replay_s = r.capture_seconds + r.final_seconds;
-  std::printf("  replay %.2f s to the simplified cloud (%.2f s with the accuracy scoring after it), read+decode %.2f s: %.2fx\n", replay_s,
-              r.seconds, floor_s, replay_s / floor_s);
-  std::printf("  the last frame read at %.2f s; stages (thread busy time, overlapped): decode %.2f s, triangulate %.2f s, normals %.2f s, "
-              "denoise %.2f s; after the last frame: the last view %.2f s, register %.2f s, merge and simplify %.2f s (transform %.2f s, "
-              "low-quality points %.2f s, simplify %.2f s, fusion %.2f s)\n",
-              r.capture_seconds, decode, triangulate, normals, denoise, r.last_view_seconds, r.register_seconds, r.merge_simplify_seconds,
-              r.merge.seconds.transform, r.merge.seconds.low_quality, r.merge.seconds.simplify, r.merge.seconds.fuse);
-  double worst = 0, mean = 0;
-  std::size_t misplaced = 0;
-  for (std::size_t v = 1; v < m.views.size(); ++v) {
-    const Eigen::Isometry3d truth = Eigen::Isometry3d(m.views[v].pose).inverse();
-    const double deg = rotation_between_deg(truth, r.merge.registration.poses[v].world_from_view);
-    worst = std::max(worst, deg);
-    mean += deg / static_cast<double>(m.views.size() - 1);
-    misplaced += deg > 1.0;
-  }
-  std::printf("  poses: mean %.4f deg, worst %.4f deg from the truth, %zu misplaced\n", mean, worst, misplaced);
-  if (r.accuracy && r.best_view_accuracy)
-    std::printf("  accuracy: %zu points kept, mean distance to the true part %.4f mm = %.4f%% of its diagonal; best single view %.4f mm (%.4f%%)\n",
-                r.merge.reduced.size(), r.accuracy->mean, 100 * r.accuracy->mean / r.accuracy->diagonal, r.best_view_accuracy->mean,
-                100 * r.best_view_accuracy->mean / r.best_view_accuracy->diagonal);
-  if (r.accuracy && r.unfused_accuracy)  // the same kept points as the views measured them: what the fusion gained
-    std::printf("  fusion of the kept points: %.4f mm unfused -> %.4f mm fused (%.2fx), %.2f s\n", r.unfused_accuracy->mean, r.accuracy->mean,
-                r.accuracy->mean / r.unfused_accuracy->mean, r.merge.seconds.fuse);
+  print_replay(r, m, floor_s);
+  if (format == FrameFormat::pgm) print_window_normals(dir, r, m);
   std::fflush(stdout);
 }
 
