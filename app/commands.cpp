@@ -294,7 +294,7 @@ void add_sample(CLI::App& app, Context& ctx) {
 void add_normals(CLI::App& app, Context& ctx) {
   auto* sub = app.add_subcommand("normals",
       "Estimate normals: PCA over k neighbours (Hoppe 1992), oriented toward a viewpoint or by propagation; "
-      "area-weighted pixel-grid normals (Max 1999) for organized scans");
+      "area-weighted pixel-grid normals (Max 1999) for organized scans, or a plane fit over a pixel window");
   struct Args {
     std::string in, out;
     NormalOptions opt;
@@ -309,6 +309,11 @@ void add_normals(CLI::App& app, Context& ctx) {
   sub->add_option("--viewpoint", a->viewpoint, "Orient toward this point: x,y,z")->delimiter(',')->expected(3)->check(finite_number());
   sub->add_flag("--no-orient", a->no_orient, "Leave PCA normals unoriented");
   sub->add_flag("--no-grid", a->no_grid, "Use PCA even on organized scans");
+  sub->add_option("--normal-window", a->opt.grid_radius,
+                  "Organized scans: 0 (the pixel-grid triangles), auto (a plane fit over a pixel window as large as the scan's noise "
+                  "needs) or a window radius in pixels")
+      ->capture_default_str()
+      ->transform(normal_window());
   add_output_format(sub, a->format);
   sub->callback([&ctx, a] {
     ctx.action = [&ctx, a] {
@@ -320,6 +325,7 @@ void add_normals(CLI::App& app, Context& ctx) {
       a->opt.use_grid = !a->no_grid;
       const auto t0 = SteadyClock::now();
       const bool grid = a->opt.use_grid && c.organized();
+      if (grid) about(a->in, [&] { a->opt.grid_radius = grid_window_radius(c, a->opt); });
       about(a->in, [&] { estimate_normals(c, a->opt, ctx.progress); });
       const double secs = seconds_since(t0);
       write_cloud(staged, c, a->format.options());
@@ -327,7 +333,8 @@ void add_normals(CLI::App& app, Context& ctx) {
       json j = describe(c);
       j["input"] = a->in;
       j["output"] = a->out;
-      j["method"] = grid ? "grid (Max 1999)" : "pca (Hoppe 1992)";
+      j["method"] = !grid ? "pca (Hoppe 1992)" : a->opt.grid_radius == 0 ? "grid (Max 1999)" : "grid window";
+      if (grid) j["normal_window"] = a->opt.grid_radius;
       j["orientation"] = grid || a->opt.viewpoint ? "viewpoint" : a->opt.orient ? "propagation" : "none";
       j["seconds"] = secs;
       return j;

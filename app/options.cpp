@@ -89,6 +89,25 @@ CLI::Validator share() {
       "SHARE");
 }
 
+CLI::Validator normal_window() {
+  return CLI::Validator(
+      [](std::string& text) {
+        if (text == "auto") {
+          text = "-1";
+          return std::string();
+        }
+        std::size_t used = 0;
+        int r = -1;
+        try {
+          r = std::stoi(text, &used);
+        } catch (const std::exception&) {
+        }
+        if (used != text.size() || r < 0 || r > 20) return fmt::format("'{}' is not auto or a radius from 0 to 20 pixels", text);
+        return std::string();
+      },
+      "auto|0..20");
+}
+
 CLI::Validator input_file() {
   return CLI::Validator([](std::string& p) { return path_problem(p, false); }, "FILE");
 }

@@ -17,41 +17,22 @@ namespace {
 struct JobArgs {
   std::string out;
   bool no_denoise = false;
-  std::string normal_window = std::to_string(ScanOptions{}.normals.grid_radius);
   ScanOptions opt;
   // What the parsed options set that is not theirs directly.
   void finish() {
     opt.denoise = !no_denoise;
-    opt.normals.grid_radius = normal_window == "auto" ? -1 : std::stoi(normal_window);
   }
 };
-
-// "auto", or a window radius in pixels (0: the pixel-grid triangles, the paper's choice).
-CLI::Validator normal_window_value() {
-  return CLI::Validator(
-      [](const std::string& v) -> std::string {
-        if (v == "auto") return {};
-        std::size_t used = 0;
-        int r = -1;
-        try {
-          r = std::stoi(v, &used);
-        } catch (const std::exception&) {
-        }
-        if (used != v.size() || r < 0 || r > 20) return "'" + v + "' is not auto or a radius from 0 to 20 pixels";
-        return {};
-      },
-      "auto|0..20");
-}
 
 void add_job_options(CLI::App* sub, JobArgs& a) {
   sub->add_option("-o,--output", a.out, "The simplified merged cloud (.ply, .pcd, .xyz); its .report.json and .poses.yaml beside it")->required();
   add_reduce_options(sub, a.opt.merge);
   sub->add_flag("--no-denoise", a.no_denoise, "Keep each view as decoded (no bilateral filter along the normals)");
-  sub->add_option("--normal-window", a.normal_window,
+  sub->add_option("--normal-window", a.opt.normals.grid_radius,
                   "Each view's normals: 0 (the pixel-grid triangles, the paper's choice), auto (a plane fit over a pixel window as "
                   "large as the view's noise needs) or a window radius in pixels")
       ->capture_default_str()
-      ->check(normal_window_value());
+      ->transform(normal_window());
 }
 
 // A job's outputs, registered before the work starts (a missing folder is found before

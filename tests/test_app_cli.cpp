@@ -36,12 +36,13 @@ TEST(Cli, UsageErrorsExitTwo) {
   const RunResult none = run_scanpipe("simplify " + data_file("points_3/kitten.xyz") + " -o /tmp/k.ply --normal-tol 0.3");
   EXPECT_EQ(none.exit_code, 2);
   EXPECT_NE(none.err.find("--interval"), std::string::npos) << none.err;
-  for (const char* window : {"21", "-1", "2x", "big"}) {
-    const RunResult w = run_scanpipe(std::string("replay /tmp --normal-window ") + window + " -o /tmp/w.ply");
-    EXPECT_EQ(w.exit_code, 2) << window;
-    EXPECT_NE(w.err.find("--normal-window"), std::string::npos) << w.err;
-    EXPECT_NE(w.err.find("0 to 20"), std::string::npos) << w.err;
-  }
+  for (const std::string& job : std::vector<std::string>{"replay /tmp", "normals " + data_file("points_3/kitten.xyz")})
+    for (const char* window : {"21", "-1", "2x", "big"}) {
+      const RunResult w = run_scanpipe(job + " --normal-window " + window + " -o /tmp/w.ply");
+      EXPECT_EQ(w.exit_code, 2) << job << " " << window;
+      EXPECT_NE(w.err.find("--normal-window"), std::string::npos) << w.err;
+      EXPECT_NE(w.err.find("0 to 20"), std::string::npos) << w.err;
+    }
 }
 
 // A point count or a share alone is enough: NT has a default in the paper's range, which
@@ -276,6 +277,17 @@ TEST(Cli, SimRenderWritesARecording) {
   EXPECT_TRUE(v1.organized());
   EXPECT_GT(v1.size(), 1000u);
   EXPECT_TRUE(v1.has_normals());
+  // Its normals again, by the grid triangles and by a window: the command says which.
+  for (const char* window : {"0", "2", "auto"}) {
+    const RunResult n = run_scanpipe(std::string("--json normals ") + s.path("v1.ply") + " --normal-window " + window + " -o " + s.path("v1n.ply"));
+    ASSERT_EQ(n.exit_code, 0) << n.err;
+    const json nj = json::parse(n.out);
+    EXPECT_EQ(nj["method"], std::string(window) == "0" ? "grid (Max 1999)" : "grid window") << window;
+    if (std::string(window) == "2") {
+      EXPECT_EQ(nj["normal_window"], 2);
+    }
+    EXPECT_GE(nj["normal_window"].get<int>(), 0) << window;
+  }
   // A broken manifest is named, with its key.
   write_text(s.path("rec") + "/manifest.json", "{\"format\": \"scanpipe-recording-1\", \"software\": 3}");
   expect_error([&] { read_manifest(s.path("rec")); }, {"manifest.json", "key software"});
