@@ -18,7 +18,9 @@
 // Each view's normals are estimated after the noise is added, on its pixel grid, by the
 // window fit whose size follows the view's noise (`--normal-window auto`); the row "grid
 // triangles" registers the same noise and priors with the triangles' normals (a scan's
-// default). --normals-before-noise estimates them on the decoded view before the noise (the
+// default); the seconds those normals take are printed on a line of their own (a scan
+// spends them before its registration, Open3D's script inside its own time).
+// --normals-before-noise estimates them on the decoded view before the noise (the
 // protocol of the runs before session 24; Open3D's script estimates its own either way).
 //
 //   bench_registration [--seeds=N] [--normals-before-noise] [views = 8] [noise = 0.0005] [meshes ...]
@@ -238,8 +240,10 @@ std::vector<PointCloud> with_normals(std::vector<PointCloud> organized, int grid
 // `clean` holds the decoded views on their pixel grids; the views' normals are estimated
 // after the noise, as they would be from a noisier scanner, unless `normals_before_noise`
 // (the bench's protocol before session 24: ours then had normals the added noise never
-// reached, where Open3D's script estimates its own from the noisy points).
-void noisy_set(const std::vector<PointCloud>& clean, const std::vector<Eigen::Isometry3d>& truth, double noise, double diag, int seed,
+// reached, where Open3D's script estimates its own from the noisy points). Returns the
+// seconds the views' normals took: a scan spends them before its registration, Open3D's
+// script inside its time.
+double noisy_set(const std::vector<PointCloud>& clean, const std::vector<Eigen::Isometry3d>& truth, double noise, double diag, int seed,
                bool normals_before_noise, int grid_radius, std::vector<PointCloud>& views, std::vector<Eigen::Isometry3d>& priors) {
   std::mt19937 rng(static_cast<unsigned>(17 + 101 * seed));
   std::uniform_real_distribution<double> u(-1, 1);
@@ -247,12 +251,14 @@ void noisy_set(const std::vector<PointCloud>& clean, const std::vector<Eigen::Is
   std::vector<PointCloud> noisy = clean;
   for (auto& view : noisy)
     for (auto& p : view.positions) p += Eigen::Vector3d(g(rng), g(rng), g(rng));
+  const auto t0 = std::chrono::steady_clock::now();
   if (normals_before_noise) {
     views = with_normals(clean, grid_radius);
     for (std::size_t v = 0; v < views.size(); ++v) views[v].positions = std::move(noisy[v].positions);
   } else {
     views = with_normals(std::move(noisy), grid_radius);
   }
+  const double normals_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   priors.clear();
   for (std::size_t v = 0; v < views.size(); ++v) {
     Eigen::Isometry3d off = Eigen::Isometry3d::Identity();
@@ -262,6 +268,7 @@ void noisy_set(const std::vector<PointCloud>& clean, const std::vector<Eigen::Is
     }
     priors.push_back(off * truth[v]);  // about the part, the scene's origin
   }
+  return normals_seconds;
 }
 
 }  // namespace
@@ -330,9 +337,9 @@ int main(int argc, char** argv) {
     Summary ours, theirs, triangles;
     std::vector<Summary> ours_variant(variants.size());
     std::size_t accepted = 0, candidates = 0;
-    double pairwise = 0, joint = 0;
+    double pairwise = 0, joint = 0, normals_window = 0, normals_triangles = 0;
     for (int seed = 0; seed < seeds; ++seed) {
-      noisy_set(clean, truth, noise, diag, seed, normals_before_noise, -1, views, priors);
+      normals_window += noisy_set(clean, truth, noise, diag, seed, normals_before_noise, -1, views, priors) / seeds;
       const auto poses = [](const MultiviewResult& r) {
         std::vector<Eigen::Isometry3d> est;
         for (const auto& p : r.poses) est.push_back(p.world_from_view);
@@ -346,7 +353,7 @@ int main(int argc, char** argv) {
       {  // the same noise and priors, the views' normals from the grid triangles
         std::vector<PointCloud> tri_views;
         std::vector<Eigen::Isometry3d> tri_priors;
-        noisy_set(clean, truth, noise, diag, seed, normals_before_noise, 0, tri_views, tri_priors);
+        normals_triangles += noisy_set(clean, truth, noise, diag, seed, normals_before_noise, 0, tri_views, tri_priors) / seeds;
         const MultiviewResult t = register_views(tri_views, tri_priors);
         triangles.add(errors(truth, poses(t), tri_views, diag), t.seconds, seeds);
       }
@@ -365,6 +372,10 @@ int main(int argc, char** argv) {
     print("", "open3d", theirs, theirs.seconds);
     std::printf("%-22s scanpipe accepted %zu of %zu candidate pairs over the seeds; %.2f s pairwise, %.2f s joint (mean)\n", "", accepted, candidates,
                 pairwise, joint);
+    std::printf("%-22s the views' normals, not in the seconds above: the window %.2f s, the triangles %.2f s a set (mean); with them "
+                "scanpipe takes %.2fx and %.2fx Open3D's time\n",
+                "", normals_window, normals_triangles, (ours.seconds + normals_window) / theirs.seconds,
+                (triangles.seconds + normals_triangles) / theirs.seconds);
     noisy_set(clean, truth, noise, diag, 0, normals_before_noise, -1, views, priors);
     no_prior(views, truth, diag, dir);
     std::fflush(stdout);
