@@ -113,7 +113,7 @@ void print_window_normals(const std::string& dir, const ScanResult& r, const Man
   std::printf("  with the window's normals (radius %d on view 0): replay %.2f s (%.2fx the default's), normals %.2f s, poses mean %.4f deg",
               t.views.empty() ? 0 : t.views[0].normal_window, replay_seconds(t),
               replay_seconds(t) / replay_seconds(r), normals_seconds, e.mean);
-  if (t.accuracy && t.best_view_accuracy)
+  if (t.accuracy && t.best_view_accuracy && r.accuracy && r.best_view_accuracy)
     std::printf(", mean distance %.4f mm (the default's %.4f), best single view %.4f mm (%.4f)", t.accuracy->mean, r.accuracy->mean,
                 t.best_view_accuracy->mean, r.best_view_accuracy->mean);
   std::printf("\n");

@@ -116,6 +116,12 @@ void orient_by_propagation(std::span<Eigen::Vector3d> normals, std::span<const E
 }
 
 namespace {
+double median(std::vector<double> v) {
+  if (v.empty()) return 0;
+  std::nth_element(v.begin(), v.begin() + static_cast<long>(v.size() / 2), v.end());
+  return v[v.size() / 2];
+}
+
 // Point index by pixel (-1: no point) and the median horizontal grid edge, which sets the
 // scale of a depth jump.
 struct PixelGrid {
@@ -142,10 +148,7 @@ PixelGrid pixel_grid(const PointCloud& c) {
   for (int v = 0; v < g.height; v += std::max(1, g.height / 64))
     for (int u = 0; u + 1 < g.width; ++u)
       if (g.id(u, v) >= 0 && g.id(u + 1, v) >= 0) edges.push_back((c.positions[g.id(u, v)] - c.positions[g.id(u + 1, v)]).norm());
-  if (!edges.empty()) {
-    std::nth_element(edges.begin(), edges.begin() + static_cast<long>(edges.size() / 2), edges.end());
-    g.median_edge = edges[edges.size() / 2];
-  }
+  if (!edges.empty()) g.median_edge = median(std::move(edges));
   return g;
 }
 
@@ -218,12 +221,6 @@ WindowFit fit_window(const PointCloud& c, const PixelGrid& g, std::size_t i, con
   fit.rms = std::sqrt(std::max(0.0, l(0)));
   fit.angle_sd = l(1) > 0 ? std::sqrt(std::max(0.0, l(0)) / ((sw * sw / sww) * l(1))) : 0;
   return fit;
-}
-
-double median(std::vector<double> v) {
-  if (v.empty()) return 0;
-  std::nth_element(v.begin(), v.begin() + static_cast<long>(v.size() / 2), v.end());
-  return v[v.size() / 2];
 }
 
 // A few thousand points spread over the cloud stand for it in the window's choice.
@@ -332,7 +329,7 @@ std::vector<Eigen::Vector3d> window_normals(const PointCloud& c, int r, const No
   return window_fits(c, pixel_grid(c), r, o, vp);
 }
 
-void estimate_normals(PointCloud& cloud, const NormalOptions& opt, const Progress& progress) {
+int estimate_normals(PointCloud& cloud, const NormalOptions& opt, const Progress& progress) {
   if (cloud.empty()) throw Error("", "cloud", "is empty: no normals to estimate");
   if (cloud.size() < 3)
     throw Error("", "", fmt::format("the cloud has {} points; a normal needs a plane through 3 at least", cloud.size()));
@@ -361,7 +358,7 @@ void estimate_normals(PointCloud& cloud, const NormalOptions& opt, const Progres
     }
     cloud.normals = std::move(n);
     report(progress, "normals", 1.0);
-    return;
+    return radius;
   }
   KdTree tree(cloud.positions);
   cloud.normals = pca_normals(tree, std::min(opt.k, cloud.size()), progress);
@@ -371,6 +368,7 @@ void estimate_normals(PointCloud& cloud, const NormalOptions& opt, const Progres
     const auto graph = knn_batch(tree, cloud.positions, std::min(opt.orientation_k + 1, cloud.size()));
     orient_by_propagation(cloud.normals, cloud.positions, graph);
   }
+  return 0;
 }
 
 }  // namespace scanpipe

@@ -69,7 +69,8 @@ std::vector<Eigen::Vector3d> window_normals(const PointCloud& organized, int rad
 int grid_window_radius(const PointCloud& organized, const NormalOptions& options);
 
 // Fills cloud.normals by the method that fits the cloud (grid for organized scans, PCA
-// otherwise) and orients them as the options say.
-void estimate_normals(PointCloud& cloud, const NormalOptions& options, const Progress& progress = {});
+// otherwise) and orients them as the options say. Returns the grid window's radius the
+// normals took (0: the grid triangles, or no grid).
+int estimate_normals(PointCloud& cloud, const NormalOptions& options, const Progress& progress = {});
 
 }  // namespace scanpipe

@@ -161,9 +161,7 @@ class ViewPipeline {
       auto t = Clock::now();
       NormalOptions no = o_.normals;
       no.viewpoint = Eigen::Vector3d::Zero();  // a view's points are in its camera's frame
-      r.normal_window = grid_window_radius(c, no);
-      no.grid_radius = r.normal_window;
-      estimate_normals(c, no);
+      r.normal_window = estimate_normals(c, no);
       r.normals_seconds = seconds_since(t);
       if (o_.denoise) {
         t = Clock::now();
