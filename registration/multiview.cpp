@@ -4,6 +4,7 @@
 #include <ceres/rotation.h>
 
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <deque>
@@ -232,8 +233,27 @@ std::vector<Pose6> spanning_tree(const std::vector<PairReport>& pairs, const std
 // tracked (kdtree.hpp): as the poses converge, most samples have not moved far enough to
 // change their nearest point, and are not searched again.
 constexpr double search_bound = 1.5;  // times the reach: searches made, then skipped, measured 1.25-2 alike
-double refresh(Edge& e, const std::vector<View>& views, const std::vector<Pose6>& x, double reach, double tukey_c, double symmetry) {
+
+// MultiviewOptions::pair_normal_agreement_deg: of the target points nearest q, the nearest
+// whose normal is within the agreement of n (cosine at least min_cos), among this many.
+constexpr std::size_t agreeing_candidates = 8;
+bool agreeing_nearest(const View& target, const Eigen::Vector3d& q, const Eigen::Vector3d& n, double reach, double min_cos, std::uint32_t& index) {
+  std::array<std::uint32_t, agreeing_candidates> near;
+  std::array<double, agreeing_candidates> d2;
+  const std::size_t found = target.full_tree().knn_within(q, agreeing_candidates, reach, near.data(), d2.data());
+  for (std::size_t a = 0; a < found; ++a)
+    if (n.dot(target.full().normals[near[a]]) >= min_cos) {
+      index = near[a];
+      return true;
+    }
+  return false;
+}
+
+// `min_cos` > -1: a pair's normals must agree (agreeing_nearest) where the nearest's do not.
+double refresh(Edge& e, const std::vector<View>& views, const std::vector<Pose6>& x, double reach, double tukey_c, double symmetry,
+               double min_cos) {
   const Eigen::Isometry3d Ti = isometry(x[e.i]), Tj = isometry(x[e.j]), Tj_inv = Tj.inverse();
+  const Eigen::Matrix3d target_from_source = Tj_inv.linear() * Ti.linear();
   const PointCloud &source = views[e.i].full(), &target = views[e.j].full();
   // Tukey's loss, rho = c^2/6 (1 - (1 - u^2)^3) for u = r/c < 1 and c^2/6 beyond (a sample
   // with no pair counts as beyond): the energy the acceleration below is checked with.
@@ -246,8 +266,14 @@ double refresh(Edge& e, const std::vector<View>& views, const std::vector<Pose6>
     const Eigen::Vector3d p = Ti * source.positions[k * e.stride];
     const Eigen::Vector3d q = Tj_inv * p;
     double d2;
-    const bool found = e.nearest.empty() ? views[e.j].full_tree().nearest_within(q, reach, pr.target, d2)
-                                         : nearest_within(views[e.j].full_tree(), q, reach, search_bound * reach, e.nearest[k], pr.target);
+    bool found = e.nearest.empty() ? views[e.j].full_tree().nearest_within(q, reach, pr.target, d2)
+                                   : nearest_within(views[e.j].full_tree(), q, reach, search_bound * reach, e.nearest[k], pr.target);
+    if (found && min_cos > -1) {
+      // Mostly the nearest agrees (a face), and its tracked search is the answer; next to a
+      // crease it lies on the other face, and the nearest on the sample's own face is sought.
+      const Eigen::Vector3d n = target_from_source * source.normals[k * e.stride];
+      if (n.dot(target.normals[pr.target]) < min_cos) found = agreeing_nearest(views[e.j], q, n, reach, min_cos, pr.target);
+    }
     if (!found) continue;
     // Tukey's biweight, w = (1 - (r/c)^2)^2 for |r| < c, as the square root on the residual.
     const double res = (Tj.linear() * target.normals[pr.target]).dot(p - Tj * target.positions[pr.target]);
@@ -416,10 +442,11 @@ int refine_jointly(std::vector<Edge>& edges, const std::vector<View>& views, std
   so.function_tolerance = 1e-12;
   so.parameter_tolerance = 1e-12;
   ceres::Solver::Summary summary;
+  const double min_cos = o.pair_normal_agreement_deg > 0 ? std::cos(o.pair_normal_agreement_deg * std::numbers::pi / 180) : -2;
   const auto refresh_all = [&] {
     double energy = 0;
 #pragma omp parallel for schedule(dynamic) reduction(+ : energy)
-    for (std::size_t k = 0; k < edges.size(); ++k) energy += refresh(edges[k], views, x, reach, 0.5 * reach, symmetry);
+    for (std::size_t k = 0; k < edges.size(); ++k) energy += refresh(edges[k], views, x, reach, 0.5 * reach, symmetry, min_cos);
     return energy;
   };
   Anderson anderson(o.global_acceleration, diagonal);
@@ -522,6 +549,8 @@ struct IncrementalRegistration::State {
       throw Error("", "candidate_share", fmt::format("{} is not a share in (0, 1]", o.candidate_share));
     if (!(o.final_symmetry >= 0 && o.final_symmetry <= 1))
       throw Error("", "final_symmetry", fmt::format("{} is not a weight in [0, 1]", o.final_symmetry));
+    if (!(o.pair_normal_agreement_deg >= 0 && o.pair_normal_agreement_deg <= 90))
+      throw Error("", "pair_normal_agreement_deg", fmt::format("{} is not an angle from 0 to 90 degrees (0: off)", o.pair_normal_agreement_deg));
   }
 
   // Within reach of a prior off by 5 degrees and 2% of the diagonal (the turntable's

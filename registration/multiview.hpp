@@ -47,6 +47,15 @@ struct MultiviewOptions {
   // came out nearer the truth on 13 of 15 sets (five meshes, two never tuned on), the
   // rotations at most 0.0005 degrees worse (docs/registration.md, "The final pass's residual").
   double final_symmetry = 0.75;
+  // The joint problem's pairs next to a crease: where a sample's nearest target point lies
+  // on the other face (its normal more than this many degrees from the sample's), the pair
+  // is the nearest of its 8 nearest whose normal agrees, or none (0: the nearest, whatever
+  // its normal). Pairs across a sharp crease keep one sign instead of cancelling and slide
+  // views along it: on the default rig's fandisk replay, 20 took the views from 0.0216 mm
+  // to 0.0051 mm of their true places and the merge from 0.0161 to 0.0100 mm of the part,
+  // but on noisier views (the bench's) the test refuses good pairs as often as bad ones
+  // (docs/registration.md, "Pairs that agree across a crease").
+  double pair_normal_agreement_deg = 0;
   // IncrementalRegistration::refine_so_far: the views so far refined jointly with this
   // many refreshes while the next view is captured; finish() then takes at most this many
   // too, the last view's pairs being all that is new (0: none, finish() starts from the

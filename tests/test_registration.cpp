@@ -5,6 +5,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <map>
+#include <limits>
 #include <numbers>
 #include <random>
 #include <string>
@@ -353,6 +354,37 @@ TEST(Multiview, CandidatesAreEachViewsLargestOverlapsUpToTheShare) {
     MultiviewOptions o;
     o.final_symmetry = bad;
     expect_error([&] { register_views(t.views, priors, o); }, {"final_symmetry", "[0, 1]"});
+  }
+}
+
+// Pairs across a sharp crease: a sample on one face next to it finds its nearest point on
+// the other face, where the residual keeps one sign instead of cancelling, and the views
+// slide along the crease. With pair_normal_agreement_deg such a sample takes the nearest
+// point whose normal agrees with its own. Noise-free samples of fandisk with the mesh's
+// normals: the crease is all that holds the poses off the truth.
+TEST(Multiview, PairsWhoseNormalsAgreeHoldViewsFromSlidingAlongACrease) {
+  const Turntable t = turntable(read_mesh(data_file("meshes/fandisk.off")), 8, 0.0, 3);
+  const auto priors = perturbed(t, 5);
+  MultiviewOptions agreeing;
+  agreeing.pair_normal_agreement_deg = 20;
+  const MultiviewResult a = register_views(t.views, priors, agreeing), b = register_views(t.views, priors);
+  const auto translation = [&](const MultiviewResult& r) {
+    double sum = 0;
+    for (std::size_t v = 1; v < 8; ++v) {
+      Eigen::Vector3d c = Eigen::Vector3d::Zero();
+      for (const auto& p : t.views[v].positions) c += p / static_cast<double>(t.views[v].size());
+      sum += (r.poses[v].world_from_view * c - t.truth[v] * c).norm() / t.diagonal / 7;
+    }
+    return sum;
+  };
+  const double with = translation(a), without = translation(b);
+  std::printf("fandisk, 8 noise-free views: mean translation %.5f%% of the diagonal with agreeing pairs, %.5f%% with the nearest\n", 100 * with,
+              100 * without);
+  EXPECT_LT(with, 0.5 * without);
+  for (const double bad : {-1.0, 91.0, std::numeric_limits<double>::quiet_NaN()}) {
+    MultiviewOptions o;
+    o.pair_normal_agreement_deg = bad;
+    expect_error([&] { register_views(t.views, priors, o); }, {"pair_normal_agreement_deg", "0 to 90"});
   }
 }
 
