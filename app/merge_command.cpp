@@ -41,6 +41,10 @@ void add_reduce_options(CLI::App* sub, MergeOptions& o) {
       ->capture_default_str()->check(non_negative_number());
   sub->add_option("--min-overlap", o.registration.min_overlap, "A pair needs this share of its samples paired")
       ->capture_default_str()->check(number_in(0, 1));
+  sub->add_option("--pair-normal-agreement", o.registration.pair_normal_agreement_deg,
+                  "For parts with sharp creases: in the joint registration, a sample whose nearest point in the other view has a normal more "
+                  "than this many degrees from its own is paired with the nearest that agrees (20 helped the CAD parts measured); 0 takes the nearest")
+      ->capture_default_str()->check(number_in(0, 90));
 }
 
 void check_reduce_options(CLI::App* sub, const MergeOptions& o) {
@@ -108,6 +112,7 @@ void add_merge(CLI::App& app, Context& ctx) {
       const json parameters{{"normal_tolerance", a->opt.normal_tolerance}, {"ratio", a->opt.ratio},      {"target", a->opt.target},
                             {"space_interval", r.space_interval},         {"register", a->opt.register_views},
                             {"no_prior", a->opt.without_prior},            {"min_overlap", a->opt.registration.min_overlap},
+                            {"pair_normal_agreement_deg", a->opt.registration.pair_normal_agreement_deg},
                             {"fuse_kept", a->opt.fuse_kept},               {"min_quality", a->opt.min_quality}};
       WriteOptions header;
       header.comments = {fmt::format("scanpipe merge of {} views{}", r.registration.poses.size(), a->recording.empty() ? "" : " from " + a->recording),

@@ -353,7 +353,8 @@ nlohmann::json scan_report(const ScanResult& r, const ScanOptions& o) {
   const SimplifyStats& s = r.merge.simplify;
   json j{{"parameters",
           {{"normal_window", o.normals.grid_radius < 0 ? json("auto") : json(o.normals.grid_radius)}, {"denoise", o.denoise}, {"normal_tolerance", o.merge.normal_tolerance}, {"ratio", o.merge.ratio}, {"target", o.merge.target},
-           {"space_interval", r.merge.space_interval}, {"fuse_kept", o.merge.fuse_kept}, {"min_quality", o.merge.min_quality}, {"frame_queue", o.frame_queue}, {"view_queue", o.view_queue}}},
+           {"space_interval", r.merge.space_interval}, {"fuse_kept", o.merge.fuse_kept}, {"min_quality", o.merge.min_quality},
+           {"pair_normal_agreement_deg", o.merge.registration.pair_normal_agreement_deg}, {"frame_queue", o.frame_queue}, {"view_queue", o.view_queue}}},
          {"views", views},
          {"frames", r.frames},
          {"max_frames_queued", r.max_frames_queued},

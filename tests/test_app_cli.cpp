@@ -43,6 +43,12 @@ TEST(Cli, UsageErrorsExitTwo) {
       EXPECT_NE(w.err.find("--normal-window"), std::string::npos) << w.err;
       EXPECT_NE(w.err.find("0 to 20"), std::string::npos) << w.err;
     }
+  for (const char* job : {"replay /tmp", "merge --recording /tmp", "scan"})
+    for (const char* angle : {"-5", "95", "x"}) {
+      const RunResult w = run_scanpipe(std::string(job) + " --pair-normal-agreement " + angle + " -o /tmp/w.ply");
+      EXPECT_EQ(w.exit_code, 2) << job << " " << angle;
+      EXPECT_NE(w.err.find("--pair-normal-agreement"), std::string::npos) << w.err;
+    }
 }
 
 // A point count or a share alone is enough: NT has a default in the paper's range, which

@@ -117,6 +117,23 @@ TEST(Merge, ATurntableRunFromAnOffPriorIsRegisteredAndReduced) {
   EXPECT_EQ(ids.size(), 8u);
 }
 
+// --pair-normal-agreement reaches the joint registration and the report; the views are
+// still placed (the figures of what it changes: bench_scan, docs/registration.md).
+TEST(Merge, PairsWhoseNormalsAgreeAreAnOptionOfTheCommand) {
+  const std::string d = fandisk_run();
+  Scratch s;
+  const RunResult r = run_scanpipe("merge --recording " + d + "/rec -o " + s.path("part.ply") + " --pair-normal-agreement 20 --json");
+  ASSERT_EQ(r.exit_code, 0) << r.err << r.out;
+  const auto j = nlohmann::json::parse(r.out);
+  EXPECT_EQ(j["parameters"]["pair_normal_agreement_deg"], 20.0);
+  const Manifest m = read_manifest(d + "/rec");
+  const auto est = read_poses(s.path("part.poses.yaml"), 8);
+  double worst = 0;
+  for (std::size_t v = 1; v < 8; ++v) worst = std::max(worst, rotation_between_deg(Eigen::Isometry3d(m.views[v].pose).inverse(), est[v]));
+  std::printf("fandisk, 8 rendered views, from the recording's poses, agreeing pairs: worst view %.4f deg from the truth\n", worst);
+  EXPECT_LT(worst, 0.1);  // measured 0.0447
+}
+
 TEST(Merge, ARecordingWithNoPriorIsPlacedOrRefusedByName) {
   // This run is sparse (512 x 400) and the fandisk nearly symmetric: pairs whose best motion
   // has a far rival nearly as good are refused. Either every view is placed right, or the
