@@ -9,7 +9,8 @@
 // Prints the ratio, the breakdown by stage, the final cloud's mean distance to the true
 // part as a share of its diagonal (with the best single view's), and each view's pose
 // error after registration (a view more than 1 degree off counts as misplaced). The PGM
-// recording is also replayed with each view's normals from the pixel window (auto).
+// recording is also replayed with each view's normals from the pixel window (auto), and
+// with the joint registration's pairs held to normals that agree within 20 degrees.
 //
 //   bench_scan [scene ...]     (default: builtin:part meshes/fandisk.off meshes/bunny00.off)
 #include <omp.h>
@@ -55,17 +56,28 @@ double read_and_decode(const std::string& dir, const Manifest& m) {
 
 struct PoseErrors {
   double mean = 0, worst = 0;
+  double mean_translation = 0;  // mm, at each view's merged points' centroid
   std::size_t misplaced = 0;
 };
 
 PoseErrors pose_errors(const ScanResult& r, const Manifest& m) {
   PoseErrors e;
-  for (std::size_t v = 1; v < m.views.size(); ++v) {
-    const Eigen::Isometry3d truth = Eigen::Isometry3d(m.views[v].pose).inverse();
-    const double deg = rotation_between_deg(truth, r.merge.registration.poses[v].world_from_view);
+  const std::size_t n = m.views.size();
+  std::vector<Eigen::Vector3d> centroid(n, Eigen::Vector3d::Zero());  // in the world, as placed
+  std::vector<double> count(n, 0);
+  for (std::size_t i = 0; i < r.merge.merged.size(); ++i) {
+    const auto v = static_cast<std::size_t>(r.merge.merged.view_ids[i]);
+    centroid[v] += r.merge.merged.positions[i];
+    ++count[v];
+  }
+  for (std::size_t v = 1; v < n; ++v) {
+    const Eigen::Isometry3d truth = Eigen::Isometry3d(m.views[v].pose).inverse(), placed = r.merge.registration.poses[v].world_from_view;
+    const double deg = rotation_between_deg(truth, placed);
     e.worst = std::max(e.worst, deg);
-    e.mean += deg / static_cast<double>(m.views.size() - 1);
+    e.mean += deg / static_cast<double>(n - 1);
     e.misplaced += deg > 1.0;
+    const Eigen::Vector3d c = placed.inverse() * (centroid[v] / std::max(count[v], 1.0));  // in the view's frame
+    e.mean_translation += (placed * c - truth * c).norm() / static_cast<double>(n - 1);
   }
   return e;
 }
@@ -91,7 +103,8 @@ void print_replay(const ScanResult& r, const Manifest& m, double floor_s) {
               r.register_seconds, r.merge_simplify_seconds, r.merge.seconds.transform, r.merge.seconds.low_quality, r.merge.seconds.simplify,
               r.merge.seconds.fuse);
   const PoseErrors e = pose_errors(r, m);
-  std::printf("  poses: mean %.4f deg, worst %.4f deg from the truth, %zu misplaced\n", e.mean, e.worst, e.misplaced);
+  std::printf("  poses: mean %.4f deg, worst %.4f deg from the truth, %zu misplaced; mean %.4f mm off at each view's centroid\n", e.mean, e.worst,
+              e.misplaced, e.mean_translation);
   if (r.accuracy && r.best_view_accuracy)
     std::printf("  accuracy: %zu points kept, mean distance to the true part %.4f mm = %.4f%% of its diagonal; best single view %.4f mm (%.4f%%)\n",
                 r.merge.reduced.size(), r.accuracy->mean, 100 * r.accuracy->mean / r.accuracy->diagonal, r.best_view_accuracy->mean,
@@ -101,18 +114,17 @@ void print_replay(const ScanResult& r, const Manifest& m, double floor_s) {
                 r.accuracy->mean / r.unfused_accuracy->mean, r.merge.seconds.fuse);
 }
 
-// The same recording with each view's normals from the pixel window chosen from the data
-// (--normal-window auto), against the default replay `r` (the grid triangles).
-void print_window_normals(const std::string& dir, const ScanResult& r, const Manifest& m) {
-  ScanOptions o;
-  o.normals.grid_radius = -1;
+// The same recording replayed with other options (`what` says which), against the
+// default replay `r`.
+void print_variant(const std::string& dir, const ScanResult& r, const Manifest& m, const char* what, const ScanOptions& o) {
   const ScanResult t = replay(dir, o);
-  const PoseErrors e = pose_errors(t, m);
+  const PoseErrors e = pose_errors(t, m), d = pose_errors(r, m);
   double normals_seconds = 0;
   for (const auto& v : t.views) normals_seconds += v.normals_seconds;
-  std::printf("  with the window's normals (radius %d on view 0): replay %.2f s (%.2fx the default's), normals %.2f s, poses mean %.4f deg",
-              t.views.empty() ? 0 : t.views[0].normal_window, replay_seconds(t),
-              replay_seconds(t) / replay_seconds(r), normals_seconds, e.mean);
+  std::printf("  %s (normal window radius %d on view 0): replay %.2f s (%.2fx the default's), normals %.2f s, register %.2f s (the default's %.2f), "
+              "poses mean %.4f deg and %.4f mm (the default's %.4f and %.4f)",
+              what, t.views.empty() ? 0 : t.views[0].normal_window, replay_seconds(t), replay_seconds(t) / replay_seconds(r), normals_seconds,
+              t.register_seconds, r.register_seconds, e.mean, e.mean_translation, d.mean, d.mean_translation);
   if (t.accuracy && t.best_view_accuracy && r.accuracy && r.best_view_accuracy)
     std::printf(", mean distance %.4f mm (the default's %.4f), best single view %.4f mm (%.4f)", t.accuracy->mean, r.accuracy->mean,
                 t.best_view_accuracy->mean, r.best_view_accuracy->mean);
@@ -120,7 +132,7 @@ void print_window_normals(const std::string& dir, const ScanResult& r, const Man
 }
 
 // One recording of the scene in the format: the baseline, the replay, and what it found;
-// for PGM also the replay with the window's normals.
+// for PGM also the replay with the window's normals, and with pairs whose normals agree.
 void bench_recording(const std::string& scene, const sim::Renderer& renderer, FrameFormat format) {
   const std::string dir = "/tmp/scanpipe-bench-scan";
   fs::remove_all(dir);
@@ -130,7 +142,13 @@ void bench_recording(const std::string& scene, const sim::Renderer& renderer, Fr
   const double floor_s = read_and_decode(dir, m);
   const ScanResult r = replay(dir, ScanOptions{});
   print_replay(r, m, floor_s);
-  if (format == FrameFormat::pgm) print_window_normals(dir, r, m);
+  if (format == FrameFormat::pgm) {
+    ScanOptions window, agreeing;
+    window.normals.grid_radius = -1;
+    agreeing.merge.registration.pair_normal_agreement_deg = 20;
+    print_variant(dir, r, m, "with the window's normals", window);
+    print_variant(dir, r, m, "with pairs whose normals agree within 20 deg", agreeing);
+  }
   std::fflush(stdout);
 }
 
