@@ -17,10 +17,12 @@ namespace {
 struct JobArgs {
   std::string out;
   bool no_denoise = false;
+  bool no_normal_refit = false;
   ScanOptions opt;
   // What the parsed options set that is not theirs directly.
   void finish() {
     opt.denoise = !no_denoise;
+    opt.refit_registration_normals = !no_normal_refit;
   }
 };
 
@@ -28,6 +30,8 @@ void add_job_options(CLI::App* sub, JobArgs& a) {
   sub->add_option("-o,--output", a.out, "The simplified merged cloud (.ply, .pcd, .xyz); its .report.json and .poses.yaml beside it")->required();
   add_reduce_options(sub, a.opt.merge);
   sub->add_flag("--no-denoise", a.no_denoise, "Keep each view as decoded (no bilateral filter along the normals)");
+  sub->add_flag("--no-normal-refit", a.no_normal_refit,
+                "Register each view with the normals it was denoised along, instead of normals estimated again on the denoised points");
   sub->add_option("--normal-window", a.opt.normals.grid_radius,
                   "Each view's normals: 0 (the pixel-grid triangles, the paper's choice), auto (a plane fit over a pixel window as "
                   "large as the view's noise needs) or a window radius in pixels")

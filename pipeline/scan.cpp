@@ -22,12 +22,27 @@ namespace scanpipe {
 MergeOptions scan_merge_options() {
   MergeOptions o;
   o.registration.final_samples = 0;
+  o.registration.pair_normal_agreement_deg = 20;
   return o;
 }
 
 namespace {
 
 using Clock = SteadyClock;
+
+// A denoised view's normals estimated again on its pixel grid. The denoise moved each point
+// along the normal first estimated, over one to two spacings: the surface it leaves is
+// smoother than the decoded one, and so are normals fitted to it, which is what holds the
+// registration's pairs to their own face (docs/registration.md, "Normals refitted").
+std::vector<Eigen::Vector3d> normals_of_denoised(const PointCloud& denoised, const NormalOptions& options) {
+  PointCloud grid;
+  grid.positions = denoised.positions;
+  grid.pixels = denoised.pixels;
+  grid.width = denoised.width;
+  grid.height = denoised.height;
+  estimate_normals(grid, options);
+  return std::move(grid.normals);
+}
 
 struct DecodedItem {
   PointCloud cloud;
@@ -40,6 +55,7 @@ struct DecodedItem {
 struct PreparedItem {
   PointCloud view;
   ViewReport report;
+  std::vector<Eigen::Vector3d> registration_normals;  // empty: the view's own
 };
 
 // The per-view stages behind the capture: a decode thread, a view thread (normals,
@@ -163,14 +179,20 @@ class ViewPipeline {
       no.viewpoint = Eigen::Vector3d::Zero();  // a view's points are in its camera's frame
       r.normal_window = estimate_normals(c, no);
       r.normals_seconds = seconds_since(t);
+      PreparedItem prepared{{}, r, {}};
       if (o_.denoise) {
         t = Clock::now();
         bilateral_filter(c, default_bilateral(c));
         r.denoise_seconds = seconds_since(t);
+        if (o_.refit_registration_normals && registers_as_views_come()) {
+          t = Clock::now();
+          prepared.registration_normals = normals_of_denoised(c, no);
+          r.normals_seconds += seconds_since(t);
+        }
       }
       r.ready_after_last_frame = seconds_since(item->last_frame);
       // A merge keeps positions, normals and quality; the rest of a view is not needed.
-      PreparedItem prepared{{}, r};
+      prepared.report = r;
       prepared.view.positions = std::move(c.positions);
       prepared.view.normals = std::move(c.normals);
       prepared.view.quality = std::move(c.quality);
@@ -184,17 +206,27 @@ class ViewPipeline {
   // core the registration's serial steps (its k-d trees) leave idle (docs/pipeline.md).
   void register_loop() {
     while (auto item = prepared_.pop()) {
+      // The registration's normals in place of the view's while it is added (it keeps a copy).
+      const bool refitted = !item->registration_normals.empty();
+      if (refitted) std::swap(item->view.normals, item->registration_normals);
       register_view(item->view, item->report.view);
+      if (refitted) std::swap(item->view.normals, item->registration_normals);
       views.push_back(std::move(item->view));
       reports.push_back(std::move(item->report));
       report(progress_, fmt::format("view {}/{} ready", views.size(), views_), static_cast<double>(views.size()) / static_cast<double>(views_));
     }
   }
 
+  // Whether views are registered as they come (else the merge places them afterwards).
+  bool registers_as_views_come() const {
+    const MergeOptions& m = o_.merge;
+    return m.register_views && !m.without_prior && views_ >= 2;
+  }
+
   // The view into the registration, its frame set by the first view.
   void register_view(const PointCloud& view, std::size_t v) {
     const MergeOptions& m = o_.merge;
-    if (!m.register_views || m.without_prior || views_ < 2) return;
+    if (!registers_as_views_come()) return;
     if (!registration) registration = std::make_unique<IncrementalRegistration>(m.registration, registration_frame(view, priors_[v]));
     registration->add(view, priors_[v]);
     // Until the next view is ready, the views so far refined together; after the last,
@@ -354,7 +386,8 @@ nlohmann::json scan_report(const ScanResult& r, const ScanOptions& o) {
   json j{{"parameters",
           {{"normal_window", o.normals.grid_radius < 0 ? json("auto") : json(o.normals.grid_radius)}, {"denoise", o.denoise}, {"normal_tolerance", o.merge.normal_tolerance}, {"ratio", o.merge.ratio}, {"target", o.merge.target},
            {"space_interval", r.merge.space_interval}, {"fuse_kept", o.merge.fuse_kept}, {"min_quality", o.merge.min_quality},
-           {"pair_normal_agreement_deg", o.merge.registration.pair_normal_agreement_deg}, {"frame_queue", o.frame_queue}, {"view_queue", o.view_queue}}},
+           {"pair_normal_agreement_deg", o.merge.registration.pair_normal_agreement_deg},
+           {"refit_registration_normals", o.refit_registration_normals && o.denoise}, {"frame_queue", o.frame_queue}, {"view_queue", o.view_queue}}},
          {"views", views},
          {"frames", r.frames},
          {"max_frames_queued", r.max_frames_queued},

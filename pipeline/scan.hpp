@@ -26,7 +26,9 @@ namespace scanpipe {
 
 // A scan's merge: the registration without its final pass over more samples, which on the
 // default rig's views cost about 1 s after the last frame for the same final cloud (its
-// mean distance to the true part 0.0199 against 0.0197 mm; docs/pipeline.md).
+// mean distance to the true part 0.0199 against 0.0197 mm; docs/pipeline.md), and with
+// its pairs held to normals that agree within 20 degrees (pair_normal_agreement_deg; with
+// the refitted normals below, the six scenes measured in docs/registration.md).
 MergeOptions scan_merge_options();
 
 struct ScanOptions {
@@ -34,6 +36,10 @@ struct ScanOptions {
   TriangulateOptions triangulate;
   NormalOptions normals;          // each view's, on its pixel grid (the triangles unless told)
   bool denoise = true;            // bilateral filter along the normals, widths from each view's spacing
+  // After the denoise, the registration takes normals estimated again over the denoised
+  // points; the merge keeps the ones the view was denoised along (the simplification and
+  // the fusion were measured with those). docs/registration.md, "Normals refitted".
+  bool refit_registration_normals = true;
   MergeOptions merge = scan_merge_options();  // registration, fusion and the final simplification
   std::size_t frame_queue = 64;   // frames waiting for the decoder (two views' worth of the default set)
   std::size_t view_queue = 2;     // views waiting for normals and denoising, and denoised ones for the registration (each)

@@ -87,6 +87,8 @@ TEST(Pipeline, AScanThroughTheFakeCameraIsRecordedAndReplayedToTheSameCloud) {
   EXPECT_EQ(j["low_quality_left_out"], back.merge.left_out.size());
   EXPECT_EQ(j["parameters"]["min_quality"], ScanOptions{}.merge.min_quality);
   EXPECT_EQ(j["parameters"]["normal_window"], 0) << "a scan's normals are the grid triangles unless told otherwise";
+  EXPECT_EQ(j["parameters"]["pair_normal_agreement_deg"], 20.0) << "a scan's joint pairs agree in normal next to a crease";
+  EXPECT_EQ(j["parameters"]["refit_registration_normals"], true) << "and it registers with normals refitted after the denoise";
   for (const auto& v : j["views"]) EXPECT_EQ(v["normal_window"], 0);
   EXPECT_EQ(back.merge.left_out.size(), back.merge.left_out.view_ids.size());
   // The merge's steps, each timed; together no longer than the merge and simplification.
