@@ -328,12 +328,15 @@ int main(int argc, char** argv) {
       no_prior(views, truth, diag, dir);
       continue;
     }
-    // Ours with the defaults, then two variants: the final pass with the refreshes' own
-    // symmetric residual (final_symmetry 1), and no final pass over more samples; Open3D.
-    MultiviewOptions symmetric_final, no_final;
+    // Ours with the defaults, then three variants: the final pass with the refreshes' own
+    // symmetric residual (final_symmetry 1), no final pass over more samples, and pairs
+    // held to normals that agree within 20 degrees (--pair-normal-agreement); Open3D.
+    MultiviewOptions symmetric_final, no_final, agreeing;
     symmetric_final.final_symmetry = 1;
     no_final.final_samples = 0;
-    const std::vector<std::pair<const char*, MultiviewOptions>> variants{{"symmetric final", symmetric_final}, {"no final pass", no_final}};
+    agreeing.pair_normal_agreement_deg = 20;
+    const std::vector<std::pair<const char*, MultiviewOptions>> variants{
+        {"symmetric final", symmetric_final}, {"no final pass", no_final}, {"agreeing pairs", agreeing}};
     Summary ours, theirs, triangles;
     std::vector<Summary> ours_variant(variants.size());
     std::size_t accepted = 0, candidates = 0;

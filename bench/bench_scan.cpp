@@ -10,7 +10,8 @@
 // part as a share of its diagonal (with the best single view's), and each view's pose
 // error after registration (a view more than 1 degree off counts as misplaced). The PGM
 // recording is also replayed with each view's normals from the pixel window (auto), and
-// with the joint registration's pairs held to normals that agree within 20 degrees.
+// as before session 26: the joint registration's pairs the nearest points whatever their
+// normals, and its normals those each view was denoised along (not refitted after).
 //
 //   bench_scan [scene ...]     (default: builtin:part meshes/fandisk.off meshes/bunny00.off)
 #include <omp.h>
@@ -132,7 +133,8 @@ void print_variant(const std::string& dir, const ScanResult& r, const Manifest& 
 }
 
 // One recording of the scene in the format: the baseline, the replay, and what it found;
-// for PGM also the replay with the window's normals, and with pairs whose normals agree.
+// for PGM also the replay with the window's normals, and as before session 26 (the
+// registration's pairs the nearest points, its normals those the views were denoised along).
 void bench_recording(const std::string& scene, const sim::Renderer& renderer, FrameFormat format) {
   const std::string dir = "/tmp/scanpipe-bench-scan";
   fs::remove_all(dir);
@@ -143,11 +145,12 @@ void bench_recording(const std::string& scene, const sim::Renderer& renderer, Fr
   const ScanResult r = replay(dir, ScanOptions{});
   print_replay(r, m, floor_s);
   if (format == FrameFormat::pgm) {
-    ScanOptions window, agreeing;
+    ScanOptions window, nearest;
     window.normals.grid_radius = -1;
-    agreeing.merge.registration.pair_normal_agreement_deg = 20;
+    nearest.merge.registration.pair_normal_agreement_deg = 0;
+    nearest.refit_registration_normals = false;
     print_variant(dir, r, m, "with the window's normals", window);
-    print_variant(dir, r, m, "with pairs whose normals agree within 20 deg", agreeing);
+    print_variant(dir, r, m, "as before session 26 (nearest pairs, the normals the views were denoised along)", nearest);
   }
   std::fflush(stdout);
 }
