@@ -116,10 +116,10 @@ void print_replay(const ScanResult& r, const Manifest& m, double floor_s) {
 }
 
 // The same recording replayed with other options (`what` says which), against the
-// default replay `r`.
-void print_variant(const std::string& dir, const ScanResult& r, const Manifest& m, const char* what, const ScanOptions& o) {
+// default replay `r` and its pose errors `d`.
+void print_variant(const std::string& dir, const ScanResult& r, const PoseErrors& d, const Manifest& m, const char* what, const ScanOptions& o) {
   const ScanResult t = replay(dir, o);
-  const PoseErrors e = pose_errors(t, m), d = pose_errors(r, m);
+  const PoseErrors e = pose_errors(t, m);
   double normals_seconds = 0;
   for (const auto& v : t.views) normals_seconds += v.normals_seconds;
   std::printf("  %s (normal window radius %d on view 0): replay %.2f s (%.2fx the default's), normals %.2f s, register %.2f s (the default's %.2f), "
@@ -149,8 +149,9 @@ void bench_recording(const std::string& scene, const sim::Renderer& renderer, Fr
     window.normals.grid_radius = -1;
     nearest.merge.registration.pair_normal_agreement_deg = 0;
     nearest.refit_registration_normals = false;
-    print_variant(dir, r, m, "with the window's normals", window);
-    print_variant(dir, r, m, "as before session 26 (nearest pairs, the normals the views were denoised along)", nearest);
+    const PoseErrors d = pose_errors(r, m);
+    print_variant(dir, r, d, m, "with the window's normals", window);
+    print_variant(dir, r, d, m, "as before session 26 (nearest pairs, the normals the views were denoised along)", nearest);
   }
   std::fflush(stdout);
 }

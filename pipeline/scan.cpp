@@ -179,7 +179,7 @@ class ViewPipeline {
       no.viewpoint = Eigen::Vector3d::Zero();  // a view's points are in its camera's frame
       r.normal_window = estimate_normals(c, no);
       r.normals_seconds = seconds_since(t);
-      PreparedItem prepared{{}, r, {}};
+      PreparedItem prepared;
       if (o_.denoise) {
         t = Clock::now();
         bilateral_filter(c, default_bilateral(c));
