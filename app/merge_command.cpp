@@ -132,7 +132,8 @@ void add_merge(CLI::App& app, Context& ctx) {
       std::size_t accepted = 0;
       for (const auto& p : r.registration.pairs) accepted += p.accepted;
       j["summary"] = fmt::format("{} views, {} of {} pairs accepted, {} points merged, {} kept (DT {:.4g}) into {}", r.registration.poses.size(), accepted,
-                                 r.registration.pairs.size(), r.merged.size(), r.reduced.size(), r.space_interval, a->out);
+                                 r.registration.pairs.size(), r.merged.size(), r.reduced.size(), r.space_interval, a->out) +
+                     registration_caveat(r.registration);
       return j;
     };
   });

@@ -76,7 +76,8 @@ json write_job(const ScanResult& r, JobArgs& a, const JobFiles& f, OutputSet& ou
                            100 * r.accuracy->mean / r.accuracy->diagonal, r.best_view_accuracy ? r.best_view_accuracy->mean : 0.0);
   j["summary"] = fmt::format(
       "{} views, {} frames in {:.2f} s; {} of {} pairs accepted; {} points merged, {} kept; {:.2f} s after the last frame -> {}{}", r.views.size(),
-      r.frames, r.seconds, accepted, r.merge.registration.pairs.size(), r.merge.merged.size(), r.merge.reduced.size(), r.final_seconds, a.out, accuracy);
+      r.frames, r.seconds, accepted, r.merge.registration.pairs.size(), r.merge.merged.size(), r.merge.reduced.size(), r.final_seconds, a.out, accuracy) +
+                     registration_caveat(r.merge.registration);
   return j;
 }
 

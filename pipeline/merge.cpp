@@ -268,6 +268,12 @@ nlohmann::json merge_seconds_report(const MergeSeconds& s) {
   return {{"transform", s.transform}, {"low_quality", s.low_quality}, {"simplify", s.simplify}, {"fuse", s.fuse}};
 }
 
+std::string registration_caveat(const MultiviewResult& r) {
+  if (r.joint_converged || r.joint_refreshes == 0) return "";  // converged, or no joint refinement ran
+  return fmt::format("; the joint registration stopped at {} refreshes before converging: poses may still be off along a direction the views hold weakly",
+                     r.joint_refreshes);
+}
+
 nlohmann::json registration_report(const MultiviewResult& r) {
   nlohmann::json pairs = nlohmann::json::array(), poses = nlohmann::json::array();
   for (const auto& p : r.pairs)
@@ -276,7 +282,7 @@ nlohmann::json registration_report(const MultiviewResult& r) {
                      {"correction", p.correction}});
   for (const auto& p : r.poses) poses.push_back({{"rotation_sigma_deg", p.rotation_sigma_deg}, {"translation_sigma", p.translation_sigma}});
   return {{"seconds", r.seconds}, {"pairwise_seconds", r.pairwise_seconds}, {"joint_seconds", r.joint_seconds},
-          {"joint_refreshes", r.joint_refreshes}, {"pairs", pairs}, {"poses", poses}};
+          {"joint_refreshes", r.joint_refreshes}, {"joint_converged", r.joint_converged}, {"pairs", pairs}, {"poses", poses}};
 }
 
 }  // namespace scanpipe

@@ -425,10 +425,11 @@ struct Anderson {
 
 // One Ceres problem over every view's correction, the fixed view held; the pairs refreshed
 // and the problem solved until no view moves more than the convergence. Returns the
-// refreshes; `cost` is the final cost. `symmetry` weighs the source's normal in the
+// refreshes; `cost` is the final cost, `converged` whether the last solve moved no view
+// more than the convergence (false: the refreshes ran out first). `symmetry` weighs the source's normal in the
 // residual (pair_form::coefficients).
 int refine_jointly(std::vector<Edge>& edges, const std::vector<View>& views, std::vector<Pose6>& x, const MultiviewOptions& o, double reach,
-                   double symmetry, double diagonal, double& cost, const Progress& progress) {
+                   double symmetry, double diagonal, double& cost, bool& converged, const Progress& progress) {
   ceres::Problem problem;
   for (Edge& e : edges) problem.AddResidualBlock(new pair_form::FormCost(e.F), nullptr, x[e.i].data(), x[e.j].data());
   problem.SetParameterBlockConstant(x[o.fixed_view].data());
@@ -451,6 +452,7 @@ int refine_jointly(std::vector<Edge>& edges, const std::vector<View>& views, std
   };
   Anderson anderson(o.global_acceleration, diagonal);
   int refreshes = 0;
+  converged = false;
   double accepted_energy = std::numeric_limits<double>::infinity();
   std::vector<Pose6> plain;  // the last unaccelerated step's result
   while (refreshes < o.global_iterations) {
@@ -478,7 +480,8 @@ int refine_jointly(std::vector<Edge>& edges, const std::vector<View>& views, std
     }
     // The last refresh's result is final: an extrapolated point is only ever a place to
     // refresh at, never an answer.
-    if (moved < o.global_convergence || refreshes >= o.global_iterations) break;
+    converged = moved < o.global_convergence;
+    if (converged || refreshes >= o.global_iterations) break;
     plain = x;
     const std::vector<Pose6> next = anderson.next(before, x);
     std::copy(next.begin(), next.end(), x.begin());  // in place: Ceres holds pointers into x
@@ -488,9 +491,10 @@ int refine_jointly(std::vector<Edge>& edges, const std::vector<View>& views, std
 }
 
 // All accepted pairs, both directions, refined together; the fixed view held. Returns how
-// many times the pairs were refreshed.
+// many times the pairs were refreshed; `converged`: whether the refreshes before the final
+// pass converged (the final pass only polishes, at most final_refreshes times).
 int joint_refinement(const std::vector<View>& views, std::vector<PairReport>& pairs, std::vector<Pose6>& x, const MultiviewOptions& o,
-                     double diagonal, std::vector<ViewPose>& poses, const Progress& progress) {
+                     double diagonal, std::vector<ViewPose>& poses, bool& converged, const Progress& progress) {
   // The reach follows the noise: at least global_distance, and at least global_reach_rms
   // times the median accepted pair's rms, so that on noisy views the Tukey loss (c = half the
   // reach) does not cut into the true residuals' spread and bias the poses.
@@ -502,7 +506,7 @@ int joint_refinement(const std::vector<View>& views, std::vector<PairReport>& pa
   std::vector<std::size_t> edge_pair;
   std::vector<Edge> edges = joint_edges(views, pairs, o.global_samples, edge_pair);
   double cost = 0;
-  int refreshes = refine_jointly(edges, views, x, o, reach, o.symmetric ? 1.0 : 0.0, diagonal, cost, progress);
+  int refreshes = refine_jointly(edges, views, x, o, reach, o.symmetric ? 1.0 : 0.0, diagonal, cost, converged, progress);
   if (o.final_samples > o.global_samples) {
     // The final pass: new samples, so plain (nothing to extrapolate from), at most
     // final_refreshes refreshes. With one refresh the samples are searched once and not
@@ -512,7 +516,8 @@ int joint_refinement(const std::vector<View>& views, std::vector<PairReport>& pa
     last.global_iterations = o.final_refreshes;
     last.global_acceleration = 0;
     edges = joint_edges(views, pairs, o.final_samples, edge_pair, o.final_refreshes > 1);
-    refreshes += refine_jointly(edges, views, x, last, reach, o.symmetric ? o.final_symmetry : 0.0, diagonal, cost, progress);
+    bool polished = false;
+    refreshes += refine_jointly(edges, views, x, last, reach, o.symmetric ? o.final_symmetry : 0.0, diagonal, cost, polished, progress);
   }
   std::size_t active = 0;
   for (std::size_t k = 0; k < edges.size(); ++k) {
@@ -602,7 +607,8 @@ struct IncrementalRegistration::State {
     try {
       std::vector<Pose6> x = spanning_tree(p, motion, views.size(), o.fixed_view, warm);
       std::vector<ViewPose> poses(views.size());
-      joint_refinement(views, p, x, w, frame.diagonal, poses, {});
+      bool converged = false;
+      joint_refinement(views, p, x, w, frame.diagonal, poses, converged, {});
       warm = std::move(x);
     } catch (const Error&) {
     }
@@ -646,10 +652,11 @@ struct IncrementalRegistration::State {
     const auto t1 = SteadyClock::now();
     std::vector<Pose6> x = spanning_tree(out.pairs, motion, views.size(), o.fixed_view, warm);
     out.poses.resize(views.size());
-    // Refined as they came (refine_so_far) up to the last view: its pairs are what is new.
-    MultiviewOptions last = o;
-    if (o.warm_refreshes > 0 && !warm.empty() && warm.size() + 1 >= views.size()) last.global_iterations = std::min(o.global_iterations, o.warm_refreshes);
-    out.joint_refreshes = joint_refinement(views, out.pairs, x, last, frame.diagonal, out.poses, progress);
+    // Refined as they came (refine_so_far) up to the last view, the refinement starts near
+    // its end: the last view's pairs are what is new. It still runs until it converges, not
+    // for a fixed few refreshes: on the pinion's replay the poses crept for 13, and capped at
+    // 3 they stopped short (docs/registration.md, "Refreshes until converged").
+    out.joint_refreshes = joint_refinement(views, out.pairs, x, o, frame.diagonal, out.poses, out.joint_converged, progress);
     out.joint_seconds = seconds_since(t1);
     Eigen::Isometry3d to_centre = Eigen::Isometry3d::Identity(), from_centre = Eigen::Isometry3d::Identity();
     to_centre.translation() = -frame.centre;

@@ -29,8 +29,14 @@ struct MultiviewOptions {
   double max_prior_rotation_deg = 10; // a pair's correction beyond this disagrees with the priors
   double max_prior_translation = 0.05;  // ... or beyond this share of the diagonal
   double max_rms = 0.004;             // a pair's point-to-plane rms beyond this share of the diagonal is not trusted
-  int global_iterations = 10;         // at most this many correspondence refreshes of the joint problem,
-  double global_convergence = 1e-5;   // ... ending when no view moves more (radians + diagonals)
+  // At most this many correspondence refreshes of the joint problem, ending sooner when no
+  // view moves more than global_convergence (radians + diagonals). The bench's sets converge
+  // in 5-12; a pinion (a toothed shaft, never tuned on) crept along a direction its views
+  // hold weakly for 30-50, and stopped at 10 its translations were 4x farther from the
+  // truth (docs/registration.md, "Refreshes until converged"). MultiviewResult::
+  // joint_converged says which it was.
+  int global_iterations = 60;
+  double global_convergence = 1e-5;
   std::size_t global_acceleration = 3;  // Anderson acceleration of the refreshes: this many past steps (0: none)
   bool symmetric = true;              // joint residuals: symmetric (both normals), or point to plane
   std::size_t global_samples = 6000;  // per view and direction of each pair
@@ -57,9 +63,9 @@ struct MultiviewOptions {
   // (docs/registration.md, "Pairs that agree across a crease").
   double pair_normal_agreement_deg = 0;
   // IncrementalRegistration::refine_so_far: the views so far refined jointly with this
-  // many refreshes while the next view is captured; finish() then takes at most this many
-  // too, the last view's pairs being all that is new (0: none, finish() starts from the
-  // pairs' motions alone).
+  // many refreshes while the next view is captured; finish() then starts near its end, the
+  // last view's pairs being all that is new, and refreshes until converged (0: none,
+  // finish() starts from the pairs' motions alone).
   int warm_refreshes = 3;
   std::size_t warm_samples = 2000;    // ... with this many samples per edge direction (the pace: docs/registration.md)
   std::size_t fixed_view = 0;         // the view whose pose is held
@@ -88,6 +94,10 @@ struct MultiviewResult {
   double seconds = 0;
   double pairwise_seconds = 0, joint_seconds = 0;  // of which: the pairs' ICP, the joint refinement
   int joint_refreshes = 0;  // correspondence refreshes of the joint refinement
+  // Whether the joint refinement converged (no view moved more than global_convergence in
+  // its last refresh before the final pass); false: it stopped at its cap of refreshes,
+  // and the poses may still be creeping along a direction the views hold weakly.
+  bool joint_converged = false;
   double incremental_seconds = 0;  // of `seconds`, spent as the views arrived (IncrementalRegistration::add)
 };
 

@@ -105,6 +105,7 @@ TEST(Merge, ATurntableRunFromAnOffPriorIsRegisteredAndReduced) {
   EXPECT_GE(j["registration"]["pairs"].size(), 8u);
   EXPECT_EQ(j["registration"]["poses"].size(), 8u);
   EXPECT_GT(j["registration"]["joint_refreshes"].get<int>(), 0);
+  EXPECT_EQ(j["registration"]["joint_converged"], true);
   EXPECT_GT(j["registration"]["joint_seconds"].get<double>(), 0);
   EXPECT_EQ(j["parameters"]["fuse_kept"], true) << "the kept points are fused unless --no-fuse";
   EXPECT_GT(j["seconds"]["fuse"].get<double>(), 0);

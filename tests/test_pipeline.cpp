@@ -57,7 +57,7 @@ TEST(Pipeline, AScanThroughTheFakeCameraIsRecordedAndReplayedToTheSameCloud) {
   std::size_t accepted = 0;
   for (const auto& p : r.merge.registration.pairs) accepted += p.accepted;
   EXPECT_GE(accepted, 4u) << "the ring of four at least";
-  EXPECT_LE(r.merge.registration.joint_refreshes, o.merge.registration.warm_refreshes) << "the views refined together as they came";
+  EXPECT_TRUE(r.merge.registration.joint_converged);
   ASSERT_TRUE(r.accuracy && r.best_view_accuracy);
   std::printf("scan: %zu points merged, %zu kept, mean distance to the part %.4f mm (%.4f%% of the diagonal), best view %.4f mm; "
               "%.2f s after the last frame\n",

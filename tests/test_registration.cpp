@@ -407,13 +407,21 @@ TEST(Multiview, AcceleratedRefreshesEndSoonerAtPosesAsGood) {
   std::printf("fandisk, 8 views, 0.2%% noise: plain %d refreshes, mean %.4f deg; accelerated %d refreshes, mean %.4f deg\n", a.joint_refreshes,
               mean_error(a), b.joint_refreshes, mean_error(b));
   EXPECT_LT(b.joint_refreshes, a.joint_refreshes);
+  EXPECT_TRUE(b.joint_converged) << "within the default cap";
   EXPECT_LT(mean_error(b), 1.25 * mean_error(a) + 0.002);
+  // Capped short of convergence, the result says so.
+  MultiviewOptions capped;
+  capped.global_iterations = 2;
+  capped.final_samples = 0;
+  const MultiviewResult c = register_views(t.views, priors, capped);
+  EXPECT_EQ(c.joint_refreshes, 2);
+  EXPECT_FALSE(c.joint_converged) << "two refreshes from the pairs' motions do not converge at 0.2% noise";
 }
 
-TEST(Multiview, ViewsRefinedBetweenArrivalsLeaveTheEndAFewRefreshes) {
+TEST(Multiview, ViewsRefinedBetweenArrivalsLeaveTheEndFewerRefreshes) {
   // A scan refines the views so far while the next is captured (refine_so_far); after the
-  // last view the joint refinement then takes at most warm_refreshes refreshes, where from
-  // the pairs' motions alone it takes up to global_iterations, and ends as near the truth.
+  // last view the joint refinement then converges in fewer refreshes than from the pairs'
+  // motions alone, and ends as near the truth.
   const Turntable t = turntable(read_mesh(data_file("meshes/fandisk.off")), 6, 0.0005, 3);
   const std::vector<Eigen::Isometry3d> priors = perturbed(t, 7);
   const RegistrationFrame frame = registration_frame(t.views[0], priors[0]);
@@ -433,7 +441,7 @@ TEST(Multiview, ViewsRefinedBetweenArrivalsLeaveTheEndAFewRefreshes) {
   }
   std::printf("refined between arrivals: %d refreshes at the end, mean %.4f deg; from the pairs alone %d, mean %.4f deg\n", b.joint_refreshes,
               mean_warm, a.joint_refreshes, mean_cold);
-  EXPECT_LE(b.joint_refreshes, o.warm_refreshes);
+  EXPECT_TRUE(a.joint_converged && b.joint_converged);
   EXPECT_GT(a.joint_refreshes, b.joint_refreshes);
   EXPECT_LT(mean_warm, 1.25 * mean_cold + 0.002);
 }
