@@ -470,7 +470,9 @@ int refine_jointly(std::vector<Edge>& edges, const std::vector<View>& views, std
     accepted_energy = energy;
     const std::vector<Pose6> before = x;
     ceres::Solve(so, &problem, &summary);
-    report(progress, "register", 0.5 + 0.5 * refreshes / o.global_iterations);
+    // Most sets converge in 5-12 refreshes, a few run to the cap (60): a share of the cap
+    // would sit near half for most.
+    report(progress, "register", 0.5 + 0.5 * refreshes / (refreshes + 4.0));
     double moved = 0;
     for (std::size_t v = 0; v < x.size(); ++v) {
       double dw = 0, dt = 0;

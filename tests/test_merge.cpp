@@ -307,6 +307,20 @@ TEST(Merge, LeavingOutCoveredLowQualityPointsBringsTheMergeCloserToThePart) {
   EXPECT_LT(d_filtered, d_every);
 }
 
+// A registration whose joint refinement stopped at its cap says so on the summary line; a
+// converged one, or none (the views merged at their given poses), adds nothing.
+TEST(Merge, ARegistrationStoppedShortIsACaveatOfTheSummary) {
+  MultiviewResult r;
+  r.joint_refreshes = 60;
+  r.joint_converged = false;
+  const std::string caveat = registration_caveat(r);
+  EXPECT_NE(caveat.find("stopped at 60 refreshes before converging"), std::string::npos) << caveat;
+  r.joint_converged = true;
+  EXPECT_EQ(registration_caveat(r), "");
+  r = MultiviewResult{};
+  EXPECT_EQ(registration_caveat(r), "") << "no joint refinement ran";
+}
+
 TEST(Merge, BadPoseFilesAndUnplaceableViewsAreClearErrors) {
   Scratch s;
   write_text(s.path("few.yaml"), "views:\n  - id: 0\n    world_from_view: [1,0,0,0, 0,1,0,0, 0,0,1,0, 0,0,0,1]\n");
