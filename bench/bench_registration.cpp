@@ -340,6 +340,7 @@ int main(int argc, char** argv) {
     Summary ours, theirs, triangles;
     std::vector<Summary> ours_variant(variants.size());
     std::size_t accepted = 0, candidates = 0;
+    int converged = 0, refreshes = 0;
     double pairwise = 0, joint = 0, normals_window = 0, normals_triangles = 0;
     for (int seed = 0; seed < seeds; ++seed) {
       normals_window += noisy_set(clean, truth, noise, diag, seed, normals_before_noise, -1, views, priors) / seeds;
@@ -366,6 +367,8 @@ int main(int argc, char** argv) {
       theirs.add(errors(truth, c, views, diag), o3d_s, seeds);
       for (const auto& p : a.pairs) accepted += p.accepted;
       candidates += a.pairs.size();
+      converged += a.joint_converged;
+      refreshes += a.joint_refreshes;
       pairwise += a.pairwise_seconds / seeds;
       joint += a.joint_seconds / seeds;
     }
@@ -373,8 +376,9 @@ int main(int argc, char** argv) {
     for (std::size_t k = 0; k < variants.size(); ++k) print("", variants[k].first, ours_variant[k], theirs.seconds);
     print("", "grid triangles", triangles, theirs.seconds);
     print("", "open3d", theirs, theirs.seconds);
-    std::printf("%-22s scanpipe accepted %zu of %zu candidate pairs over the seeds; %.2f s pairwise, %.2f s joint (mean)\n", "", accepted, candidates,
-                pairwise, joint);
+    std::printf("%-22s scanpipe accepted %zu of %zu candidate pairs over the seeds; %.2f s pairwise, %.2f s joint (mean); the joint "
+                "refinement converged on %d of %d seeds, %.1f refreshes (mean, the final pass's included)\n",
+                "", accepted, candidates, pairwise, joint, converged, seeds, static_cast<double>(refreshes) / seeds);
     std::printf("%-22s the views' normals, not in the seconds above: the window %.2f s, the triangles %.2f s a set (mean); with them "
                 "scanpipe takes %.2fx and %.2fx Open3D's time\n",
                 "", normals_window, normals_triangles, (ours.seconds + normals_window) / theirs.seconds,
