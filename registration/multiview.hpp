@@ -31,10 +31,10 @@ struct MultiviewOptions {
   double max_rms = 0.004;             // a pair's point-to-plane rms beyond this share of the diagonal is not trusted
   // At most this many correspondence refreshes of the joint problem, ending sooner when no
   // view moves more than global_convergence (radians + diagonals). The bench's sets converge
-  // in 5-12; a pinion (a toothed shaft, never tuned on) crept along a direction its views
-  // hold weakly for 30-50, and stopped at 10 its translations were 4x farther from the
-  // truth (docs/registration.md, "Refreshes until converged"). MultiviewResult::
-  // joint_converged says which it was.
+  // in 6-12 on average; a pinion (a toothed shaft, never tuned on) crept along a direction
+  // its views hold weakly for 33 on average, and stopped at 10 its translations were 4.6
+  // times farther from the truth (docs/registration.md, "Refreshes until converged").
+  // MultiviewResult::joint_converged says which it was.
   int global_iterations = 60;
   double global_convergence = 1e-5;
   std::size_t global_acceleration = 3;  // Anderson acceleration of the refreshes: this many past steps (0: none)
