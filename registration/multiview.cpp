@@ -423,10 +423,24 @@ struct Anderson {
   }
 };
 
+// Whether the joint refreshes have reached the noise floor of noisy views: the last steps
+// within 10 times the convergence and none of the last 3 smaller than every one before.
+// On views with 0.2% noise the steps stop shrinking at 1-2e-5 as the pairs re-form around
+// the noise, and would run to the cap; a creep along a weakly held direction (the pinion's
+// 2-7e-4 per refresh) is far above the band and goes on (docs/registration.md, "Refreshes
+// until converged").
+bool at_noise_floor(const std::vector<double>& steps, double convergence) {
+  constexpr std::size_t recent = 3;
+  if (steps.size() <= recent || steps.back() >= 10 * convergence) return false;
+  const auto split = steps.end() - static_cast<std::ptrdiff_t>(recent);
+  return *std::min_element(split, steps.end()) >= *std::min_element(steps.begin(), split);
+}
+
 // One Ceres problem over every view's correction, the fixed view held; the pairs refreshed
 // and the problem solved until no view moves more than the convergence. Returns the
 // refreshes; `cost` is the final cost, `converged` whether the last solve moved no view
-// more than the convergence (false: the refreshes ran out first). `symmetry` weighs the source's normal in the
+// more than the convergence, or the steps reached the noise floor (false: the refreshes
+// ran out first). `symmetry` weighs the source's normal in the
 // residual (pair_form::coefficients).
 int refine_jointly(std::vector<Edge>& edges, const std::vector<View>& views, std::vector<Pose6>& x, const MultiviewOptions& o, double reach,
                    double symmetry, double diagonal, double& cost, bool& converged, const Progress& progress) {
@@ -455,6 +469,7 @@ int refine_jointly(std::vector<Edge>& edges, const std::vector<View>& views, std
   converged = false;
   double accepted_energy = std::numeric_limits<double>::infinity();
   std::vector<Pose6> plain;  // the last unaccelerated step's result
+  std::vector<double> steps;  // how far the views moved at each refresh
   while (refreshes < o.global_iterations) {
     ++refreshes;
     double energy = refresh_all();
@@ -482,7 +497,8 @@ int refine_jointly(std::vector<Edge>& edges, const std::vector<View>& views, std
     }
     // The last refresh's result is final: an extrapolated point is only ever a place to
     // refresh at, never an answer.
-    converged = moved < o.global_convergence;
+    steps.push_back(moved);
+    converged = moved < o.global_convergence || at_noise_floor(steps, o.global_convergence);
     if (converged || refreshes >= o.global_iterations) break;
     plain = x;
     const std::vector<Pose6> next = anderson.next(before, x);

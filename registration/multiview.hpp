@@ -94,9 +94,10 @@ struct MultiviewResult {
   double seconds = 0;
   double pairwise_seconds = 0, joint_seconds = 0;  // of which: the pairs' ICP, the joint refinement
   int joint_refreshes = 0;  // correspondence refreshes of the joint refinement
-  // Whether the joint refinement converged (no view moved more than global_convergence in
-  // its last refresh before the final pass); false: it stopped at its cap of refreshes,
-  // and the poses may still be creeping along a direction the views hold weakly.
+  // Whether the joint refinement converged before the final pass: no view moved more than
+  // global_convergence in its last refresh, or the steps stopped shrinking within 10 times
+  // that (the noise floor of noisy views); false: it stopped at its cap of refreshes, and
+  // the poses may still be creeping along a direction the views hold weakly.
   bool joint_converged = false;
   double incremental_seconds = 0;  // of `seconds`, spent as the views arrived (IncrementalRegistration::add)
 };
