@@ -86,8 +86,8 @@ void write_poses(const std::string& path, const MultiviewResult& r);
 std::vector<Eigen::Isometry3d> read_poses(const std::string& path, std::size_t expected_views);
 
 // The registration's part of a report: its seconds (in all, the pairs' ICP, the joint
-// refinement), the joint problem's refreshes and whether it converged, every candidate pair's numbers, and each
-// pose's uncertainty.
+// refinement), the joint problem's refreshes and whether it converged, every candidate
+// pair's numbers, and each pose's uncertainty.
 nlohmann::json registration_report(const MultiviewResult& r);
 // For a command's summary line: what the user must know of a registration that stopped
 // short (its joint refinement at the cap, not converged), or nothing.

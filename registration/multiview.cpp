@@ -436,14 +436,20 @@ bool at_noise_floor(const std::vector<double>& steps, double convergence) {
   return *std::min_element(split, steps.end()) >= *std::min_element(steps.begin(), split);
 }
 
+// How a joint refinement ended: its refreshes, and whether the last solve moved no view
+// more than the convergence or the steps reached the noise floor (false: the refreshes ran
+// out first).
+struct Refined {
+  int refreshes = 0;
+  bool converged = false;
+};
+
 // One Ceres problem over every view's correction, the fixed view held; the pairs refreshed
-// and the problem solved until no view moves more than the convergence. Returns the
-// refreshes; `cost` is the final cost, `converged` whether the last solve moved no view
-// more than the convergence, or the steps reached the noise floor (false: the refreshes
-// ran out first). `symmetry` weighs the source's normal in the
-// residual (pair_form::coefficients).
-int refine_jointly(std::vector<Edge>& edges, const std::vector<View>& views, std::vector<Pose6>& x, const MultiviewOptions& o, double reach,
-                   double symmetry, double diagonal, double& cost, bool& converged, const Progress& progress) {
+// and the problem solved until no view moves more than the convergence. `cost` is the
+// final cost. `symmetry` weighs the source's normal in the residual
+// (pair_form::coefficients).
+Refined refine_jointly(std::vector<Edge>& edges, const std::vector<View>& views, std::vector<Pose6>& x, const MultiviewOptions& o, double reach,
+                       double symmetry, double diagonal, double& cost, const Progress& progress) {
   ceres::Problem problem;
   for (Edge& e : edges) problem.AddResidualBlock(new pair_form::FormCost(e.F), nullptr, x[e.i].data(), x[e.j].data());
   problem.SetParameterBlockConstant(x[o.fixed_view].data());
@@ -466,7 +472,7 @@ int refine_jointly(std::vector<Edge>& edges, const std::vector<View>& views, std
   };
   Anderson anderson(o.global_acceleration, diagonal);
   int refreshes = 0;
-  converged = false;
+  bool converged = false;
   double accepted_energy = std::numeric_limits<double>::infinity();
   std::vector<Pose6> plain;  // the last unaccelerated step's result
   std::vector<double> steps;  // how far the views moved at each refresh
@@ -485,8 +491,8 @@ int refine_jointly(std::vector<Edge>& edges, const std::vector<View>& views, std
     accepted_energy = energy;
     const std::vector<Pose6> before = x;
     ceres::Solve(so, &problem, &summary);
-    // Most sets converge in 5-12 refreshes, a few run to the cap (60): a share of the cap
-    // would sit near half for most.
+    // Most sets converge in 6-12 refreshes on average, a few run to the cap (60): a share
+    // of the cap would sit near half for most.
     report(progress, "register", 0.5 + 0.5 * refreshes / (refreshes + 4.0));
     double moved = 0;
     for (std::size_t v = 0; v < x.size(); ++v) {
@@ -505,14 +511,14 @@ int refine_jointly(std::vector<Edge>& edges, const std::vector<View>& views, std
     std::copy(next.begin(), next.end(), x.begin());  // in place: Ceres holds pointers into x
   }
   cost = summary.final_cost;
-  return refreshes;
+  return {refreshes, converged};
 }
 
-// All accepted pairs, both directions, refined together; the fixed view held. Returns how
-// many times the pairs were refreshed; `converged`: whether the refreshes before the final
-// pass converged (the final pass only polishes, at most final_refreshes times).
-int joint_refinement(const std::vector<View>& views, std::vector<PairReport>& pairs, std::vector<Pose6>& x, const MultiviewOptions& o,
-                     double diagonal, std::vector<ViewPose>& poses, bool& converged, const Progress& progress) {
+// All accepted pairs, both directions, refined together; the fixed view held. Returns the
+// refreshes (the final pass's included) and whether those before the final pass converged
+// (the final pass only polishes, at most final_refreshes times).
+Refined joint_refinement(const std::vector<View>& views, std::vector<PairReport>& pairs, std::vector<Pose6>& x, const MultiviewOptions& o,
+                         double diagonal, std::vector<ViewPose>& poses, const Progress& progress) {
   // The reach follows the noise: at least global_distance, and at least global_reach_rms
   // times the median accepted pair's rms, so that on noisy views the Tukey loss (c = half the
   // reach) does not cut into the true residuals' spread and bias the poses.
@@ -524,7 +530,7 @@ int joint_refinement(const std::vector<View>& views, std::vector<PairReport>& pa
   std::vector<std::size_t> edge_pair;
   std::vector<Edge> edges = joint_edges(views, pairs, o.global_samples, edge_pair);
   double cost = 0;
-  int refreshes = refine_jointly(edges, views, x, o, reach, o.symmetric ? 1.0 : 0.0, diagonal, cost, converged, progress);
+  Refined refined = refine_jointly(edges, views, x, o, reach, o.symmetric ? 1.0 : 0.0, diagonal, cost, progress);
   if (o.final_samples > o.global_samples) {
     // The final pass: new samples, so plain (nothing to extrapolate from), at most
     // final_refreshes refreshes. With one refresh the samples are searched once and not
@@ -534,8 +540,7 @@ int joint_refinement(const std::vector<View>& views, std::vector<PairReport>& pa
     last.global_iterations = o.final_refreshes;
     last.global_acceleration = 0;
     edges = joint_edges(views, pairs, o.final_samples, edge_pair, o.final_refreshes > 1);
-    bool polished = false;
-    refreshes += refine_jointly(edges, views, x, last, reach, o.symmetric ? o.final_symmetry : 0.0, diagonal, cost, polished, progress);
+    refined.refreshes += refine_jointly(edges, views, x, last, reach, o.symmetric ? o.final_symmetry : 0.0, diagonal, cost, progress).refreshes;
   }
   std::size_t active = 0;
   for (std::size_t k = 0; k < edges.size(); ++k) {
@@ -544,7 +549,7 @@ int joint_refinement(const std::vector<View>& views, std::vector<PairReport>& pa
   }
   const double variance = active > 6 * x.size() ? 2 * cost / static_cast<double>(active - 6 * (x.size() - 1)) : 0;
   covariances(edges, x, o.fixed_view, variance, poses);
-  return refreshes;
+  return refined;
 }
 
 }  // namespace
@@ -625,8 +630,7 @@ struct IncrementalRegistration::State {
     try {
       std::vector<Pose6> x = spanning_tree(p, motion, views.size(), o.fixed_view, warm);
       std::vector<ViewPose> poses(views.size());
-      bool converged = false;
-      joint_refinement(views, p, x, w, frame.diagonal, poses, converged, {});
+      joint_refinement(views, p, x, w, frame.diagonal, poses, {});
       warm = std::move(x);
     } catch (const Error&) {
     }
@@ -674,7 +678,9 @@ struct IncrementalRegistration::State {
     // its end: the last view's pairs are what is new. It still runs until it converges, not
     // for a fixed few refreshes: on the pinion's replay the poses crept for 13, and capped at
     // 3 they stopped short (docs/registration.md, "Refreshes until converged").
-    out.joint_refreshes = joint_refinement(views, out.pairs, x, o, frame.diagonal, out.poses, out.joint_converged, progress);
+    const Refined refined = joint_refinement(views, out.pairs, x, o, frame.diagonal, out.poses, progress);
+    out.joint_refreshes = refined.refreshes;
+    out.joint_converged = refined.converged;
     out.joint_seconds = seconds_since(t1);
     Eigen::Isometry3d to_centre = Eigen::Isometry3d::Identity(), from_centre = Eigen::Isometry3d::Identity();
     to_centre.translation() = -frame.centre;
