@@ -27,3 +27,4 @@ scanpipe_bench(bench_registration scanpipe_registration scanpipe_reconstruct sca
 target_compile_definitions(bench_registration PRIVATE SCANPIPE_BENCH_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
 scanpipe_bench(bench_grid_normals scanpipe_reconstruct scanpipe_sim)
 scanpipe_bench(bench_scan scanpipe_pipeline scanpipe_reconstruct scanpipe_registration scanpipe_sim)
+scanpipe_bench(bench_pairing scanpipe_reconstruct scanpipe_sim)
