@@ -22,8 +22,10 @@
 // spends them before its registration, Open3D's script inside its own time).
 // --normals-before-noise estimates them on the decoded view before the noise (the
 // protocol of the runs before session 24; Open3D's script estimates its own either way).
+// --ray-noise adds the noise along each point's camera ray instead of on every axis: a
+// structured-light decode's own error (docs/registration.md, "Noise along the rays").
 //
-//   bench_registration [--seeds=N] [--normals-before-noise] [views = 8] [noise = 0.0005] [meshes ...]
+//   bench_registration [--seeds=N] [--normals-before-noise] [--ray-noise] [views = 8] [noise = 0.0005] [meshes ...]
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
@@ -128,9 +130,10 @@ void no_prior(const std::vector<PointCloud>& views, const std::vector<Eigen::Iso
   c.pairs = match_neighbours(views, co, 2);
   if (std::getenv("SCANPIPE_DEBUG"))
     for (const auto& p : c.pairs)
-      std::printf("  %zu-%zu %zu matches %zu inliers ov %.2f free %.3f: %s; off %.2f deg\n", p.source, p.target, p.coarse.matches, p.coarse.inliers,
-                  p.coarse.overlap, p.free_space,
-                  p.why.c_str(), rotation_between_deg(truth[p.target].inverse() * truth[p.source], p.coarse.target_from_source));
+      std::printf("  %zu-%zu %zu matches %zu inliers ov %.2f free %.3f: %s; features off %.2f deg, after ICP %.2f deg\n", p.source, p.target,
+                  p.coarse.matches, p.coarse.inliers, p.coarse.overlap, p.free_space, p.why.c_str(),
+                  rotation_between_deg(truth[p.target].inverse() * truth[p.source], p.coarse.target_from_source),
+                  rotation_between_deg(truth[p.target].inverse() * truth[p.source], p.target_from_source));
   // Chained before counting: the loop of the full turn can settle a neighbouring pair.
   std::string chain_error;
   try {
@@ -236,23 +239,33 @@ std::vector<PointCloud> with_normals(std::vector<PointCloud> organized, int grid
   return views;
 }
 
+// The point noise added to the decoded views.
+struct Noise {
+  double share = 0.0005;  // standard deviation per axis (along_rays: along the ray), a share of the diagonal
+  // Along each point's camera ray only, as a structured-light decode errs: the camera's
+  // pixel is fixed and the depth triangulated along its ray. Otherwise on every axis (the
+  // bench's default, which also moves points across the surface, past creases and edges).
+  bool along_rays = false;
+  // The normals estimated on the decoded view before the noise (the bench's protocol
+  // before session 24: ours then had normals the added noise never reached, where Open3D's
+  // script estimates its own from the noisy points), not after it.
+  bool normals_before = false;
+};
+
 // Point noise and priors of one seed (seed 0: the bench's single set of earlier runs).
-// `clean` holds the decoded views on their pixel grids; the views' normals are estimated
-// after the noise, as they would be from a noisier scanner, unless `normals_before_noise`
-// (the bench's protocol before session 24: ours then had normals the added noise never
-// reached, where Open3D's script estimates its own from the noisy points). Returns the
+// `clean` holds the decoded views on their pixel grids, in their camera frames. Returns the
 // seconds the views' normals took: a scan spends them before its registration, Open3D's
 // script inside its time.
-double noisy_set(const std::vector<PointCloud>& clean, const std::vector<Eigen::Isometry3d>& truth, double noise, double diag, int seed,
-               bool normals_before_noise, int grid_radius, std::vector<PointCloud>& views, std::vector<Eigen::Isometry3d>& priors) {
+double noisy_set(const std::vector<PointCloud>& clean, const std::vector<Eigen::Isometry3d>& truth, const Noise& noise, double diag, int seed,
+                 int grid_radius, std::vector<PointCloud>& views, std::vector<Eigen::Isometry3d>& priors) {
   std::mt19937 rng(static_cast<unsigned>(17 + 101 * seed));
   std::uniform_real_distribution<double> u(-1, 1);
-  std::normal_distribution<double> g(0, noise * diag);
+  std::normal_distribution<double> g(0, noise.share * diag);
   std::vector<PointCloud> noisy = clean;
   for (auto& view : noisy)
-    for (auto& p : view.positions) p += Eigen::Vector3d(g(rng), g(rng), g(rng));
+    for (auto& p : view.positions) p += noise.along_rays ? Eigen::Vector3d(g(rng) * p.normalized()) : Eigen::Vector3d(g(rng), g(rng), g(rng));
   const auto t0 = std::chrono::steady_clock::now();
-  if (normals_before_noise) {
+  if (noise.normals_before) {
     views = with_normals(clean, grid_radius);
     for (std::size_t v = 0; v < views.size(); ++v) views[v].positions = std::move(noisy[v].positions);
   } else {
@@ -278,7 +291,7 @@ int main(int argc, char** argv) {
   // SCANPIPE_NO_PRIOR_ONLY: only the no-prior part (no Open3D multiway run).
   const bool only_no_prior = std::getenv("SCANPIPE_NO_PRIOR_ONLY") != nullptr;
   int seeds = 4;
-  bool normals_before_noise = false;
+  Noise noise;
   std::vector<std::string> args;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
@@ -291,17 +304,20 @@ int main(int argc, char** argv) {
       }
       seeds = static_cast<int>(s);
     } else if (a == "--normals-before-noise") {
-      normals_before_noise = true;
+      noise.normals_before = true;
+    } else if (a == "--ray-noise") {
+      noise.along_rays = true;
     } else {
       args.push_back(a);
     }
   }
   const int n = args.size() > 0 ? std::atoi(args[0].c_str()) : 8;
-  const double noise = args.size() > 1 ? std::atof(args[1].c_str()) : 0.0005;
+  if (args.size() > 1) noise.share = std::atof(args[1].c_str());
   std::vector<std::string> meshes(args.begin() + std::min<std::ptrdiff_t>(2, static_cast<std::ptrdiff_t>(args.size())), args.end());
   if (meshes.empty()) meshes = {"meshes/fandisk.off", "meshes/bunny00.off", "meshes/couplingdown.off"};
-  std::printf("%d views, point noise %.3g%% of the diagonal, normals estimated %s it, priors 2-5 deg and 1-2%% off, %d seeds of noise and "
-              "priors; Open3D 0.16 multiway (tuned) in the same run\n", n, 100 * noise, normals_before_noise ? "before" : "after", seeds);
+  std::printf("%d views, point noise %.3g%% of the diagonal %s, normals estimated %s it, priors 2-5 deg and 1-2%% off, %d seeds of noise and "
+              "priors; Open3D 0.16 multiway (tuned) in the same run\n", n, 100 * noise.share, noise.along_rays ? "along the camera rays" : "per axis",
+              noise.normals_before ? "before" : "after", seeds);
   std::printf("%-22s %-15s %10s %10s %10s %10s %12s %8s %8s %11s %11s\n", "mesh", "method", "mean deg", "worst seed", "worst view", "mean t %",
               "worst t %", "seconds", "time/o3d", "aligned deg", "aligned t %");
   for (const std::string& mesh : meshes) {
@@ -319,7 +335,7 @@ int main(int argc, char** argv) {
       diag = std::max(diag, bounding_box(clean.back().positions).diagonal());
     }
     if (only_no_prior) {
-      noisy_set(clean, truth, noise, diag, 0, normals_before_noise, -1, views, priors);
+      noisy_set(clean, truth, noise, diag, 0, -1, views, priors);
       for (std::size_t v = 0; v < views.size(); ++v) write_cloud(dir + "/view_" + std::to_string(v) + ".ply", views[v]);
       nlohmann::json jt = nlohmann::json::array();
       for (const auto& T : truth) jt.push_back(std::vector<double>(T.matrix().data(), T.matrix().data() + 16));
@@ -343,7 +359,7 @@ int main(int argc, char** argv) {
     int converged = 0, refreshes = 0;
     double pairwise = 0, joint = 0, normals_window = 0, normals_triangles = 0;
     for (int seed = 0; seed < seeds; ++seed) {
-      normals_window += noisy_set(clean, truth, noise, diag, seed, normals_before_noise, -1, views, priors) / seeds;
+      normals_window += noisy_set(clean, truth, noise, diag, seed, -1, views, priors) / seeds;
       const auto poses = [](const MultiviewResult& r) {
         std::vector<Eigen::Isometry3d> est;
         for (const auto& p : r.poses) est.push_back(p.world_from_view);
@@ -357,7 +373,7 @@ int main(int argc, char** argv) {
       {  // the same noise and priors, the views' normals from the grid triangles
         std::vector<PointCloud> tri_views;
         std::vector<Eigen::Isometry3d> tri_priors;
-        normals_triangles += noisy_set(clean, truth, noise, diag, seed, normals_before_noise, 0, tri_views, tri_priors) / seeds;
+        normals_triangles += noisy_set(clean, truth, noise, diag, seed, 0, tri_views, tri_priors) / seeds;
         const MultiviewResult t = register_views(tri_views, tri_priors);
         triangles.add(errors(truth, poses(t), tri_views, diag), t.seconds, seeds);
       }
@@ -383,7 +399,7 @@ int main(int argc, char** argv) {
                 "scanpipe takes %.2fx and %.2fx Open3D's time\n",
                 "", normals_window, normals_triangles, (ours.seconds + normals_window) / theirs.seconds,
                 (triangles.seconds + normals_triangles) / theirs.seconds);
-    noisy_set(clean, truth, noise, diag, 0, normals_before_noise, -1, views, priors);
+    noisy_set(clean, truth, noise, diag, 0, -1, views, priors);
     no_prior(views, truth, diag, dir);
     std::fflush(stdout);
   }
