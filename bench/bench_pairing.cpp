@@ -25,6 +25,7 @@
 
 #include "bench_common.hpp"
 #include "bench_rig.hpp"
+#include "core/error.hpp"
 #include "core/kdtree.hpp"
 #include "core/recording.hpp"
 #include "reconstruct/reconstruct.hpp"
@@ -54,23 +55,26 @@ RayBins ray_bins(const std::vector<Eigen::Vector3d>& camera_points, double pitch
   double x1 = -1e300, y1 = -1e300;
   g.x0 = g.y0 = 1e300;
   for (const auto& p : camera_points) {
+    if (!(p.z() > 0)) continue;  // behind the camera: no ray, in no bin
     g.x0 = std::min(g.x0, p.x() / p.z()), x1 = std::max(x1, p.x() / p.z());
     g.y0 = std::min(g.y0, p.y() / p.z()), y1 = std::max(y1, p.y() / p.z());
   }
   g.nx = static_cast<int>((x1 - g.x0) / pitch) + 1;
   g.ny = static_cast<int>((y1 - g.y0) / pitch) + 1;
-  std::vector<std::uint32_t> bin(camera_points.size());
+  constexpr std::uint32_t none = ~std::uint32_t{0};
+  std::vector<std::uint32_t> bin(camera_points.size(), none);
   g.start.assign(static_cast<std::size_t>(g.nx) * static_cast<std::size_t>(g.ny) + 1, 0);
   for (std::size_t i = 0; i < camera_points.size(); ++i) {
     int x = 0, y = 0;
-    g.bin_of(camera_points[i], x, y);
+    if (!g.bin_of(camera_points[i], x, y)) continue;
     bin[i] = static_cast<std::uint32_t>(y * g.nx + x);
     ++g.start[bin[i] + 1];
   }
   for (std::size_t b = 1; b < g.start.size(); ++b) g.start[b] += g.start[b - 1];
   std::vector<std::uint32_t> next(g.start.begin(), g.start.end() - 1);
-  g.points.resize(camera_points.size());
-  for (std::size_t i = 0; i < camera_points.size(); ++i) g.points[next[bin[i]]++] = static_cast<std::uint32_t>(i);
+  g.points.resize(g.start.back());
+  for (std::size_t i = 0; i < camera_points.size(); ++i)
+    if (bin[i] != none) g.points[next[bin[i]]++] = static_cast<std::uint32_t>(i);
   return g;
 }
 
@@ -145,7 +149,7 @@ void compare(const std::string& mesh, const std::vector<Eigen::Vector3d>& querie
 
 }  // namespace
 
-int main(int argc, char** argv) {
+int main(int argc, char** argv) try {
   std::vector<std::string> meshes(argv + 1, argv + argc);
   if (meshes.empty()) meshes = {"meshes/fandisk.off", "meshes/bunny00.off", "meshes/couplingdown.off"};
   std::printf("nearest-point pairing, view 0's points (0.05%% noise) in view 1 at the true poses, one thread; ratios to the tree's nearest\n");
@@ -167,4 +171,7 @@ int main(int argc, char** argv) {
     std::filesystem::remove_all(dir);
   }
   return 0;
+} catch (const Error& e) {
+  std::fprintf(stderr, "bench_pairing: %s\n", e.what());
+  return 1;
 }
