@@ -24,6 +24,9 @@
 // protocol of the runs before session 24; Open3D's script estimates its own either way).
 // --ray-noise adds the noise along each point's camera ray instead of on every axis: a
 // structured-light decode's own error (docs/registration.md, "Noise along the rays").
+// Each set also prints how the reported 1-sigma holds: the views' errors over it, with the
+// default uncertainty and with the residuals counted as independent (docs/registration.md,
+// "How far the uncertainty holds").
 //
 //   bench_registration [--seeds=N] [--normals-before-noise] [--ray-noise] [views = 8] [noise = 0.0005] [meshes ...]
 #include <chrono>
@@ -201,6 +204,21 @@ void print(const char* mesh, const char* method, const Summary& s, double o3d_se
               100 * s.aligned_translation);
 }
 
+// How the reported 1-sigma holds: each free view's error over it, the rotation and the
+// view's motion at the part's centre (where translation_sigma is given), mean over the
+// views. A calibrated normal error gives 0.8 (one axis) to 1.6 (three alike).
+struct SigmaRatio {
+  double rotation = 0, translation = 0;
+  void add(const std::vector<Eigen::Isometry3d>& truth, const MultiviewResult& r, const Eigen::Vector3d& centre, int seeds) {
+    const double n = static_cast<double>(truth.size() - 1) * seeds;
+    for (std::size_t v = 1; v < truth.size(); ++v) {
+      const Eigen::Isometry3d& est = r.poses[v].world_from_view;
+      rotation += rotation_between_deg(truth[v], est) / r.poses[v].rotation_sigma_deg / n;
+      translation += ((est * truth[v].inverse()) * centre - centre).norm() / r.poses[v].translation_sigma / n;
+    }
+  }
+};
+
 // Open3D's multiway registration of the views in `dir` from `priors`.
 std::vector<Eigen::Isometry3d> open3d_poses(const std::vector<PointCloud>& views, const std::vector<Eigen::Isometry3d>& priors, double diag,
                                             const std::string& dir, double& seconds) {
@@ -355,6 +373,7 @@ int main(int argc, char** argv) {
         {"symmetric final", symmetric_final}, {"no final pass", no_final}, {"agreeing pairs", agreeing}};
     Summary ours, theirs, triangles;
     std::vector<Summary> ours_variant(variants.size());
+    SigmaRatio sigma_sandwich, sigma_independent;
     std::size_t accepted = 0, candidates = 0;
     int converged = 0, refreshes = 0;
     double pairwise = 0, joint = 0, normals_window = 0, normals_triangles = 0;
@@ -366,6 +385,13 @@ int main(int argc, char** argv) {
         return est;
       };
       const MultiviewResult a = register_views(views, priors);
+      {  // the same poses, their uncertainty from the residuals as independent
+        MultiviewOptions independent;
+        independent.uncertainty_cell = 0;
+        const Eigen::Vector3d centre = registration_frame(views, priors).centre;
+        sigma_sandwich.add(truth, a, centre, seeds);
+        sigma_independent.add(truth, register_views(views, priors, independent), centre, seeds);
+      }
       for (std::size_t k = 0; k < variants.size(); ++k) {
         const MultiviewResult b = register_views(views, priors, variants[k].second);
         ours_variant[k].add(errors(truth, poses(b), views, diag), b.seconds, seeds);
@@ -399,6 +425,9 @@ int main(int argc, char** argv) {
                 "scanpipe takes %.2fx and %.2fx Open3D's time\n",
                 "", normals_window, normals_triangles, (ours.seconds + normals_window) / theirs.seconds,
                 (triangles.seconds + normals_triangles) / theirs.seconds);
+    std::printf("%-22s scanpipe's 1-sigma: error over it %.2f in rotation, %.2f in translation (residuals as independent, "
+                "uncertainty_cell 0: %.2f, %.2f); calibrated 0.8-1.6\n",
+                "", sigma_sandwich.rotation, sigma_sandwich.translation, sigma_independent.rotation, sigma_independent.translation);
     noisy_set(clean, truth, noise, diag, 0, -1, views, priors);
     no_prior(views, truth, diag, dir);
     std::fflush(stdout);

@@ -12,6 +12,7 @@
 #include <memory>
 #include <numeric>
 #include <numbers>
+#include <unordered_map>
 
 #include <fmt/format.h>
 
@@ -308,10 +309,9 @@ double edge_rms(const Edge& e, const std::vector<View>& views, const std::vector
   return n ? std::sqrt(s / static_cast<double>(n)) : 0;
 }
 
-// 1-sigma pose uncertainty from the joint problem's information J^T J (each edge's 6+6
-// columns, dz^T A dz by its form; the fixed view left out), scaled by the residual variance.
-void covariances(const std::vector<Edge>& edges, const std::vector<Pose6>& x, std::size_t fixed, double residual_variance,
-                 std::vector<ViewPose>& poses) {
+// The joint problem's information J^T J (each edge's 6+6 columns, dz^T A dz by its form;
+// the fixed view left out, so it has full rank).
+Eigen::MatrixXd information(const std::vector<Edge>& edges, const std::vector<Pose6>& x, std::size_t fixed) {
   const auto slot = [&](std::size_t v) { return v < fixed ? v : v - 1; };
   const Eigen::Index n = 6 * static_cast<Eigen::Index>(x.size() - 1);
   Eigen::MatrixXd H = Eigen::MatrixXd::Zero(n, n);
@@ -326,12 +326,76 @@ void covariances(const std::vector<Edge>& edges, const std::vector<Pose6>& x, st
         if (view[a] != fixed && view[b] != fixed)
           H.block<6, 6>(6 * static_cast<Eigen::Index>(slot(view[a])), 6 * static_cast<Eigen::Index>(slot(view[b]))) += He.block<6, 6>(6 * a, 6 * b);
   }
+  return H;
+}
+
+// A sample's cell of side `cell` in the centred frame, as one key (21 bits an axis: the
+// part spans a few hundred cells at most).
+std::int64_t cell_key(const Eigen::Vector3d& p, double cell) {
+  const auto axis = [&](double c) { return (static_cast<std::int64_t>(std::floor(c / cell)) + (1 << 20)) & ((1 << 21) - 1); };
+  return axis(p.x()) | axis(p.y()) << 21 | axis(p.z()) << 42;
+}
+
+// The meat of the sandwich: B = sum over cells c of S_c S_c^T, S_c the gradient of the
+// cost's residuals whose sample lies in c (rho a^T dz per residual rho = a.z, summed per
+// edge and cell as 16-vectors first, one product by dz per edge and cell).
+Eigen::MatrixXd clustered_scores(const std::vector<Edge>& edges, const std::vector<View>& views, const std::vector<Pose6>& x, std::size_t fixed,
+                                 double symmetry, double cell) {
+  std::vector<std::unordered_map<std::int64_t, pair_form::Vector16>> sums(edges.size());
+#pragma omp parallel for schedule(dynamic)
+  for (std::size_t k = 0; k < edges.size(); ++k) {
+    const Edge& e = edges[k];
+    const Eigen::Isometry3d Ti = isometry(x[e.i]);
+    pair_form::Vector16 z;
+    pair_form::motion_features(x[e.i].data(), x[e.j].data(), z, nullptr);
+    const PointCloud &source = views[e.i].full(), &target = views[e.j].full();
+    // Samples in scan order mostly share their predecessor's cell: one lookup per run.
+    std::int64_t last = -1;
+    pair_form::Vector16* sum = nullptr;
+    for (std::size_t s = 0; s < e.pairs.size(); ++s) {
+      const Pair& pr = e.pairs[s];
+      if (pr.weight == 0) continue;
+      const Eigen::Vector3d& p = source.positions[s * e.stride];
+      const std::int64_t key = cell_key(Ti * p, cell);
+      if (key != last) sum = &sums[k].try_emplace(key, pair_form::Vector16::Zero()).first->second, last = key;
+      const pair_form::Vector16 a = pair_form::coefficients(p, source.normals[s * e.stride], target.positions[pr.target], target.normals[pr.target], pr.weight, symmetry);
+      *sum += a.dot(z) * a;
+    }
+  }
+  const auto slot = [&](std::size_t v) { return v < fixed ? v : v - 1; };
+  const Eigen::Index n = 6 * static_cast<Eigen::Index>(x.size() - 1);
+  std::unordered_map<std::int64_t, Eigen::VectorXd> score;
+  for (std::size_t k = 0; k < edges.size(); ++k) {
+    pair_form::Vector16 z;
+    Eigen::Matrix<double, 16, 12> dz;
+    pair_form::motion_features(x[edges[k].i].data(), x[edges[k].j].data(), z, &dz);
+    for (const auto& [key, sum] : sums[k]) {
+      auto [it, fresh] = score.try_emplace(key, Eigen::VectorXd::Zero(n));
+      const Eigen::Matrix<double, 12, 1> g = dz.transpose() * sum;
+      if (edges[k].i != fixed) it->second.segment<6>(6 * static_cast<Eigen::Index>(slot(edges[k].i))) += g.head<6>();
+      if (edges[k].j != fixed) it->second.segment<6>(6 * static_cast<Eigen::Index>(slot(edges[k].j))) += g.tail<6>();
+    }
+  }
+  Eigen::MatrixXd B = Eigen::MatrixXd::Zero(n, n);
+  for (const auto& [key, S] : score) B.selfadjointView<Eigen::Lower>().rankUpdate(S);
+  return B.selfadjointView<Eigen::Lower>();
+}
+
+// 1-sigma pose uncertainty along each view's worst axis (rotation, and translation at the
+// part's centre, the frame's origin). With `cell` > 0 the sandwich H^-1 B H^-1
+// (clustered_scores); with 0, H^-1 scaled by the residual variance, as if every residual
+// were independent.
+void covariances(const std::vector<Edge>& edges, const std::vector<View>& views, const std::vector<Pose6>& x, std::size_t fixed,
+                 double residual_variance, double symmetry, double cell, std::vector<ViewPose>& poses) {
+  const Eigen::MatrixXd H = information(edges, x, fixed);
   const Eigen::LDLT<Eigen::MatrixXd> ldlt(H);
   if (ldlt.info() != Eigen::Success || !ldlt.isPositive()) return;
-  const Eigen::MatrixXd C = ldlt.solve(Eigen::MatrixXd::Identity(n, n)) * residual_variance;
+  const Eigen::MatrixXd H_inv = ldlt.solve(Eigen::MatrixXd::Identity(H.rows(), H.cols()));
+  const Eigen::MatrixXd C = cell > 0 ? Eigen::MatrixXd(H_inv * clustered_scores(edges, views, x, fixed, symmetry, cell) * H_inv)
+                                      : Eigen::MatrixXd(H_inv * residual_variance);
   for (std::size_t v = 0; v < x.size(); ++v) {
     if (v == fixed) continue;
-    const Eigen::Index o = 6 * static_cast<Eigen::Index>(slot(v));
+    const Eigen::Index o = 6 * static_cast<Eigen::Index>(v < fixed ? v : v - 1);
     const Eigen::Matrix3d Cw = C.block<3, 3>(o, o), Ct = C.block<3, 3>(o + 3, o + 3);
     poses[v].rotation_sigma_deg = std::sqrt(std::max(0.0, Cw.selfadjointView<Eigen::Lower>().eigenvalues().maxCoeff())) * 180 / std::numbers::pi;
     poses[v].translation_sigma = std::sqrt(std::max(0.0, Ct.selfadjointView<Eigen::Lower>().eigenvalues().maxCoeff()));
@@ -531,6 +595,7 @@ Refined joint_refinement(const std::vector<View>& views, std::vector<PairReport>
   std::vector<Edge> edges = joint_edges(views, pairs, o.global_samples, edge_pair);
   double cost = 0;
   Refined refined = refine_jointly(edges, views, x, o, reach, o.symmetric ? 1.0 : 0.0, diagonal, cost, progress);
+  double symmetry = o.symmetric ? 1.0 : 0.0;
   if (o.final_samples > o.global_samples) {
     // The final pass: new samples, so plain (nothing to extrapolate from), at most
     // final_refreshes refreshes. With one refresh the samples are searched once and not
@@ -540,7 +605,8 @@ Refined joint_refinement(const std::vector<View>& views, std::vector<PairReport>
     last.global_iterations = o.final_refreshes;
     last.global_acceleration = 0;
     edges = joint_edges(views, pairs, o.final_samples, edge_pair, o.final_refreshes > 1);
-    refined.refreshes += refine_jointly(edges, views, x, last, reach, o.symmetric ? o.final_symmetry : 0.0, diagonal, cost, progress).refreshes;
+    symmetry = o.symmetric ? o.final_symmetry : 0.0;
+    refined.refreshes += refine_jointly(edges, views, x, last, reach, symmetry, diagonal, cost, progress).refreshes;
   }
   std::size_t active = 0;
   for (std::size_t k = 0; k < edges.size(); ++k) {
@@ -548,7 +614,7 @@ Refined joint_refinement(const std::vector<View>& views, std::vector<PairReport>
     for (const auto& pr : edges[k].pairs) active += pr.weight > 0;
   }
   const double variance = active > 6 * x.size() ? 2 * cost / static_cast<double>(active - 6 * (x.size() - 1)) : 0;
-  covariances(edges, x, o.fixed_view, variance, poses);
+  covariances(edges, views, x, o.fixed_view, variance, symmetry, o.uncertainty_cell * diagonal, poses);
   return refined;
 }
 
@@ -577,6 +643,8 @@ struct IncrementalRegistration::State {
       throw Error("", "candidate_share", fmt::format("{} is not a share in (0, 1]", o.candidate_share));
     if (!(o.final_symmetry >= 0 && o.final_symmetry <= 1))
       throw Error("", "final_symmetry", fmt::format("{} is not a weight in [0, 1]", o.final_symmetry));
+    if (!(o.uncertainty_cell >= 0 && o.uncertainty_cell <= 1))
+      throw Error("", "uncertainty_cell", fmt::format("{} is not a share of the diagonal in [0, 1] (0: residuals as independent)", o.uncertainty_cell));
     if (!(o.pair_normal_agreement_deg >= 0 && o.pair_normal_agreement_deg <= 90))
       throw Error("", "pair_normal_agreement_deg", fmt::format("{} is not an angle from 0 to 90 degrees (0: off)", o.pair_normal_agreement_deg));
   }

@@ -69,6 +69,13 @@ struct MultiviewOptions {
   int warm_refreshes = 3;
   std::size_t warm_samples = 2000;    // ... with this many samples per edge direction (the pace: docs/registration.md)
   std::size_t fixed_view = 0;         // the view whose pose is held
+  // The poses' uncertainty: the joint problem's residuals grouped by the cell of this share
+  // of the diagonal their sample lies in, each cell's gradient one draw (a cluster-robust,
+  // "sandwich" covariance). A point's noise enters every residual it is in, to each
+  // neighbour and both ways, and a decode errs alike over a patch: counted as independent
+  // (0 here: the information J^T J scaled by the residual variance) the 1-sigma measured
+  // 2-10 times below the errors (docs/registration.md, "How far the uncertainty holds").
+  double uncertainty_cell = 0.02;
 };
 
 struct PairReport {
@@ -84,7 +91,9 @@ struct PairReport {
 
 struct ViewPose {
   Eigen::Isometry3d world_from_view = Eigen::Isometry3d::Identity();
-  double rotation_sigma_deg = 0, translation_sigma = 0;  // 1-sigma from the joint problem's covariance
+  // 1-sigma along the worst axis from the joint problem's covariance (MultiviewOptions::uncertainty_cell);
+  // the translation is the view's motion at the part's centre
+  double rotation_sigma_deg = 0, translation_sigma = 0;
 };
 
 struct MultiviewResult {

@@ -357,6 +357,43 @@ TEST(Multiview, CandidatesAreEachViewsLargestOverlapsUpToTheShare) {
   }
 }
 
+// The poses' uncertainty. A view's point noise enters every residual the point is in (to
+// each neighbour, both ways), so the information counted as from independent residuals
+// gives a 1-sigma below the errors; the residuals grouped by cell (the sandwich,
+// MultiviewOptions::uncertainty_cell) count that noise once. Each view's error over its
+// 1-sigma, mean over the free views and 3 sets of noise and priors: a calibrated normal
+// error gives 0.8 (one axis) to 1.6 (three alike).
+TEST(Multiview, TheUncertaintyCountsEachPointsNoiseOnceOverItsResiduals) {
+  const Mesh m = read_mesh(data_file("meshes/fandisk.off"));
+  MultiviewOptions independent;
+  independent.uncertainty_cell = 0;
+  double sandwich_ratio = 0, independent_ratio = 0, sandwich_sigma = 0, independent_sigma = 0;
+  for (std::uint64_t seed = 0; seed < 3; ++seed) {
+    const Turntable t = turntable(m, 8, 0.0005, 40 + seed);
+    const auto priors = perturbed(t, 50 + seed);
+    const MultiviewResult a = register_views(t.views, priors), b = register_views(t.views, priors, independent);
+    for (std::size_t v = 1; v < 8; ++v) {
+      const double deg = rotation_between_deg(t.truth[v], a.poses[v].world_from_view);
+      ASSERT_GT(a.poses[v].rotation_sigma_deg, 0) << "view " << v;
+      ASSERT_GT(b.poses[v].rotation_sigma_deg, 0) << "view " << v;
+      sandwich_ratio += deg / a.poses[v].rotation_sigma_deg / 21;
+      independent_ratio += rotation_between_deg(t.truth[v], b.poses[v].world_from_view) / b.poses[v].rotation_sigma_deg / 21;
+      sandwich_sigma += a.poses[v].rotation_sigma_deg / 21;
+      independent_sigma += b.poses[v].rotation_sigma_deg / 21;
+    }
+  }
+  std::printf("fandisk, 8 views, 0.05%% noise: error over 1-sigma %.2f grouped by cell (sigma %.4f deg), %.2f as independent (%.4f deg)\n",
+              sandwich_ratio, sandwich_sigma, independent_ratio, independent_sigma);
+  EXPECT_GT(sandwich_sigma, 1.2 * independent_sigma);
+  EXPECT_LT(sandwich_ratio, 0.8 * independent_ratio);
+  for (const double bad : {-0.01, 1.5, std::numeric_limits<double>::quiet_NaN()}) {
+    MultiviewOptions o;
+    o.uncertainty_cell = bad;
+    const Turntable t = turntable(m, 3, 0.0005, 40);
+    expect_error([&] { register_views(t.views, t.truth, o); }, {"uncertainty_cell", "[0, 1]"});
+  }
+}
+
 // Pairs across a sharp crease: a sample on one face next to it finds its nearest point on
 // the other face, where the residual keeps one sign instead of cancelling, and the views
 // slide along the crease. With pair_normal_agreement_deg such a sample takes the nearest
