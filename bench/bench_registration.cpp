@@ -249,9 +249,12 @@ std::vector<PointCloud> with_normals(std::vector<PointCloud> organized, int grid
     no.viewpoint = Eigen::Vector3d::Zero();
     no.grid_radius = grid_radius;
     estimate_normals(c, no);
-    PointCloud kept;
+    PointCloud kept;  // the pixel grid kept: the registration projects organized views onto their window planes
     kept.positions = std::move(c.positions);
     kept.normals = std::move(c.normals);
+    kept.pixels = std::move(c.pixels);
+    kept.width = c.width;
+    kept.height = c.height;
     views.push_back(std::move(kept));
   }
   return views;
@@ -362,15 +365,17 @@ int main(int argc, char** argv) {
       no_prior(views, truth, diag, dir);
       continue;
     }
-    // Ours with the defaults, then three variants: the final pass with the refreshes' own
-    // symmetric residual (final_symmetry 1), no final pass over more samples, and pairs
-    // held to normals that agree within 20 degrees (--pair-normal-agreement); Open3D.
-    MultiviewOptions symmetric_final, no_final, agreeing;
+    // Ours with the defaults, then four variants: the final pass with the refreshes' own
+    // symmetric residual (final_symmetry 1), no final pass over more samples, pairs held to
+    // normals that agree within 20 degrees (--pair-normal-agreement), and the points as
+    // decoded instead of projected onto their window planes (window_plane_turn_deg 0); Open3D.
+    MultiviewOptions symmetric_final, no_final, agreeing, unprojected;
     symmetric_final.final_symmetry = 1;
     no_final.final_samples = 0;
     agreeing.pair_normal_agreement_deg = 20;
+    unprojected.window_plane_turn_deg = 0;
     const std::vector<std::pair<const char*, MultiviewOptions>> variants{
-        {"symmetric final", symmetric_final}, {"no final pass", no_final}, {"agreeing pairs", agreeing}};
+        {"symmetric final", symmetric_final}, {"no final pass", no_final}, {"agreeing pairs", agreeing}, {"points unprojected", unprojected}};
     Summary ours, theirs, triangles;
     std::vector<Summary> ours_variant(variants.size());
     SigmaRatio sigma_sandwich, sigma_independent;

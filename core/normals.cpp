@@ -287,7 +287,7 @@ int chosen_radius(const PointCloud& c, const PixelGrid& g, const NormalOptions& 
   return o.grid_max_radius;
 }
 
-std::vector<Eigen::Vector3d> window_fits(const PointCloud& c, const PixelGrid& g, int r, const NormalOptions& o, const Eigen::Vector3d& vp) {
+std::vector<WindowFit> window_fits(const PointCloud& c, const PixelGrid& g, int r, const NormalOptions& o) {
   const Window w = window(r, o.max_edge_factor * g.median_edge);
   const long n = static_cast<long>(c.size());
   std::vector<WindowFit> fits(c.size());
@@ -305,12 +305,28 @@ std::vector<Eigen::Vector3d> window_fits(const PointCloud& c, const PixelGrid& g
       next[i] = fits[i].normal.squaredNorm() > 0 ? fit_window(c, g, static_cast<std::size_t>(i), w, &fits[i], cutoff) : fits[i];
     fits = std::move(next);
   }
+  return fits;
+}
+
+std::vector<Eigen::Vector3d> oriented_normals(const PointCloud& c, const std::vector<WindowFit>& fits, const Eigen::Vector3d& vp) {
   std::vector<Eigen::Vector3d> normals(c.size());
   for (std::size_t i = 0; i < c.size(); ++i) {
     normals[i] = fits[i].normal;
     if (normals[i].dot(vp - c.positions[i]) < 0) normals[i] = -normals[i];
   }
   return normals;
+}
+
+// Whether the cloud's normals within the 3 x 3 pixels around point i all lie within the
+// cosine `min_cos` of its own: no crease there.
+bool smooth_around(const PointCloud& c, const PixelGrid& g, std::size_t i, double min_cos) {
+  const int u0 = c.pixels[i].x(), v0 = c.pixels[i].y();
+  for (int dv = -1; dv <= 1; ++dv)
+    for (int du = -1; du <= 1; ++du) {
+      const std::int32_t j = g.id(u0 + du, v0 + dv);
+      if (j >= 0 && c.normals[i].dot(c.normals[static_cast<std::size_t>(j)]) < min_cos) return false;
+    }
+  return true;
 }
 }  // namespace
 
@@ -326,7 +342,31 @@ int grid_window_radius(const PointCloud& c, const NormalOptions& o) {
 std::vector<Eigen::Vector3d> window_normals(const PointCloud& c, int r, const NormalOptions& o, const Eigen::Vector3d& vp) {
   check_grid_options(o);
   if (r < 1) throw Error("", "grid_radius", fmt::format("a window needs a radius of at least 1, not {}", r));
-  return window_fits(c, pixel_grid(c), r, o, vp);
+  const PixelGrid g = pixel_grid(c);
+  return oriented_normals(c, window_fits(c, g, r, o), vp);
+}
+
+std::size_t project_to_window_planes(PointCloud& c, double max_turn_deg, const NormalOptions& o) {
+  check_grid_options(o);
+  if (!c.has_normals()) throw Error("", "normals", "the window planes' projection keeps off creases by the cloud's normals: it has none");
+  if (!(max_turn_deg > 0 && max_turn_deg < 90))
+    throw Error("", "max_turn_deg", fmt::format("{} is not an angle between 0 and 90 degrees", max_turn_deg));
+  const PixelGrid g = pixel_grid(c);
+  const std::vector<WindowFit> fits = window_fits(c, g, 1, o);
+  const double min_cos = std::cos(max_turn_deg * std::numbers::pi / 180);
+  std::vector<char> moves(c.size(), 0);
+  const long n = static_cast<long>(c.size());
+#pragma omp parallel for schedule(dynamic, 4096)
+  for (long i = 0; i < n; ++i)
+    moves[i] = fits[i].normal.squaredNorm() > 0 && smooth_around(c, g, static_cast<std::size_t>(i), min_cos);
+  // Moved after every test: a test reads its neighbours' normals, never their positions.
+  std::size_t moved = 0;
+  for (std::size_t i = 0; i < c.size(); ++i) {
+    if (!moves[i]) continue;
+    c.positions[i] += fits[i].normal * fits[i].normal.dot(fits[i].centroid - c.positions[i]);
+    ++moved;
+  }
+  return moved;
 }
 
 int estimate_normals(PointCloud& cloud, const NormalOptions& opt, const Progress& progress) {
@@ -341,7 +381,7 @@ int estimate_normals(PointCloud& cloud, const NormalOptions& opt, const Progress
     check_grid_options(opt);
     const PixelGrid g = pixel_grid(cloud);
     const int radius = chosen_radius(cloud, g, opt);
-    auto n = radius == 0 ? triangle_normals(cloud, g, opt.max_edge_factor, vp) : window_fits(cloud, g, radius, opt, vp);
+    auto n = radius == 0 ? triangle_normals(cloud, g, opt.max_edge_factor, vp) : oriented_normals(cloud, window_fits(cloud, g, radius, opt), vp);
     // Isolated pixels have no grid triangle (or window plane): PCA for those only.
     std::vector<std::uint32_t> missing;
     for (std::size_t i = 0; i < n.size(); ++i)

@@ -23,6 +23,9 @@ MergeOptions scan_merge_options() {
   MergeOptions o;
   o.registration.final_samples = 0;
   o.registration.pair_normal_agreement_deg = 20;
+  // The scan registers its views denoised (simplify/denoise.hpp) with their normals refitted:
+  // already smoothed, and its registration was measured so, not on window planes as well.
+  o.registration.window_plane_turn_deg = 0;
   return o;
 }
 

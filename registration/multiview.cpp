@@ -18,6 +18,7 @@
 
 #include "core/error.hpp"
 #include "core/kdtree.hpp"
+#include "core/normals.hpp"
 #include "core/stopwatch.hpp"
 #include "registration/pair_form.hpp"
 
@@ -118,16 +119,36 @@ RegistrationFrame registration_frame(const PointCloud& view, const Eigen::Isomet
 
 namespace {
 
+// The positions a view is registered by: an organized view's projected onto its window
+// planes off its creases (MultiviewOptions::window_plane_turn_deg), another's as they are.
+std::vector<Eigen::Vector3d> registered_positions(const PointCloud& view, double window_plane_turn_deg) {
+  if (!(window_plane_turn_deg > 0) || !view.organized()) return view.positions;
+  PointCloud grid;
+  grid.positions = view.positions;
+  grid.normals = view.normals;
+  grid.pixels = view.pixels;
+  grid.width = view.width;
+  grid.height = view.height;
+  // No crease refits of the planes: the points whose window they would keep to one side
+  // are the ones the crease test leaves alone. Two refits measured the same within 0.0004
+  // degrees and 0.0006% on 8 meshes, the registration taking 13-20% longer.
+  NormalOptions o;
+  o.crease_iterations = 0;
+  project_to_window_planes(grid, window_plane_turn_deg, o);
+  return std::move(grid.positions);
+}
+
 // A view moved by its prior into the centred frame, with its ICP pyramid (and the full
 // cloud and the coarse one for the overlap test, shared with the pyramid's levels when
 // they are the same reduction).
 View centred_view(const PointCloud& view, const Eigen::Isometry3d& prior, const Eigen::Vector3d& centre, const std::vector<IcpLevel>& levels,
-                  double coarse_voxel) {
+                  double coarse_voxel, double window_plane_turn_deg) {
+  const std::vector<Eigen::Vector3d> positions = registered_positions(view, window_plane_turn_deg);
   PointCloud c;
   c.positions.reserve(view.size());
   c.normals.reserve(view.size());
   for (std::size_t i = 0; i < view.size(); ++i) {
-    c.positions.push_back(prior * view.positions[i] - centre);
+    c.positions.push_back(prior * positions[i] - centre);
     c.normals.push_back(prior.linear() * view.normals[i]);
   }
   View w;
@@ -643,6 +664,8 @@ struct IncrementalRegistration::State {
       throw Error("", "candidate_share", fmt::format("{} is not a share in (0, 1]", o.candidate_share));
     if (!(o.final_symmetry >= 0 && o.final_symmetry <= 1))
       throw Error("", "final_symmetry", fmt::format("{} is not a weight in [0, 1]", o.final_symmetry));
+    if (!(o.window_plane_turn_deg >= 0 && o.window_plane_turn_deg < 90))
+      throw Error("", "window_plane_turn_deg", fmt::format("{} is not an angle from 0 (off) to under 90 degrees", o.window_plane_turn_deg));
     if (!(o.uncertainty_cell >= 0 && o.uncertainty_cell <= 1))
       throw Error("", "uncertainty_cell", fmt::format("{} is not a share of the diagonal in [0, 1] (0: residuals as independent)", o.uncertainty_cell));
     if (!(o.pair_normal_agreement_deg >= 0 && o.pair_normal_agreement_deg <= 90))
@@ -779,7 +802,7 @@ void IncrementalRegistration::add(const PointCloud& view, const Eigen::Isometry3
   const auto t0 = SteadyClock::now();
   const std::size_t k = s_->views.size();
   check_view(view, k);
-  s_->views.push_back(centred_view(view, prior, s_->frame.centre, s_->levels, s_->coarse_voxel));
+  s_->views.push_back(centred_view(view, prior, s_->frame.centre, s_->levels, s_->coarse_voxel, s_->o.window_plane_turn_deg));
   s_->priors.push_back(prior);
   for (std::size_t i = 0; i < k; ++i) s_->consider(i, k);
   // Each view's pairs while the next is captured. With a cap per view, those the cap
@@ -809,7 +832,7 @@ MultiviewResult register_views(const std::vector<PointCloud>& input, const std::
   // A set at once: the views set up in parallel, then every pair at once.
   s.views.resize(input.size());
 #pragma omp parallel for schedule(dynamic)
-  for (std::size_t v = 0; v < input.size(); ++v) s.views[v] = centred_view(input[v], priors[v], s.frame.centre, s.levels, s.coarse_voxel);
+  for (std::size_t v = 0; v < input.size(); ++v) s.views[v] = centred_view(input[v], priors[v], s.frame.centre, s.levels, s.coarse_voxel, o.window_plane_turn_deg);
   s.priors = priors;
   for (std::size_t i = 0; i < input.size(); ++i)
     for (std::size_t j = i + 1; j < input.size(); ++j) s.consider(i, j);

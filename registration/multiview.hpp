@@ -69,6 +69,13 @@ struct MultiviewOptions {
   int warm_refreshes = 3;
   std::size_t warm_samples = 2000;    // ... with this many samples per edge direction (the pace: docs/registration.md)
   std::size_t fixed_view = 0;         // the view whose pose is held
+  // Organized views (those that keep their pixel grid) are registered by their points
+  // projected onto their 3 x 3 window planes, except where their normals turn by more than
+  // this within the window (a crease); the poses apply to the views as given. On a face
+  // that takes the noise along the normal down threefold: measured better on most meshes,
+  // never tuned on included (docs/registration.md, "Views projected onto their window
+  // planes"). 0: the points as they are.
+  double window_plane_turn_deg = 10;
   // The poses' uncertainty: the joint problem's residuals grouped by the cell of this share
   // of the diagonal their sample lies in, each cell's gradient one draw (a cluster-robust,
   // "sandwich" covariance). A point's noise enters every residual it is in, to each

@@ -166,6 +166,59 @@ TEST(Normals, TheGridWindowGrowsWithTheNoiseAndKeepsToItsSideOfACrease) {
   for (std::size_t i = 0; i < c.size(); ++i) ASSERT_GT(c.normals[i].dot(-c.positions[i]), 0) << i;
 }
 
+// The window planes' projection (what a registration pairs): on the roof's faces each
+// point's noise along the normal falls by about the 3 x 3 window's count, with no shift of
+// the face; next to the crease, where the normals turn, the points stay as they are.
+TEST(Normals, PointsMoveOntoTheirWindowPlanesOffTheCrease) {
+  Roof roof = noisy_roof();
+  NormalOptions o;
+  o.grid_radius = -1;
+  estimate_normals(roof.cloud, o);
+  PointCloud c = roof.cloud;
+  const std::size_t moved = project_to_window_planes(c, 10, NormalOptions{});
+  // Signed distance to the roof z = 100 + |x| along its normal, on the faces (away from the
+  // crease and the border).
+  const auto spread = [&](const PointCloud& cloud, double& mean) {
+    double sum = 0, sum2 = 0;
+    int n = 0;
+    for (std::size_t i = 0; i < cloud.size(); ++i) {
+      const int u = cloud.pixels[i].x(), v = cloud.pixels[i].y();
+      if (v < 10 || v >= cloud.height - 10 || u < 20 || u >= cloud.width - 20 || (u > 70 && u < 90)) continue;
+      const Eigen::Vector3d& p = cloud.positions[i];
+      const double d = (p.z() - 100 - std::abs(p.x())) / std::sqrt(2.0);
+      sum += d;
+      sum2 += d * d;
+      ++n;
+    }
+    mean = sum / n;
+    return std::sqrt(sum2 / n);
+  };
+  double mean_before = 0, mean_after = 0;
+  const double before = spread(roof.cloud, mean_before), after = spread(c, mean_after);
+  std::size_t at_crease = 0, kept_at_crease = 0;
+  for (std::size_t i = 0; i < c.size(); ++i) {
+    const int u = c.pixels[i].x(), v = c.pixels[i].y();
+    if (v < 10 || v >= c.height - 10 || (u != 79 && u != 80)) continue;
+    ++at_crease;
+    kept_at_crease += c.positions[i] == roof.cloud.positions[i];
+  }
+  std::printf("roof: %zu of %zu points moved; faces' rms %.4f -> %.4f mm (mean %.4f -> %.4f); %zu of %zu next to the crease kept\n", moved,
+              c.size(), before, after, mean_before, mean_after, kept_at_crease, at_crease);
+  EXPECT_GT(moved, c.size() / 2);
+  EXPECT_LT(moved, c.size());
+  EXPECT_LT(after, 0.7 * before);  // measured 0.57
+  EXPECT_LT(std::abs(mean_after - mean_before), 0.005);
+  EXPECT_GT(kept_at_crease, at_crease * 9 / 10);
+  expect_error([&] { project_to_window_planes(c, 0, NormalOptions{}); }, {"max_turn_deg"});
+  expect_error([&] { project_to_window_planes(c, 90, NormalOptions{}); }, {"max_turn_deg"});
+  PointCloud bare = roof.cloud;
+  bare.normals.clear();
+  expect_error([&] { project_to_window_planes(bare, 10, NormalOptions{}); }, {"normals"});
+  PointCloud loose = roof.cloud;
+  loose.pixels.clear();
+  expect_error([&] { project_to_window_planes(loose, 10, NormalOptions{}); }, {"organized"});
+}
+
 TEST(Normals, BadGridWindowOptionsAreRefusedByName) {
   const Roof roof = noisy_roof();
   const auto refused = [&](auto set, std::initializer_list<std::string> words) {

@@ -230,6 +230,17 @@ Turntable turntable(const Mesh& m, int n, double noise, std::uint64_t seed) {
   return t;
 }
 
+// A CGAL mesh (scaled to about 150 mm) on the default rig's tilted turntable, 8 stops,
+// through the small camera, recorded into `dir`.
+Manifest rendered_turntable(const std::string& dir, const std::string& mesh) {
+  sim::Rig rig = sim::load_rig(sim::default_rig_path());
+  set_camera(rig, 640, 512, 1500);
+  rig.scene.mesh = data_file(mesh);
+  rig.scene.scale = 100;
+  sim::set_turntable_run(rig, 8);
+  return sim::render_recording(sim::Renderer(rig, sim::load_scene(rig)), dir);
+}
+
 // Each prior off by 2-5 degrees and 1-2% of the diagonal; view 0's exact (it is held).
 std::vector<Eigen::Isometry3d> perturbed(const Turntable& t, std::uint64_t seed) {
   std::mt19937 rng(static_cast<unsigned>(seed));
@@ -391,6 +402,58 @@ TEST(Multiview, TheUncertaintyCountsEachPointsNoiseOnceOverItsResiduals) {
     o.uncertainty_cell = bad;
     const Turntable t = turntable(m, 3, 0.0005, 40);
     expect_error([&] { register_views(t.views, t.truth, o); }, {"uncertainty_cell", "[0, 1]"});
+  }
+}
+
+// Organized views registered by their points projected onto their window planes (off the
+// creases), against the points as decoded: the bunny rendered on the default rig's tilted
+// table through the small camera, 8 stops, 0.05% noise added, the window normals
+// estimated after it. Over 3 sets of noise and priors.
+TEST(Multiview, ViewsOnTheirWindowPlanesRegisterNearerTheTruth) {
+  Scratch s;
+  const Manifest m = rendered_turntable(s.path("rec"), "meshes/bunny00.off");
+  std::vector<PointCloud> decoded;
+  std::vector<Eigen::Isometry3d> truth;
+  double diagonal = 0;
+  for (std::size_t v = 0; v < m.views.size(); ++v) {
+    decoded.push_back(reconstruct_view(s.path("rec"), v));
+    truth.emplace_back(Eigen::Isometry3d(m.views[v].pose).inverse());
+    diagonal = std::max(diagonal, bounding_box(decoded.back().positions).diagonal());
+  }
+  MultiviewOptions unprojected;
+  unprojected.window_plane_turn_deg = 0;
+  double projected_deg = 0, unprojected_deg = 0;
+  for (unsigned seed = 0; seed < 3; ++seed) {
+    std::mt19937 rng(17 + 101 * seed);
+    std::normal_distribution<double> g(0, 0.0005 * diagonal);
+    std::uniform_real_distribution<double> u(-1, 1);
+    std::vector<PointCloud> views = decoded;
+    std::vector<Eigen::Isometry3d> priors;
+    for (std::size_t v = 0; v < views.size(); ++v) {
+      for (auto& p : views[v].positions) p += Eigen::Vector3d(g(rng), g(rng), g(rng));
+      NormalOptions no;
+      no.viewpoint = Eigen::Vector3d::Zero();
+      no.grid_radius = -1;
+      estimate_normals(views[v], no);
+      Eigen::Isometry3d off = Eigen::Isometry3d::Identity();
+      if (v) {
+        off.linear() = Eigen::AngleAxisd((3.5 + 1.5 * u(rng)) * std::numbers::pi / 180, Eigen::Vector3d(u(rng), u(rng), u(rng)).normalized()).toRotationMatrix();
+        off.translation() = (0.015 + 0.005 * u(rng)) * diagonal * Eigen::Vector3d(u(rng), u(rng), u(rng)).normalized();
+      }
+      priors.push_back(off * truth[v]);
+    }
+    const MultiviewResult a = register_views(views, priors), b = register_views(views, priors, unprojected);
+    for (std::size_t v = 1; v < views.size(); ++v) {
+      projected_deg += rotation_between_deg(truth[v], a.poses[v].world_from_view) / 21;
+      unprojected_deg += rotation_between_deg(truth[v], b.poses[v].world_from_view) / 21;
+    }
+  }
+  std::printf("bunny, 8 rendered views, 0.05%% noise: mean %.4f deg on the window planes, %.4f as decoded\n", projected_deg, unprojected_deg);
+  EXPECT_LT(projected_deg, 0.85 * unprojected_deg);
+  for (const double bad : {-1.0, 90.0}) {
+    MultiviewOptions o;
+    o.window_plane_turn_deg = bad;
+    expect_error([&] { register_views(decoded, truth, o); }, {"window_plane_turn_deg"});
   }
 }
 
@@ -659,12 +722,7 @@ TEST(Coarse, AmbiguousPairsAreSettledByIcpWhereOneMotionPasses) {
   // motion refined by ICP and checked: where the rival falls into the other's basin or
   // fails, the pair is placed; where both pass, it stays refused, naming both.
   Scratch s;
-  sim::Rig rig = sim::load_rig(sim::default_rig_path());
-  set_camera(rig, 640, 512, 1500);
-  rig.scene.mesh = data_file("meshes/couplingdown.off");
-  rig.scene.scale = 100;
-  sim::set_turntable_run(rig, 8);
-  const Manifest m = sim::render_recording(sim::Renderer(rig, sim::load_scene(rig)), s.path("rec"));
+  const Manifest m = rendered_turntable(s.path("rec"), "meshes/couplingdown.off");
   std::vector<PointCloud> views;
   for (std::size_t v = 0; v < m.views.size(); ++v) {
     PointCloud c = reconstruct_view(s.path("rec"), v);
