@@ -346,7 +346,7 @@ std::vector<Eigen::Vector3d> window_normals(const PointCloud& c, int r, const No
   return oriented_normals(c, window_fits(c, g, r, o), vp);
 }
 
-std::size_t project_to_window_planes(PointCloud& c, double max_turn_deg, const NormalOptions& o) {
+std::vector<Eigen::Vector3d> positions_on_window_planes(const PointCloud& c, double max_turn_deg, const NormalOptions& o) {
   check_grid_options(o);
   if (!c.has_normals()) throw Error("", "normals", "the window planes' projection keeps off creases by the cloud's normals: it has none");
   if (!(max_turn_deg > 0 && max_turn_deg < 90))
@@ -354,18 +354,12 @@ std::size_t project_to_window_planes(PointCloud& c, double max_turn_deg, const N
   const PixelGrid g = pixel_grid(c);
   const std::vector<WindowFit> fits = window_fits(c, g, 1, o);
   const double min_cos = std::cos(max_turn_deg * std::numbers::pi / 180);
-  std::vector<char> moves(c.size(), 0);
+  std::vector<Eigen::Vector3d> moved = c.positions;
   const long n = static_cast<long>(c.size());
 #pragma omp parallel for schedule(dynamic, 4096)
   for (long i = 0; i < n; ++i)
-    moves[i] = fits[i].normal.squaredNorm() > 0 && smooth_around(c, g, static_cast<std::size_t>(i), min_cos);
-  // Moved after every test: a test reads its neighbours' normals, never their positions.
-  std::size_t moved = 0;
-  for (std::size_t i = 0; i < c.size(); ++i) {
-    if (!moves[i]) continue;
-    c.positions[i] += fits[i].normal * fits[i].normal.dot(fits[i].centroid - c.positions[i]);
-    ++moved;
-  }
+    if (fits[i].normal.squaredNorm() > 0 && smooth_around(c, g, static_cast<std::size_t>(i), min_cos))
+      moved[i] += fits[i].normal * fits[i].normal.dot(fits[i].centroid - c.positions[i]);
   return moved;
 }
 

@@ -64,14 +64,13 @@ std::vector<Eigen::Vector3d> grid_normals(const PointCloud& organized, double ma
 std::vector<Eigen::Vector3d> window_normals(const PointCloud& organized, int radius, const NormalOptions& options,
                                             const Eigen::Vector3d& viewpoint = Eigen::Vector3d::Zero());
 
-// Each point of an organized cloud moved along its 3 x 3 window's plane normal onto that
+// The points of an organized cloud, each moved along its 3 x 3 window's plane normal onto that
 // plane (fitted as window_normals fits it, with options.crease_iterations refits), except
 // where the cloud's own normals within those 3 x 3 pixels turn by more than
 // `max_turn_deg` from the point's (a crease, whose plane is neither face's). On a face
 // the point's noise along the normal falls by about the window's count; a registration
 // pairs such points (docs/registration.md, "Views projected onto their window planes").
-// Returns how many points moved.
-std::size_t project_to_window_planes(PointCloud& organized, double max_turn_deg, const NormalOptions& options);
+std::vector<Eigen::Vector3d> positions_on_window_planes(const PointCloud& organized, double max_turn_deg, const NormalOptions& options);
 
 // The window radius `options` gives this organized cloud: options.grid_radius when it is
 // set, otherwise the choice from the data (0: the triangles).

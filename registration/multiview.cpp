@@ -119,23 +119,15 @@ RegistrationFrame registration_frame(const PointCloud& view, const Eigen::Isomet
 
 namespace {
 
-// The positions a view is registered by: an organized view's projected onto its window
-// planes off its creases (MultiviewOptions::window_plane_turn_deg), another's as they are.
-std::vector<Eigen::Vector3d> registered_positions(const PointCloud& view, double window_plane_turn_deg) {
-  if (!(window_plane_turn_deg > 0) || !view.organized()) return view.positions;
-  PointCloud grid;
-  grid.positions = view.positions;
-  grid.normals = view.normals;
-  grid.pixels = view.pixels;
-  grid.width = view.width;
-  grid.height = view.height;
+// An organized view's positions projected onto its window planes off its creases
+// (MultiviewOptions::window_plane_turn_deg), the positions a view is registered by.
+std::vector<Eigen::Vector3d> projected_positions(const PointCloud& view, double window_plane_turn_deg) {
   // No crease refits of the planes: the points whose window they would keep to one side
   // are the ones the crease test leaves alone. Two refits measured the same within 0.0004
   // degrees and 0.0006% on 8 meshes, the registration taking 13-20% longer.
   NormalOptions o;
   o.crease_iterations = 0;
-  project_to_window_planes(grid, window_plane_turn_deg, o);
-  return std::move(grid.positions);
+  return positions_on_window_planes(view, window_plane_turn_deg, o);
 }
 
 // A view moved by its prior into the centred frame, with its ICP pyramid (and the full
@@ -143,7 +135,10 @@ std::vector<Eigen::Vector3d> registered_positions(const PointCloud& view, double
 // they are the same reduction).
 View centred_view(const PointCloud& view, const Eigen::Isometry3d& prior, const Eigen::Vector3d& centre, const std::vector<IcpLevel>& levels,
                   double coarse_voxel, double window_plane_turn_deg) {
-  const std::vector<Eigen::Vector3d> positions = registered_positions(view, window_plane_turn_deg);
+  std::vector<Eigen::Vector3d> projected;
+  const bool project = window_plane_turn_deg > 0 && view.organized();
+  if (project) projected = projected_positions(view, window_plane_turn_deg);
+  const std::vector<Eigen::Vector3d>& positions = project ? projected : view.positions;
   PointCloud c;
   c.positions.reserve(view.size());
   c.normals.reserve(view.size());
@@ -330,10 +325,12 @@ double edge_rms(const Edge& e, const std::vector<View>& views, const std::vector
   return n ? std::sqrt(s / static_cast<double>(n)) : 0;
 }
 
+// Where view v's 6 columns start among the free views' (the fixed view has none).
+Eigen::Index free_offset(std::size_t v, std::size_t fixed) { return 6 * static_cast<Eigen::Index>(v < fixed ? v : v - 1); }
+
 // The joint problem's information J^T J (each edge's 6+6 columns, dz^T A dz by its form;
 // the fixed view left out, so it has full rank).
 Eigen::MatrixXd information(const std::vector<Edge>& edges, const std::vector<Pose6>& x, std::size_t fixed) {
-  const auto slot = [&](std::size_t v) { return v < fixed ? v : v - 1; };
   const Eigen::Index n = 6 * static_cast<Eigen::Index>(x.size() - 1);
   Eigen::MatrixXd H = Eigen::MatrixXd::Zero(n, n);
   for (const Edge& e : edges) {
@@ -345,7 +342,7 @@ Eigen::MatrixXd information(const std::vector<Edge>& edges, const std::vector<Po
     for (int a = 0; a < 2; ++a)
       for (int b = 0; b < 2; ++b)
         if (view[a] != fixed && view[b] != fixed)
-          H.block<6, 6>(6 * static_cast<Eigen::Index>(slot(view[a])), 6 * static_cast<Eigen::Index>(slot(view[b]))) += He.block<6, 6>(6 * a, 6 * b);
+          H.block<6, 6>(free_offset(view[a], fixed), free_offset(view[b], fixed)) += He.block<6, 6>(6 * a, 6 * b);
   }
   return H;
 }
@@ -383,7 +380,6 @@ Eigen::MatrixXd clustered_scores(const std::vector<Edge>& edges, const std::vect
       *sum += a.dot(z) * a;
     }
   }
-  const auto slot = [&](std::size_t v) { return v < fixed ? v : v - 1; };
   const Eigen::Index n = 6 * static_cast<Eigen::Index>(x.size() - 1);
   std::unordered_map<std::int64_t, Eigen::VectorXd> score;
   for (std::size_t k = 0; k < edges.size(); ++k) {
@@ -393,8 +389,8 @@ Eigen::MatrixXd clustered_scores(const std::vector<Edge>& edges, const std::vect
     for (const auto& [key, sum] : sums[k]) {
       auto [it, fresh] = score.try_emplace(key, Eigen::VectorXd::Zero(n));
       const Eigen::Matrix<double, 12, 1> g = dz.transpose() * sum;
-      if (edges[k].i != fixed) it->second.segment<6>(6 * static_cast<Eigen::Index>(slot(edges[k].i))) += g.head<6>();
-      if (edges[k].j != fixed) it->second.segment<6>(6 * static_cast<Eigen::Index>(slot(edges[k].j))) += g.tail<6>();
+      if (edges[k].i != fixed) it->second.segment<6>(free_offset(edges[k].i, fixed)) += g.head<6>();
+      if (edges[k].j != fixed) it->second.segment<6>(free_offset(edges[k].j, fixed)) += g.tail<6>();
     }
   }
   Eigen::MatrixXd B = Eigen::MatrixXd::Zero(n, n);
@@ -416,7 +412,7 @@ void covariances(const std::vector<Edge>& edges, const std::vector<View>& views,
                                       : Eigen::MatrixXd(H_inv * residual_variance);
   for (std::size_t v = 0; v < x.size(); ++v) {
     if (v == fixed) continue;
-    const Eigen::Index o = 6 * static_cast<Eigen::Index>(v < fixed ? v : v - 1);
+    const Eigen::Index o = free_offset(v, fixed);
     const Eigen::Matrix3d Cw = C.block<3, 3>(o, o), Ct = C.block<3, 3>(o + 3, o + 3);
     poses[v].rotation_sigma_deg = std::sqrt(std::max(0.0, Cw.selfadjointView<Eigen::Lower>().eigenvalues().maxCoeff())) * 180 / std::numbers::pi;
     poses[v].translation_sigma = std::sqrt(std::max(0.0, Ct.selfadjointView<Eigen::Lower>().eigenvalues().maxCoeff()));
@@ -615,8 +611,8 @@ Refined joint_refinement(const std::vector<View>& views, std::vector<PairReport>
   std::vector<std::size_t> edge_pair;
   std::vector<Edge> edges = joint_edges(views, pairs, o.global_samples, edge_pair);
   double cost = 0;
-  Refined refined = refine_jointly(edges, views, x, o, reach, o.symmetric ? 1.0 : 0.0, diagonal, cost, progress);
-  double symmetry = o.symmetric ? 1.0 : 0.0;
+  double symmetry = o.symmetric ? 1.0 : 0.0;  // of the last refinement's residual, for the uncertainty
+  Refined refined = refine_jointly(edges, views, x, o, reach, symmetry, diagonal, cost, progress);
   if (o.final_samples > o.global_samples) {
     // The final pass: new samples, so plain (nothing to extrapolate from), at most
     // final_refreshes refreshes. With one refresh the samples are searched once and not

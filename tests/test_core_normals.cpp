@@ -175,7 +175,9 @@ TEST(Normals, PointsMoveOntoTheirWindowPlanesOffTheCrease) {
   o.grid_radius = -1;
   estimate_normals(roof.cloud, o);
   PointCloud c = roof.cloud;
-  const std::size_t moved = project_to_window_planes(c, 10, NormalOptions{});
+  c.positions = positions_on_window_planes(roof.cloud, 10, NormalOptions{});
+  std::size_t moved = 0;
+  for (std::size_t i = 0; i < c.size(); ++i) moved += c.positions[i] != roof.cloud.positions[i];
   // Signed distance to the roof z = 100 + |x| along its normal, on the faces (away from the
   // crease and the border).
   const auto spread = [&](const PointCloud& cloud, double& mean) {
@@ -209,14 +211,14 @@ TEST(Normals, PointsMoveOntoTheirWindowPlanesOffTheCrease) {
   EXPECT_LT(after, 0.7 * before);  // measured 0.57
   EXPECT_LT(std::abs(mean_after - mean_before), 0.005);
   EXPECT_GT(kept_at_crease, at_crease * 9 / 10);
-  expect_error([&] { project_to_window_planes(c, 0, NormalOptions{}); }, {"max_turn_deg"});
-  expect_error([&] { project_to_window_planes(c, 90, NormalOptions{}); }, {"max_turn_deg"});
+  expect_error([&] { positions_on_window_planes(c, 0, NormalOptions{}); }, {"max_turn_deg"});
+  expect_error([&] { positions_on_window_planes(c, 90, NormalOptions{}); }, {"max_turn_deg"});
   PointCloud bare = roof.cloud;
   bare.normals.clear();
-  expect_error([&] { project_to_window_planes(bare, 10, NormalOptions{}); }, {"normals"});
+  expect_error([&] { positions_on_window_planes(bare, 10, NormalOptions{}); }, {"normals"});
   PointCloud loose = roof.cloud;
   loose.pixels.clear();
-  expect_error([&] { project_to_window_planes(loose, 10, NormalOptions{}); }, {"organized"});
+  expect_error([&] { positions_on_window_planes(loose, 10, NormalOptions{}); }, {"organized"});
 }
 
 TEST(Normals, BadGridWindowOptionsAreRefusedByName) {
