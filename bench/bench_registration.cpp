@@ -199,7 +199,7 @@ struct Summary {
 };
 
 void print(const char* mesh, const char* method, const Summary& s, double o3d_seconds) {
-  std::printf("%-22s %-15s %10.4f %10.4f %10.4f %10.4f %12.4f %8.2f %7.2fx %11.4f %11.4f\n", mesh, method, s.mean_deg, s.worst_seed_deg,
+  std::printf("%-22s %-18s %10.4f %10.4f %10.4f %10.4f %12.4f %8.2f %7.2fx %11.4f %11.4f\n", mesh, method, s.mean_deg, s.worst_seed_deg,
               s.worst_deg, 100 * s.mean_translation, 100 * s.worst_translation, s.seconds, s.seconds / o3d_seconds, s.aligned_deg,
               100 * s.aligned_translation);
 }
@@ -339,7 +339,7 @@ int main(int argc, char** argv) {
   std::printf("%d views, point noise %.3g%% of the diagonal %s, normals estimated %s it, priors 2-5 deg and 1-2%% off, %d seeds of noise and "
               "priors; Open3D 0.16 multiway (tuned) in the same run\n", n, 100 * noise.share, noise.along_rays ? "along the camera rays" : "per axis",
               noise.normals_before ? "before" : "after", seeds);
-  std::printf("%-22s %-15s %10s %10s %10s %10s %12s %8s %8s %11s %11s\n", "mesh", "method", "mean deg", "worst seed", "worst view", "mean t %",
+  std::printf("%-22s %-18s %10s %10s %10s %10s %12s %8s %8s %11s %11s\n", "mesh", "method", "mean deg", "worst seed", "worst view", "mean t %",
               "worst t %", "seconds", "time/o3d", "aligned deg", "aligned t %");
   for (const std::string& mesh : meshes) {
     const sim::Rig rig = bench::turntable_rig(mesh, n, true);
@@ -365,17 +365,22 @@ int main(int argc, char** argv) {
       no_prior(views, truth, diag, dir);
       continue;
     }
-    // Ours with the defaults, then four variants: the final pass with the refreshes' own
+    // Ours with the defaults, then five variants: the final pass with the refreshes' own
     // symmetric residual (final_symmetry 1), no final pass over more samples, pairs held to
-    // normals that agree within 20 degrees (--pair-normal-agreement), and the points as
-    // decoded instead of projected onto their window planes (window_plane_turn_deg 0); Open3D.
-    MultiviewOptions symmetric_final, no_final, agreeing, unprojected;
+    // normals that agree within 20 degrees (--pair-normal-agreement), the points as decoded
+    // instead of projected onto their window planes (window_plane_turn_deg 0), and the final
+    // pass keeping its pairs to crease points (final_crease_turn_deg 0); Open3D.
+    MultiviewOptions symmetric_final, no_final, agreeing, unprojected, crease_kept;
     symmetric_final.final_symmetry = 1;
     no_final.final_samples = 0;
     agreeing.pair_normal_agreement_deg = 20;
     unprojected.window_plane_turn_deg = 0;
-    const std::vector<std::pair<const char*, MultiviewOptions>> variants{
-        {"symmetric final", symmetric_final}, {"no final pass", no_final}, {"agreeing pairs", agreeing}, {"points unprojected", unprojected}};
+    crease_kept.final_crease_turn_deg = 0;
+    const std::vector<std::pair<const char*, MultiviewOptions>> variants{{"symmetric final", symmetric_final},
+                                                                         {"no final pass", no_final},
+                                                                         {"agreeing pairs", agreeing},
+                                                                         {"points unprojected", unprojected},
+                                                                         {"crease pairs kept", crease_kept}};
     Summary ours, theirs, triangles;
     std::vector<Summary> ours_variant(variants.size());
     SigmaRatio sigma_sandwich, sigma_independent;

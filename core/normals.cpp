@@ -346,11 +346,29 @@ std::vector<Eigen::Vector3d> window_normals(const PointCloud& c, int r, const No
   return oriented_normals(c, window_fits(c, g, r, o), vp);
 }
 
-std::vector<Eigen::Vector3d> positions_on_window_planes(const PointCloud& c, double max_turn_deg, const NormalOptions& o) {
-  check_grid_options(o);
-  if (!c.has_normals()) throw Error("", "normals", "the window planes' projection keeps off creases by the cloud's normals: it has none");
+namespace {
+// The crease tests' input: normals to compare, and an angle they can exceed.
+void check_crease_test(const PointCloud& c, double max_turn_deg) {
+  if (!c.has_normals()) throw Error("", "normals", "a crease is told by the cloud's normals: it has none");
   if (!(max_turn_deg > 0 && max_turn_deg < 90))
     throw Error("", "max_turn_deg", fmt::format("{} is not an angle between 0 and 90 degrees", max_turn_deg));
+}
+}  // namespace
+
+std::vector<char> crease_points(const PointCloud& c, double max_turn_deg) {
+  check_crease_test(c, max_turn_deg);
+  const PixelGrid g = pixel_grid(c);
+  const double min_cos = std::cos(max_turn_deg * std::numbers::pi / 180);
+  std::vector<char> crease(c.size());
+  const long n = static_cast<long>(c.size());
+#pragma omp parallel for schedule(dynamic, 4096)
+  for (long i = 0; i < n; ++i) crease[i] = !smooth_around(c, g, static_cast<std::size_t>(i), min_cos);
+  return crease;
+}
+
+std::vector<Eigen::Vector3d> positions_on_window_planes(const PointCloud& c, double max_turn_deg, const NormalOptions& o) {
+  check_grid_options(o);
+  check_crease_test(c, max_turn_deg);
   const PixelGrid g = pixel_grid(c);
   const std::vector<WindowFit> fits = window_fits(c, g, 1, o);
   const double min_cos = std::cos(max_turn_deg * std::numbers::pi / 180);

@@ -72,6 +72,11 @@ std::vector<Eigen::Vector3d> window_normals(const PointCloud& organized, int rad
 // pairs such points (docs/registration.md, "Views projected onto their window planes").
 std::vector<Eigen::Vector3d> positions_on_window_planes(const PointCloud& organized, double max_turn_deg, const NormalOptions& options);
 
+// Which points of an organized cloud lie on a crease, by the test above: the cloud's
+// normals within the point's 3 x 3 pixels turn by more than `max_turn_deg` from its own
+// (1: on a crease). A registration leaves pairs to such points out of its last pass.
+std::vector<char> crease_points(const PointCloud& organized, double max_turn_deg);
+
 // The window radius `options` gives this organized cloud: options.grid_radius when it is
 // set, otherwise the choice from the data (0: the triangles).
 int grid_window_radius(const PointCloud& organized, const NormalOptions& options);

@@ -57,6 +57,9 @@ struct View {
   std::unique_ptr<KdTree> own_coarse_tree;
   std::size_t coarse_level = 0;
   bool coarse_in_pyramid = false;
+  // Per point of full(): on a crease of the view (MultiviewOptions::final_crease_turn_deg),
+  // empty when not told.
+  std::vector<char> on_crease;
   const PointCloud& full() const { return own_full_tree ? own_full : pyramid.clouds.back(); }
   const KdTree& full_tree() const { return own_full_tree ? *own_full_tree : *pyramid.trees.back(); }
   const PointCloud& coarse() const { return coarse_in_pyramid ? pyramid.clouds[coarse_level] : own_coarse; }
@@ -134,10 +137,10 @@ std::vector<Eigen::Vector3d> projected_positions(const PointCloud& view, double 
 // cloud and the coarse one for the overlap test, shared with the pyramid's levels when
 // they are the same reduction).
 View centred_view(const PointCloud& view, const Eigen::Isometry3d& prior, const Eigen::Vector3d& centre, const std::vector<IcpLevel>& levels,
-                  double coarse_voxel, double window_plane_turn_deg) {
+                  double coarse_voxel, const MultiviewOptions& o) {
   std::vector<Eigen::Vector3d> projected;
-  const bool project = window_plane_turn_deg > 0 && view.organized();
-  if (project) projected = projected_positions(view, window_plane_turn_deg);
+  const bool project = o.window_plane_turn_deg > 0 && view.organized();
+  if (project) projected = projected_positions(view, o.window_plane_turn_deg);
   const std::vector<Eigen::Vector3d>& positions = project ? projected : view.positions;
   PointCloud c;
   c.positions.reserve(view.size());
@@ -147,6 +150,8 @@ View centred_view(const PointCloud& view, const Eigen::Isometry3d& prior, const 
     c.normals.push_back(prior.linear() * view.normals[i]);
   }
   View w;
+  const bool final_pass = o.final_samples > o.global_samples;
+  if (final_pass && o.final_crease_turn_deg > 0 && view.organized()) w.on_crease = crease_points(view, o.final_crease_turn_deg);
   if (levels.back().voxel != 0) {
     w.own_full = c;
     w.own_full_tree = std::make_unique<KdTree>(w.own_full.positions);
@@ -266,9 +271,17 @@ bool agreeing_nearest(const View& target, const Eigen::Vector3d& q, const Eigen:
   return false;
 }
 
-// `min_cos` > -1: a pair's normals must agree (agreeing_nearest) where the nearest's do not.
-double refresh(Edge& e, const std::vector<View>& views, const std::vector<Pose6>& x, double reach, double tukey_c, double symmetry,
-               double min_cos) {
+// How a refresh pairs its samples: each with its nearest target point within `reach`,
+// weighed by Tukey's loss at half the reach, by the residual of this symmetry; min_cos > -1:
+// the pair's normals agree (agreeing_nearest) where the nearest's do not; and whether a
+// target on its view's crease pairs at all.
+struct Pairing {
+  double reach = 0, symmetry = 1, min_cos = -2;
+  bool crease_targets = true;
+};
+
+double refresh(Edge& e, const std::vector<View>& views, const std::vector<Pose6>& x, const Pairing& how) {
+  const double reach = how.reach, tukey_c = 0.5 * how.reach, min_cos = how.min_cos;
   const Eigen::Isometry3d Ti = isometry(x[e.i]), Tj = isometry(x[e.j]), Tj_inv = Tj.inverse();
   const Eigen::Matrix3d target_from_source = Tj_inv.linear() * Ti.linear();
   const PointCloud &source = views[e.i].full(), &target = views[e.j].full();
@@ -292,6 +305,7 @@ double refresh(Edge& e, const std::vector<View>& views, const std::vector<Pose6>
       if (n.dot(target.normals[pr.target]) < min_cos) found = agreeing_nearest(views[e.j], q, n, reach, min_cos, pr.target);
     }
     if (!found) continue;
+    if (!how.crease_targets && !views[e.j].on_crease.empty() && views[e.j].on_crease[pr.target]) continue;
     // Tukey's biweight, w = (1 - (r/c)^2)^2 for |r| < c, as the square root on the residual.
     const double res = (Tj.linear() * target.normals[pr.target]).dot(p - Tj * target.positions[pr.target]);
     const double u2 = (res / tukey_c) * (res / tukey_c);
@@ -303,7 +317,7 @@ double refresh(Edge& e, const std::vector<View>& views, const std::vector<Pose6>
     const Pair& pr = e.pairs[k];
     if (pr.weight == 0) return false;
     a = pair_form::coefficients(source.positions[k * e.stride], source.normals[k * e.stride], target.positions[pr.target],
-                                target.normals[pr.target], pr.weight, symmetry);
+                                target.normals[pr.target], pr.weight, how.symmetry);
     return true;
   });
   e.F = pair_form::square_root(e.A);
@@ -529,8 +543,8 @@ struct Refined {
 // and the problem solved until no view moves more than the convergence. `cost` is the
 // final cost. `symmetry` weighs the source's normal in the residual
 // (pair_form::coefficients).
-Refined refine_jointly(std::vector<Edge>& edges, const std::vector<View>& views, std::vector<Pose6>& x, const MultiviewOptions& o, double reach,
-                       double symmetry, double diagonal, double& cost, const Progress& progress) {
+Refined refine_jointly(std::vector<Edge>& edges, const std::vector<View>& views, std::vector<Pose6>& x, const MultiviewOptions& o,
+                       const Pairing& how, double diagonal, double& cost, const Progress& progress) {
   ceres::Problem problem;
   for (Edge& e : edges) problem.AddResidualBlock(new pair_form::FormCost(e.F), nullptr, x[e.i].data(), x[e.j].data());
   problem.SetParameterBlockConstant(x[o.fixed_view].data());
@@ -544,11 +558,10 @@ Refined refine_jointly(std::vector<Edge>& edges, const std::vector<View>& views,
   so.function_tolerance = 1e-12;
   so.parameter_tolerance = 1e-12;
   ceres::Solver::Summary summary;
-  const double min_cos = o.pair_normal_agreement_deg > 0 ? std::cos(o.pair_normal_agreement_deg * std::numbers::pi / 180) : -2;
   const auto refresh_all = [&] {
     double energy = 0;
 #pragma omp parallel for schedule(dynamic) reduction(+ : energy)
-    for (std::size_t k = 0; k < edges.size(); ++k) energy += refresh(edges[k], views, x, reach, 0.5 * reach, symmetry, min_cos);
+    for (std::size_t k = 0; k < edges.size(); ++k) energy += refresh(edges[k], views, x, how);
     return energy;
   };
   Anderson anderson(o.global_acceleration, diagonal);
@@ -611,8 +624,11 @@ Refined joint_refinement(const std::vector<View>& views, std::vector<PairReport>
   std::vector<std::size_t> edge_pair;
   std::vector<Edge> edges = joint_edges(views, pairs, o.global_samples, edge_pair);
   double cost = 0;
-  double symmetry = o.symmetric ? 1.0 : 0.0;  // of the last refinement's residual, for the uncertainty
-  Refined refined = refine_jointly(edges, views, x, o, reach, symmetry, diagonal, cost, progress);
+  Pairing how;  // the last refinement's, for the uncertainty
+  how.reach = reach;
+  how.symmetry = o.symmetric ? 1.0 : 0.0;
+  how.min_cos = o.pair_normal_agreement_deg > 0 ? std::cos(o.pair_normal_agreement_deg * std::numbers::pi / 180) : -2;
+  Refined refined = refine_jointly(edges, views, x, o, how, diagonal, cost, progress);
   if (o.final_samples > o.global_samples) {
     // The final pass: new samples, so plain (nothing to extrapolate from), at most
     // final_refreshes refreshes. With one refresh the samples are searched once and not
@@ -622,8 +638,9 @@ Refined joint_refinement(const std::vector<View>& views, std::vector<PairReport>
     last.global_iterations = o.final_refreshes;
     last.global_acceleration = 0;
     edges = joint_edges(views, pairs, o.final_samples, edge_pair, o.final_refreshes > 1);
-    symmetry = o.symmetric ? o.final_symmetry : 0.0;
-    refined.refreshes += refine_jointly(edges, views, x, last, reach, symmetry, diagonal, cost, progress).refreshes;
+    how.symmetry = o.symmetric ? o.final_symmetry : 0.0;
+    how.crease_targets = o.final_crease_turn_deg == 0;
+    refined.refreshes += refine_jointly(edges, views, x, last, how, diagonal, cost, progress).refreshes;
   }
   std::size_t active = 0;
   for (std::size_t k = 0; k < edges.size(); ++k) {
@@ -631,7 +648,7 @@ Refined joint_refinement(const std::vector<View>& views, std::vector<PairReport>
     for (const auto& pr : edges[k].pairs) active += pr.weight > 0;
   }
   const double variance = active > 6 * x.size() ? 2 * cost / static_cast<double>(active - 6 * (x.size() - 1)) : 0;
-  covariances(edges, views, x, o.fixed_view, variance, symmetry, o.uncertainty_cell * diagonal, poses);
+  covariances(edges, views, x, o.fixed_view, variance, how.symmetry, o.uncertainty_cell * diagonal, poses);
   return refined;
 }
 
@@ -662,6 +679,8 @@ struct IncrementalRegistration::State {
       throw Error("", "final_symmetry", fmt::format("{} is not a weight in [0, 1]", o.final_symmetry));
     if (!(o.window_plane_turn_deg >= 0 && o.window_plane_turn_deg < 90))
       throw Error("", "window_plane_turn_deg", fmt::format("{} is not an angle from 0 (off) to under 90 degrees", o.window_plane_turn_deg));
+    if (!(o.final_crease_turn_deg >= 0 && o.final_crease_turn_deg < 90))
+      throw Error("", "final_crease_turn_deg", fmt::format("{} is not an angle from 0 (off) to under 90 degrees", o.final_crease_turn_deg));
     if (!(o.uncertainty_cell >= 0 && o.uncertainty_cell <= 1))
       throw Error("", "uncertainty_cell", fmt::format("{} is not a share of the diagonal in [0, 1] (0: residuals as independent)", o.uncertainty_cell));
     if (!(o.pair_normal_agreement_deg >= 0 && o.pair_normal_agreement_deg <= 90))
@@ -798,7 +817,7 @@ void IncrementalRegistration::add(const PointCloud& view, const Eigen::Isometry3
   const auto t0 = SteadyClock::now();
   const std::size_t k = s_->views.size();
   check_view(view, k);
-  s_->views.push_back(centred_view(view, prior, s_->frame.centre, s_->levels, s_->coarse_voxel, s_->o.window_plane_turn_deg));
+  s_->views.push_back(centred_view(view, prior, s_->frame.centre, s_->levels, s_->coarse_voxel, s_->o));
   s_->priors.push_back(prior);
   for (std::size_t i = 0; i < k; ++i) s_->consider(i, k);
   // Each view's pairs while the next is captured. With a cap per view, those the cap
@@ -828,7 +847,7 @@ MultiviewResult register_views(const std::vector<PointCloud>& input, const std::
   // A set at once: the views set up in parallel, then every pair at once.
   s.views.resize(input.size());
 #pragma omp parallel for schedule(dynamic)
-  for (std::size_t v = 0; v < input.size(); ++v) s.views[v] = centred_view(input[v], priors[v], s.frame.centre, s.levels, s.coarse_voxel, o.window_plane_turn_deg);
+  for (std::size_t v = 0; v < input.size(); ++v) s.views[v] = centred_view(input[v], priors[v], s.frame.centre, s.levels, s.coarse_voxel, o);
   s.priors = priors;
   for (std::size_t i = 0; i < input.size(); ++i)
     for (std::size_t j = i + 1; j < input.size(); ++j) s.consider(i, j);

@@ -76,6 +76,15 @@ struct MultiviewOptions {
   // never tuned on included (docs/registration.md, "Views projected onto their window
   // planes"). 0: the points as they are.
   double window_plane_turn_deg = 10;
+  // The final pass leaves out every pair whose target point lies on a crease of its
+  // (organized) view: where the view's normals within 3 x 3 pixels turn by more than this
+  // from the point's. There the target's normal is neither face's and its point is not on
+  // a window plane, and a sample on one face paired with the other keeps one sign instead
+  // of cancelling ("What limits the translation"). Measured nearer the truth in translation
+  // on 6 of 8 meshes (fandisk 0.0081% to 0.0058% of the diagonal), the same on one, a third
+  // farther on one (docs/registration.md, "Pairs to a crease left out of the final pass").
+  // 0: every pair kept.
+  double final_crease_turn_deg = 20;
   // The poses' uncertainty: the joint problem's residuals grouped by the cell of this share
   // of the diagonal their sample lies in, each cell's gradient one draw (a cluster-robust,
   // "sandwich" covariance). A point's noise enters every residual it is in, to each

@@ -211,6 +211,21 @@ TEST(Normals, PointsMoveOntoTheirWindowPlanesOffTheCrease) {
   EXPECT_LT(after, 0.7 * before);  // measured 0.57
   EXPECT_LT(std::abs(mean_after - mean_before), 0.005);
   EXPECT_GT(kept_at_crease, at_crease * 9 / 10);
+  // crease_points tells the same points by the same test: every one it marks stays put,
+  // nearly all of those next to the crease are marked, and few on the faces.
+  const std::vector<char> crease = crease_points(roof.cloud, 10);
+  std::size_t marked = 0, marked_at_crease = 0;
+  for (std::size_t i = 0; i < c.size(); ++i) {
+    if (!crease[i]) continue;
+    ++marked;
+    EXPECT_EQ(c.positions[i], roof.cloud.positions[i]) << i;
+    const int u = c.pixels[i].x(), v = c.pixels[i].y();
+    marked_at_crease += v >= 10 && v < c.height - 10 && (u == 79 || u == 80);
+  }
+  std::printf("roof: %zu points on the crease by the normals' turn, %zu of them next to it\n", marked, marked_at_crease);
+  EXPECT_GT(marked_at_crease, at_crease * 9 / 10);
+  EXPECT_LT(marked, c.size() - moved + c.size() / 100);
+  expect_error([&] { crease_points(roof.cloud, 0); }, {"max_turn_deg"});
   expect_error([&] { positions_on_window_planes(c, 0, NormalOptions{}); }, {"max_turn_deg"});
   expect_error([&] { positions_on_window_planes(c, 90, NormalOptions{}); }, {"max_turn_deg"});
   PointCloud bare = roof.cloud;

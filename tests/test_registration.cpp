@@ -405,55 +405,109 @@ TEST(Multiview, TheUncertaintyCountsEachPointsNoiseOnceOverItsResiduals) {
   }
 }
 
-// Organized views registered by their points projected onto their window planes (off the
-// creases), against the points as decoded: the bunny rendered on the default rig's tilted
-// table through the small camera, 8 stops, 0.05% noise added, the window normals
-// estimated after it. Over 3 sets of noise and priors.
-TEST(Multiview, ViewsOnTheirWindowPlanesRegisterNearerTheTruth) {
-  Scratch s;
-  const Manifest m = rendered_turntable(s.path("rec"), "meshes/bunny00.off");
-  std::vector<PointCloud> decoded;
+// A mesh rendered on the default rig's tilted table through the small camera, 8 stops,
+// each view decoded: the views with their pixels, their true poses and diagonal.
+struct DecodedTurntable {
+  std::vector<PointCloud> views;
   std::vector<Eigen::Isometry3d> truth;
   double diagonal = 0;
+};
+DecodedTurntable decoded_turntable(const Scratch& s, const std::string& mesh) {
+  const Manifest m = rendered_turntable(s.path("rec"), mesh);
+  DecodedTurntable d;
   for (std::size_t v = 0; v < m.views.size(); ++v) {
-    decoded.push_back(reconstruct_view(s.path("rec"), v));
-    truth.emplace_back(Eigen::Isometry3d(m.views[v].pose).inverse());
-    diagonal = std::max(diagonal, bounding_box(decoded.back().positions).diagonal());
+    d.views.push_back(reconstruct_view(s.path("rec"), v));
+    d.truth.emplace_back(Eigen::Isometry3d(m.views[v].pose).inverse());
+    d.diagonal = std::max(d.diagonal, bounding_box(d.views.back().positions).diagonal());
   }
-  MultiviewOptions unprojected;
-  unprojected.window_plane_turn_deg = 0;
-  double projected_deg = 0, unprojected_deg = 0;
+  return d;
+}
+
+// One set of the bench's: 0.05% noise added per axis, the window normals estimated after
+// it, each prior but view 0's off by 2-5 degrees and 1-2% of the diagonal.
+void noisy_decoded_set(const DecodedTurntable& d, unsigned seed, std::vector<PointCloud>& views, std::vector<Eigen::Isometry3d>& priors) {
+  std::mt19937 rng(17 + 101 * seed);
+  std::normal_distribution<double> g(0, 0.0005 * d.diagonal);
+  std::uniform_real_distribution<double> u(-1, 1);
+  views = d.views;
+  priors.clear();
+  for (std::size_t v = 0; v < views.size(); ++v) {
+    for (auto& p : views[v].positions) p += Eigen::Vector3d(g(rng), g(rng), g(rng));
+    NormalOptions no;
+    no.viewpoint = Eigen::Vector3d::Zero();
+    no.grid_radius = -1;
+    estimate_normals(views[v], no);
+    Eigen::Isometry3d off = Eigen::Isometry3d::Identity();
+    if (v) {
+      off.linear() = Eigen::AngleAxisd((3.5 + 1.5 * u(rng)) * std::numbers::pi / 180, Eigen::Vector3d(u(rng), u(rng), u(rng)).normalized()).toRotationMatrix();
+      off.translation() = (0.015 + 0.005 * u(rng)) * d.diagonal * Eigen::Vector3d(u(rng), u(rng), u(rng)).normalized();
+    }
+    priors.push_back(off * d.truth[v]);
+  }
+}
+
+// Each free view's `error(v, pose)`, mean over the free views and 3 sets of noise and
+// priors (noisy_decoded_set), registered with the options `a` and with `b`: {a's, b's}.
+template <class ViewError>
+std::pair<double, double> mean_errors_both_ways(const DecodedTurntable& d, const MultiviewOptions& a, const MultiviewOptions& b,
+                                                ViewError error) {
+  double mean_a = 0, mean_b = 0;
+  const double draws = 3.0 * static_cast<double>(d.views.size() - 1);
   for (unsigned seed = 0; seed < 3; ++seed) {
-    std::mt19937 rng(17 + 101 * seed);
-    std::normal_distribution<double> g(0, 0.0005 * diagonal);
-    std::uniform_real_distribution<double> u(-1, 1);
-    std::vector<PointCloud> views = decoded;
+    std::vector<PointCloud> views;
     std::vector<Eigen::Isometry3d> priors;
-    for (std::size_t v = 0; v < views.size(); ++v) {
-      for (auto& p : views[v].positions) p += Eigen::Vector3d(g(rng), g(rng), g(rng));
-      NormalOptions no;
-      no.viewpoint = Eigen::Vector3d::Zero();
-      no.grid_radius = -1;
-      estimate_normals(views[v], no);
-      Eigen::Isometry3d off = Eigen::Isometry3d::Identity();
-      if (v) {
-        off.linear() = Eigen::AngleAxisd((3.5 + 1.5 * u(rng)) * std::numbers::pi / 180, Eigen::Vector3d(u(rng), u(rng), u(rng)).normalized()).toRotationMatrix();
-        off.translation() = (0.015 + 0.005 * u(rng)) * diagonal * Eigen::Vector3d(u(rng), u(rng), u(rng)).normalized();
-      }
-      priors.push_back(off * truth[v]);
-    }
-    const MultiviewResult a = register_views(views, priors), b = register_views(views, priors, unprojected);
+    noisy_decoded_set(d, seed, views, priors);
+    const MultiviewResult ra = register_views(views, priors, a), rb = register_views(views, priors, b);
     for (std::size_t v = 1; v < views.size(); ++v) {
-      projected_deg += rotation_between_deg(truth[v], a.poses[v].world_from_view) / 21;
-      unprojected_deg += rotation_between_deg(truth[v], b.poses[v].world_from_view) / 21;
+      mean_a += error(v, ra.poses[v].world_from_view) / draws;
+      mean_b += error(v, rb.poses[v].world_from_view) / draws;
     }
   }
+  return {mean_a, mean_b};
+}
+
+// Organized views registered by their points projected onto their window planes (off the
+// creases), against the points as decoded: the bunny's decoded turntable, over 3 sets of
+// noise and priors. The final pass keeps its pairs to crease points in both, so that the
+// difference is the projection's alone.
+TEST(Multiview, ViewsOnTheirWindowPlanesRegisterNearerTheTruth) {
+  Scratch s;
+  const DecodedTurntable d = decoded_turntable(s, "meshes/bunny00.off");
+  MultiviewOptions projected, unprojected;
+  projected.final_crease_turn_deg = unprojected.final_crease_turn_deg = 0;
+  unprojected.window_plane_turn_deg = 0;
+  const auto [projected_deg, unprojected_deg] = mean_errors_both_ways(
+      d, projected, unprojected, [&](std::size_t v, const Eigen::Isometry3d& pose) { return rotation_between_deg(d.truth[v], pose); });
   std::printf("bunny, 8 rendered views, 0.05%% noise: mean %.4f deg on the window planes, %.4f as decoded\n", projected_deg, unprojected_deg);
   EXPECT_LT(projected_deg, 0.85 * unprojected_deg);
   for (const double bad : {-1.0, 90.0}) {
     MultiviewOptions o;
     o.window_plane_turn_deg = bad;
-    expect_error([&] { register_views(decoded, truth, o); }, {"window_plane_turn_deg"});
+    expect_error([&] { register_views(d.views, d.truth, o); }, {"window_plane_turn_deg"});
+  }
+}
+
+// The final pass without its pairs to crease points (MultiviewOptions::final_crease_turn_deg),
+// against them kept: fandisk's decoded turntable, whose sharp creases hold the views'
+// translations off, over 3 sets of noise and priors. Each view's translation error at its
+// centroid, mean over the free views.
+TEST(Multiview, TheFinalPassWithoutCreasePairsPlacesTheViewsNearer) {
+  Scratch s;
+  const DecodedTurntable d = decoded_turntable(s, "meshes/fandisk.off");
+  MultiviewOptions kept;
+  kept.final_crease_turn_deg = 0;
+  const auto [left_out, with_crease] = mean_errors_both_ways(d, MultiviewOptions{}, kept, [&](std::size_t v, const Eigen::Isometry3d& pose) {
+    Eigen::Vector3d c = Eigen::Vector3d::Zero();
+    for (const auto& p : d.views[v].positions) c += p / static_cast<double>(d.views[v].size());
+    return (pose * c - d.truth[v] * c).norm() / d.diagonal;
+  });
+  std::printf("fandisk, 8 rendered views, 0.05%% noise: mean translation %.4f%% of the diagonal without the crease pairs, %.4f%% with\n",
+              100 * left_out, 100 * with_crease);
+  EXPECT_LT(left_out, 0.85 * with_crease);
+  for (const double bad : {-1.0, 90.0}) {
+    MultiviewOptions o;
+    o.final_crease_turn_deg = bad;
+    expect_error([&] { register_views(d.views, d.truth, o); }, {"final_crease_turn_deg"});
   }
 }
 
