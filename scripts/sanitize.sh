@@ -29,12 +29,16 @@ export UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
 # rivals refined by ICP and their loop checks run here in the pinion's and the chain's
 # tests.
 # The final pass's test registers 8 views six times (7 s in the release build); the final
-# pass itself runs here in every other multi-view test (it is on by default).
+# pass itself runs here in every other multi-view test (it is on by default). So do the
+# rendered sets registered both ways, with and without the window planes and the crease
+# pairs (8 s each in the release build, 275 s and over 300 s here): the projection and
+# the crease marks run here in the normals' roof test, and on decoded views in the
+# merges of a recording (Merge.PairsWhoseNormalsAgree...).
 # The scan pipeline's whole runs register too (over 7 minutes for the first here); its
 # stages run under ASan in Pipeline.TwoViewsThroughEveryStageButRegistration, and all of
 # it under ThreadSanitizer below.
 ctest --test-dir build-asan --output-on-failure -j"$(nproc)" \
-  -E '^(WindowProjector|ReadmeExamples|Multiview\.EightViewsOfTheFandiskFromAnOffPrior|Multiview\.TheFinalPassOverMoreSamples|Coarse\.PlacesEvery|Coarse\.SkipOnePairs|Coarse\.AmbiguousPairs|Merge\.ATurntableRunFromAnOffPriorIsRegisteredAndReduced|Merge\.PriorsFromACalibratedTurntableAxis|Merge\.ARecordingWithNoPrior|Pipeline\.AScan|Pipeline\.TheScanCommand|Pipeline\.ABrokenFrame)'
+  -E '^(WindowProjector|ReadmeExamples|Multiview\.EightViewsOfTheFandiskFromAnOffPrior|Multiview\.TheFinalPassOverMoreSamples|Multiview\.ViewsOnTheirWindowPlanes|Multiview\.TheFinalPassWithoutCreasePairs|Coarse\.PlacesEvery|Coarse\.SkipOnePairs|Coarse\.AmbiguousPairs|Merge\.ATurntableRunFromAnOffPriorIsRegisteredAndReduced|Merge\.PriorsFromACalibratedTurntableAxis|Merge\.ARecordingWithNoPrior|Pipeline\.AScan|Pipeline\.TheScanCommand|Pipeline\.ABrokenFrame)'
 # Qt's X11 layer hands libxkbcommon a keymap name that is not NUL-terminated within its
 # buffer and strndup's length bounds the copy: correct, but strict_string_checks reads
 # to the NUL. Only here, where our code under test is a window, is that check off.
