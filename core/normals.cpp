@@ -347,18 +347,19 @@ std::vector<Eigen::Vector3d> window_normals(const PointCloud& c, int r, const No
 }
 
 namespace {
-// The crease tests' input: normals to compare, and an angle they can exceed.
-void check_crease_test(const PointCloud& c, double max_turn_deg) {
+// The crease tests' input checked (normals to compare, an angle they can exceed), and the
+// cosine two normals on one side of a crease keep at least.
+double crease_min_cos(const PointCloud& c, double max_turn_deg) {
   if (!c.has_normals()) throw Error("", "normals", "a crease is told by the cloud's normals: it has none");
   if (!(max_turn_deg > 0 && max_turn_deg < 90))
     throw Error("", "max_turn_deg", fmt::format("{} is not an angle between 0 and 90 degrees", max_turn_deg));
+  return std::cos(max_turn_deg * std::numbers::pi / 180);
 }
 }  // namespace
 
 std::vector<char> crease_points(const PointCloud& c, double max_turn_deg) {
-  check_crease_test(c, max_turn_deg);
+  const double min_cos = crease_min_cos(c, max_turn_deg);
   const PixelGrid g = pixel_grid(c);
-  const double min_cos = std::cos(max_turn_deg * std::numbers::pi / 180);
   std::vector<char> crease(c.size());
   const long n = static_cast<long>(c.size());
 #pragma omp parallel for schedule(dynamic, 4096)
@@ -368,10 +369,9 @@ std::vector<char> crease_points(const PointCloud& c, double max_turn_deg) {
 
 std::vector<Eigen::Vector3d> positions_on_window_planes(const PointCloud& c, double max_turn_deg, const NormalOptions& o) {
   check_grid_options(o);
-  check_crease_test(c, max_turn_deg);
+  const double min_cos = crease_min_cos(c, max_turn_deg);
   const PixelGrid g = pixel_grid(c);
   const std::vector<WindowFit> fits = window_fits(c, g, 1, o);
-  const double min_cos = std::cos(max_turn_deg * std::numbers::pi / 180);
   std::vector<Eigen::Vector3d> moved = c.positions;
   const long n = static_cast<long>(c.size());
 #pragma omp parallel for schedule(dynamic, 4096)

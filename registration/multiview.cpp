@@ -122,6 +122,9 @@ RegistrationFrame registration_frame(const PointCloud& view, const Eigen::Isomet
 
 namespace {
 
+// Whether the joint refinement ends with a final pass over more samples.
+bool has_final_pass(const MultiviewOptions& o) { return o.final_samples > o.global_samples; }
+
 // An organized view's positions projected onto its window planes off its creases
 // (MultiviewOptions::window_plane_turn_deg), the positions a view is registered by.
 std::vector<Eigen::Vector3d> projected_positions(const PointCloud& view, double window_plane_turn_deg) {
@@ -150,8 +153,7 @@ View centred_view(const PointCloud& view, const Eigen::Isometry3d& prior, const 
     c.normals.push_back(prior.linear() * view.normals[i]);
   }
   View w;
-  const bool final_pass = o.final_samples > o.global_samples;
-  if (final_pass && o.final_crease_turn_deg > 0 && view.organized()) w.on_crease = crease_points(view, o.final_crease_turn_deg);
+  if (has_final_pass(o) && o.final_crease_turn_deg > 0 && view.organized()) w.on_crease = crease_points(view, o.final_crease_turn_deg);
   if (levels.back().voxel != 0) {
     w.own_full = c;
     w.own_full_tree = std::make_unique<KdTree>(w.own_full.positions);
@@ -629,7 +631,7 @@ Refined joint_refinement(const std::vector<View>& views, std::vector<PairReport>
   how.symmetry = o.symmetric ? 1.0 : 0.0;
   how.min_cos = o.pair_normal_agreement_deg > 0 ? std::cos(o.pair_normal_agreement_deg * std::numbers::pi / 180) : -2;
   Refined refined = refine_jointly(edges, views, x, o, how, diagonal, cost, progress);
-  if (o.final_samples > o.global_samples) {
+  if (has_final_pass(o)) {
     // The final pass: new samples, so plain (nothing to extrapolate from), at most
     // final_refreshes refreshes. With one refresh the samples are searched once and not
     // tracked: a plain nearest within the reach, no second nearest, no state kept (fresh
