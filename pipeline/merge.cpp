@@ -282,6 +282,7 @@ nlohmann::json registration_report(const MultiviewResult& r) {
                      {"correction", p.correction}});
   for (const auto& p : r.poses) poses.push_back({{"rotation_sigma_deg", p.rotation_sigma_deg}, {"translation_sigma", p.translation_sigma}});
   return {{"seconds", r.seconds}, {"pairwise_seconds", r.pairwise_seconds}, {"joint_seconds", r.joint_seconds},
+          {"final_seconds", r.final_seconds},
           {"joint_refreshes", r.joint_refreshes}, {"joint_converged", r.joint_converged}, {"pairs", pairs}, {"poses", poses}};
 }
 

@@ -539,6 +539,7 @@ bool at_noise_floor(const std::vector<double>& steps, double convergence) {
 struct Refined {
   int refreshes = 0;
   bool converged = false;
+  double final_seconds = 0;  // of the final pass, when one ran
 };
 
 // One Ceres problem over every view's correction, the fixed view held; the pairs refreshed
@@ -632,6 +633,7 @@ Refined joint_refinement(const std::vector<View>& views, std::vector<PairReport>
   how.min_cos = o.pair_normal_agreement_deg > 0 ? std::cos(o.pair_normal_agreement_deg * std::numbers::pi / 180) : -2;
   Refined refined = refine_jointly(edges, views, x, o, how, diagonal, cost, progress);
   if (has_final_pass(o)) {
+    const auto t0 = SteadyClock::now();
     // The final pass: new samples, so plain (nothing to extrapolate from), at most
     // final_refreshes refreshes. With one refresh the samples are searched once and not
     // tracked: a plain nearest within the reach, no second nearest, no state kept (fresh
@@ -643,6 +645,7 @@ Refined joint_refinement(const std::vector<View>& views, std::vector<PairReport>
     how.symmetry = o.symmetric ? o.final_symmetry : 0.0;
     how.crease_targets = o.final_crease_turn_deg == 0;
     refined.refreshes += refine_jointly(edges, views, x, last, how, diagonal, cost, progress).refreshes;
+    refined.final_seconds = seconds_since(t0);
   }
   std::size_t active = 0;
   for (std::size_t k = 0; k < edges.size(); ++k) {
@@ -789,6 +792,7 @@ struct IncrementalRegistration::State {
     const Refined refined = joint_refinement(views, out.pairs, x, o, frame.diagonal, out.poses, progress);
     out.joint_refreshes = refined.refreshes;
     out.joint_converged = refined.converged;
+    out.final_seconds = refined.final_seconds;
     out.joint_seconds = seconds_since(t1);
     Eigen::Isometry3d to_centre = Eigen::Isometry3d::Identity(), from_centre = Eigen::Isometry3d::Identity();
     to_centre.translation() = -frame.centre;

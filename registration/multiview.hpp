@@ -118,6 +118,7 @@ struct MultiviewResult {
   double diagonal = 0;
   double seconds = 0;
   double pairwise_seconds = 0, joint_seconds = 0;  // of which: the pairs' ICP, the joint refinement
+  double final_seconds = 0;  // of joint_seconds, the final pass over more samples (0: none ran)
   int joint_refreshes = 0;  // correspondence refreshes of the joint refinement
   // Whether the joint refinement converged before the final pass: no view moved more than
   // global_convergence in its last refresh, or the steps stopped shrinking within 10 times

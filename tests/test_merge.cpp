@@ -107,6 +107,8 @@ TEST(Merge, ATurntableRunFromAnOffPriorIsRegisteredAndReduced) {
   EXPECT_GT(j["registration"]["joint_refreshes"].get<int>(), 0);
   EXPECT_EQ(j["registration"]["joint_converged"], true);
   EXPECT_GT(j["registration"]["joint_seconds"].get<double>(), 0);
+  EXPECT_GT(j["registration"]["final_seconds"].get<double>(), 0) << "a merge ends with the final pass";
+  EXPECT_LT(j["registration"]["final_seconds"].get<double>(), j["registration"]["joint_seconds"].get<double>());
   EXPECT_EQ(j["parameters"]["fuse_kept"], true) << "the kept points are fused unless --no-fuse";
   EXPECT_GT(j["seconds"]["fuse"].get<double>(), 0);
   for (const char* step : {"transform", "low_quality", "simplify"}) EXPECT_GT(j["seconds"][step].get<double>(), 0) << step;

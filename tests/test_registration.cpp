@@ -315,6 +315,9 @@ TEST(Multiview, TheFinalPassOverMoreSamplesAveragesTheNoiseDown) {
     const MultiviewResult a = register_views(t.views, priors, every), b = register_views(t.views, priors, no_final);
     EXPECT_GE(a.joint_refreshes, b.joint_refreshes + 1) << "the final refreshes come after the others";
     EXPECT_LE(a.joint_refreshes, b.joint_refreshes + MultiviewOptions{}.final_refreshes);
+    EXPECT_GT(a.final_seconds, 0);
+    EXPECT_LT(a.final_seconds, a.joint_seconds) << "the final pass is a part of the joint refinement";
+    EXPECT_EQ(b.final_seconds, 0) << "no final pass ran";
     for (std::size_t v = 1; v < 8; ++v) {
       with += rotation_between_deg(t.truth[v], a.poses[v].world_from_view) / 21;
       without += rotation_between_deg(t.truth[v], b.poses[v].world_from_view) / 21;
