@@ -28,7 +28,12 @@
 // default uncertainty and with the residuals counted as independent (docs/registration.md,
 // "How far the uncertainty holds").
 //
-//   bench_registration [--seeds=N] [--normals-before-noise] [--ray-noise] [views = 8] [noise = 0.0005] [meshes ...]
+// --renders=K spreads the seeds over K renders of each set, each with its own draw of the
+// camera's sensor noise (seed s on render s mod K; 1, the default, is the rig's own draw):
+// the decoded views' own error is fixed by that draw, and a set's error moves with it
+// (docs/registration.md, "One render is one draw").
+//
+//   bench_registration [--seeds=N] [--renders=K] [--normals-before-noise] [--ray-noise] [views = 8] [noise = 0.0005] [meshes ...]
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
@@ -205,19 +210,20 @@ int main(int argc, char** argv) {
   scanpipe::keep_freed_memory();  // as the scanpipe command does
   // SCANPIPE_NO_PRIOR_ONLY: only the no-prior part (no Open3D multiway run).
   const bool only_no_prior = std::getenv("SCANPIPE_NO_PRIOR_ONLY") != nullptr;
-  int seeds = 4;
+  int seeds = 4, renders = 1;
   Noise noise;
   std::vector<std::string> args;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
-    if (a.rfind("--seeds=", 0) == 0) {
+    if (a.rfind("--seeds=", 0) == 0 || a.rfind("--renders=", 0) == 0) {
+      const std::size_t eq = a.find('=');
       char* end = nullptr;
-      const long s = std::strtol(a.c_str() + 8, &end, 10);
-      if (*end != '\0' || s < 1 || s > 1000) {
-        std::fprintf(stderr, "bench_registration: --seeds: '%s' is not a count from 1 to 1000\n", a.c_str() + 8);
+      const long c = std::strtol(a.c_str() + eq + 1, &end, 10);
+      if (end == a.c_str() + eq + 1 || *end != '\0' || c < 1 || c > 1000) {
+        std::fprintf(stderr, "bench_registration: %s: '%s' is not a count from 1 to 1000\n", a.substr(0, eq).c_str(), a.c_str() + eq + 1);
         return 2;
       }
-      seeds = static_cast<int>(s);
+      (a[2] == 's' ? seeds : renders) = static_cast<int>(c);
     } else if (a == "--normals-before-noise") {
       noise.normals_before = true;
     } else if (a == "--ray-noise") {
@@ -230,21 +236,26 @@ int main(int argc, char** argv) {
   if (args.size() > 1) noise.share = std::atof(args[1].c_str());
   std::vector<std::string> meshes(args.begin() + std::min<std::ptrdiff_t>(2, static_cast<std::ptrdiff_t>(args.size())), args.end());
   if (meshes.empty()) meshes = {"meshes/fandisk.off", "meshes/bunny00.off", "meshes/couplingdown.off"};
+  if (renders > seeds) {
+    std::fprintf(stderr, "bench_registration: --renders=%d: more renders than seeds (%d) leaves some unused\n", renders, seeds);
+    return 2;
+  }
   std::printf("%d views, point noise %.3g%% of the diagonal %s, normals estimated %s it, priors 2-5 deg and 1-2%% off, %d seeds of noise and "
-              "priors; Open3D 0.16 multiway (tuned) in the same run\n", n, 100 * noise.share, noise.along_rays ? "along the camera rays" : "per axis",
-              noise.normals_before ? "before" : "after", seeds);
+              "priors over %d render(s) of the sensor noise; Open3D 0.16 multiway (tuned) in the same run\n", n, 100 * noise.share,
+              noise.along_rays ? "along the camera rays" : "per axis", noise.normals_before ? "before" : "after", seeds, renders);
   std::printf("%-22s %-18s %10s %10s %10s %10s %12s %8s %8s %11s %11s\n", "mesh", "method", "mean deg", "worst seed", "worst view", "mean t %",
               "worst t %", "seconds", "time/o3d", "aligned deg", "aligned t %");
   for (const std::string& mesh : meshes) {
     const std::string dir = "/tmp/scanpipe-bench-registration";
-    const bench::TurntableSet set = bench::rendered_turntable(bench::turntable_rig(mesh, n, true), dir);
-    const std::vector<PointCloud>& clean = set.clean;
-    const std::vector<Eigen::Isometry3d>& truth = set.truth;
-    const double diag = set.diag;
+    const std::vector<bench::TurntableSet> sets = bench::rendered_turntables(bench::turntable_rig(mesh, n, true), dir, renders);
+    // The no-prior part and anything before the seeds' loop: the first render.
+    const std::vector<PointCloud>* clean = &sets[0].clean;
+    const std::vector<Eigen::Isometry3d>& truth = sets[0].truth;  // the same poses in every render
+    double diag = sets[0].diag;
     std::vector<PointCloud> views;
     std::vector<Eigen::Isometry3d> priors;
     if (only_no_prior) {
-      noisy_set(clean, truth, noise, diag, 0, -1, views, priors);
+      noisy_set(*clean, truth, noise, diag, 0, -1, views, priors);
       for (std::size_t v = 0; v < views.size(); ++v) write_cloud(dir + "/view_" + std::to_string(v) + ".ply", views[v]);
       nlohmann::json jt = nlohmann::json::array();
       for (const auto& T : truth) jt.push_back(std::vector<double>(T.matrix().data(), T.matrix().data() + 16));
@@ -276,7 +287,9 @@ int main(int argc, char** argv) {
     int converged = 0, refreshes = 0;
     double pairwise = 0, joint = 0, normals_window = 0, normals_triangles = 0;
     for (int seed = 0; seed < seeds; ++seed) {
-      normals_window += noisy_set(clean, truth, noise, diag, seed, -1, views, priors) / seeds;
+      clean = &sets[static_cast<std::size_t>(seed % renders)].clean;
+      diag = sets[static_cast<std::size_t>(seed % renders)].diag;
+      normals_window += noisy_set(*clean, truth, noise, diag, seed, -1, views, priors) / seeds;
       const auto poses = [](const MultiviewResult& r) {
         std::vector<Eigen::Isometry3d> est;
         for (const auto& p : r.poses) est.push_back(p.world_from_view);
@@ -297,7 +310,7 @@ int main(int argc, char** argv) {
       {  // the same noise and priors, the views' normals from the grid triangles
         std::vector<PointCloud> tri_views;
         std::vector<Eigen::Isometry3d> tri_priors;
-        normals_triangles += noisy_set(clean, truth, noise, diag, seed, 0, tri_views, tri_priors) / seeds;
+        normals_triangles += noisy_set(*clean, truth, noise, diag, seed, 0, tri_views, tri_priors) / seeds;
         const MultiviewResult t = register_views(tri_views, tri_priors);
         triangles.add(errors(truth, poses(t), tri_views, diag), t.seconds, seeds);
       }
@@ -326,7 +339,9 @@ int main(int argc, char** argv) {
     std::printf("%-22s scanpipe's 1-sigma: error over it %.2f in rotation, %.2f in translation (residuals as independent, "
                 "uncertainty_cell 0: %.2f, %.2f); calibrated 0.8-1.6\n",
                 "", sigma_sandwich.rotation, sigma_sandwich.translation, sigma_independent.rotation, sigma_independent.translation);
-    noisy_set(clean, truth, noise, diag, 0, -1, views, priors);
+    clean = &sets[0].clean;
+    diag = sets[0].diag;
+    noisy_set(*clean, truth, noise, diag, 0, -1, views, priors);
     no_prior(views, truth, diag, dir);
     std::fflush(stdout);
   }

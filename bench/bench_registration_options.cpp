@@ -10,7 +10,11 @@
 // docs/registration.md weighs a change of option before it becomes a default: on the
 // meshes it was tuned on and on others.
 //
-//   bench_registration_options [--seeds=N] [--views=N] [--noise=SHARE] [--scale=S] name=value... mesh...
+//   bench_registration_options [--seeds=N] [--renders=K] [--views=N] [--noise=SHARE] [--scale=S] name=value... mesh...
+//
+// --renders=K: the seeds spread over K renders of the run, each with its own draw of the
+// camera's sensor noise (seed s on render s mod K; N a multiple of K), as a set's error
+// moves with that draw; each render's own means are printed too.
 //
 // e.g. bench_registration_options --seeds=8 final_samples=14000 meshes/fandisk.off meshes/bunny00.off
 // (mesh paths relative to the data folder; --scale: the mesh's units to mm, 100 by default,
@@ -93,7 +97,7 @@ std::vector<Eigen::Isometry3d> poses(const MultiviewResult& r) {
 }
 
 int usage(const std::string& problem) {
-  std::fprintf(stderr, "bench_registration_options: %s\nusage: bench_registration_options [--seeds=N] [--views=N] [--noise=SHARE] [--scale=S] name=value... mesh...\noptions:",
+  std::fprintf(stderr, "bench_registration_options: %s\nusage: bench_registration_options [--seeds=N] [--renders=K] [--views=N] [--noise=SHARE] [--scale=S] name=value... mesh...\noptions:",
                problem.c_str());
   for (const auto& [name, setter] : settable()) std::fprintf(stderr, " %s", name.c_str());
   std::fprintf(stderr, "\n");
@@ -104,7 +108,7 @@ int usage(const std::string& problem) {
 
 int main(int argc, char** argv) {
   keep_freed_memory();  // as the scanpipe command does
-  int seeds = 4, views = 8;
+  int seeds = 4, views = 8, renders = 1;
   double scale = 100;
   bench::Noise noise;
   MultiviewOptions variant;
@@ -120,9 +124,9 @@ int main(int argc, char** argv) {
     }
     const std::string name = a.substr(0, eq), value = a.substr(eq + 1);
     if (!parse_number(value, v)) return usage("'" + value + "' (of " + name + ") is not a number");
-    if (name == "--seeds" || name == "--views") {
-      if (v != static_cast<int>(v) || v < (name == "--seeds" ? 1 : 3) || v > 1000) return usage(name + ": '" + value + "' is not a count in range");
-      (name == "--seeds" ? seeds : views) = static_cast<int>(v);
+    if (name == "--seeds" || name == "--views" || name == "--renders") {
+      if (v != static_cast<int>(v) || v < (name == "--views" ? 3 : 1) || v > 1000) return usage(name + ": '" + value + "' is not a count in range");
+      (name == "--seeds" ? seeds : name == "--views" ? views : renders) = static_cast<int>(v);
     } else if (name == "--noise") {
       if (!(v >= 0 && v < 0.1)) return usage("--noise: '" + value + "' is not a share of the diagonal in [0, 0.1)");
       noise.share = v;
@@ -141,24 +145,29 @@ int main(int argc, char** argv) {
   }
   if (meshes.empty()) return usage("no mesh given");
   if (changed.empty()) return usage("no option given: nothing to compare with the defaults");
-  std::printf("%d views, point noise %.3g%% of the diagonal per axis, priors 2-5 deg and 1-2%% off, %d seeds; the defaults against %s\n", views,
-              100 * noise.share, seeds, changed.c_str());
+  if (seeds % renders != 0) return usage("--renders: the seeds must share the renders evenly (a multiple of them)");
+  std::printf("%d views, point noise %.3g%% of the diagonal per axis, priors 2-5 deg and 1-2%% off, %d seeds over %d render(s) of the sensor "
+              "noise; the defaults against %s\n", views, 100 * noise.share, seeds, renders, changed.c_str());
   std::printf("%-18s %-34s %9s %9s %8s %10s %8s %9s\n", "mesh", "method", "mean deg", "mean t %", "seconds", "pairwise s", "final s", "time/def");
   for (const std::string& mesh : meshes) {
     sim::Rig rig = bench::turntable_rig(mesh, views, true);
     rig.scene.scale = scale;
-    const bench::TurntableSet set = bench::rendered_turntable(rig, "/tmp/scanpipe-bench-registration-options");
+    const std::vector<bench::TurntableSet> sets = bench::rendered_turntables(rig, "/tmp/scanpipe-bench-registration-options", renders);
     Mean defaults, theirs;
+    // Each render's own means (its seeds' share), when there are several.
+    std::vector<Mean> defaults_by_render(static_cast<std::size_t>(renders)), theirs_by_render(static_cast<std::size_t>(renders));
+    const int seeds_per_render = seeds / renders;
     if (&mesh == &meshes.front()) {  // untimed: a process's first registration meets cold caches and fresh pages
       std::vector<PointCloud> noisy;
       std::vector<Eigen::Isometry3d> priors;
-      bench::noisy_set(set.clean, set.truth, noise, set.diag, 0, -1, noisy, priors);
+      bench::noisy_set(sets[0].clean, sets[0].truth, noise, sets[0].diag, 0, -1, noisy, priors);
       try {
         register_views(noisy, priors);
       } catch (const Error&) {  // reported by the timed runs below, where it fails again
       }
     }
     for (int seed = 0; seed < seeds; ++seed) {
+      const bench::TurntableSet& set = sets[static_cast<std::size_t>(seed % renders)];
       std::vector<PointCloud> noisy;
       std::vector<Eigen::Isometry3d> priors;
       bench::noisy_set(set.clean, set.truth, noise, set.diag, seed, -1, noisy, priors);
@@ -167,8 +176,11 @@ int main(int argc, char** argv) {
         MultiviewResult a, b;
         if (seed % 2 == 0) a = register_views(noisy, priors), b = register_views(noisy, priors, variant);
         else b = register_views(noisy, priors, variant), a = register_views(noisy, priors);
-        defaults.add(bench::errors(set.truth, poses(a), noisy, set.diag), a, seeds);
-        theirs.add(bench::errors(set.truth, poses(b), noisy, set.diag), b, seeds);
+        const bench::Errors ea = bench::errors(set.truth, poses(a), noisy, set.diag), eb = bench::errors(set.truth, poses(b), noisy, set.diag);
+        defaults.add(ea, a, seeds);
+        theirs.add(eb, b, seeds);
+        defaults_by_render[static_cast<std::size_t>(seed % renders)].add(ea, a, seeds_per_render);
+        theirs_by_render[static_cast<std::size_t>(seed % renders)].add(eb, b, seeds_per_render);
       } catch (const Error& e) {
         std::fprintf(stderr, "bench_registration_options: %s, seed %d: %s\n", mesh.c_str(), seed, e.what());
         return 1;
@@ -177,6 +189,15 @@ int main(int argc, char** argv) {
     const std::string name = std::filesystem::path(mesh).stem().string();
     print(name, "defaults", defaults, defaults.seconds);
     print("", changed, theirs, defaults.seconds);
+    if (renders > 1) {
+      const auto by_render = [&](const char* method, const std::vector<Mean>& m) {
+        std::printf("%-18s %s by render (deg / t %%):", "", method);
+        for (const Mean& r : m) std::printf(" %.4f / %.4f", r.deg, 100 * r.translation);
+        std::printf("\n");
+      };
+      by_render("defaults", defaults_by_render);
+      by_render(changed.c_str(), theirs_by_render);
+    }
     std::fflush(stdout);
   }
   return 0;

@@ -154,4 +154,17 @@ inline TurntableSet rendered_turntable(const sim::Rig& rig, const std::string& d
   return s;
 }
 
+// `renders` renders of the same run, the camera's sensor noise drawn with the seeds 1 to
+// `renders` (the rig's own draw is seed 1): the decoded views' own error is fixed by it,
+// the same for every seed of added noise and priors, and a set's registration error moves
+// with it more than with those (docs/registration.md, "One render is one draw").
+inline std::vector<TurntableSet> rendered_turntables(sim::Rig rig, const std::string& dir, int renders) {
+  std::vector<TurntableSet> sets;
+  for (int r = 0; r < renders; ++r) {
+    rig.noise.seed = static_cast<std::uint64_t>(1 + r);
+    sets.push_back(rendered_turntable(rig, dir + "-render" + std::to_string(1 + r)));
+  }
+  return sets;
+}
+
 }  // namespace scanpipe::bench
