@@ -66,6 +66,7 @@ using namespace scanpipe;
 using bench::Errors;
 using bench::Noise;
 using bench::errors;
+using bench::estimated_poses;
 using bench::noisy_set;
 namespace fs = std::filesystem;
 
@@ -223,7 +224,7 @@ int main(int argc, char** argv) {
         std::fprintf(stderr, "bench_registration: %s: '%s' is not a count from 1 to 1000\n", a.substr(0, eq).c_str(), a.c_str() + eq + 1);
         return 2;
       }
-      (a[2] == 's' ? seeds : renders) = static_cast<int>(c);
+      (a.rfind("--seeds=", 0) == 0 ? seeds : renders) = static_cast<int>(c);
     } else if (a == "--normals-before-noise") {
       noise.normals_before = true;
     } else if (a == "--ray-noise") {
@@ -248,20 +249,18 @@ int main(int argc, char** argv) {
   for (const std::string& mesh : meshes) {
     const std::string dir = "/tmp/scanpipe-bench-registration";
     const std::vector<bench::TurntableSet> sets = bench::rendered_turntables(bench::turntable_rig(mesh, n, true), dir, renders);
-    // The no-prior part and anything before the seeds' loop: the first render.
-    const std::vector<PointCloud>* clean = &sets[0].clean;
-    const std::vector<Eigen::Isometry3d>& truth = sets[0].truth;  // the same poses in every render
-    double diag = sets[0].diag;
+    const bench::TurntableSet& first = sets[0];  // the no-prior part's render
+    const std::vector<Eigen::Isometry3d>& truth = first.truth;  // the same poses in every render
     std::vector<PointCloud> views;
     std::vector<Eigen::Isometry3d> priors;
     if (only_no_prior) {
-      noisy_set(*clean, truth, noise, diag, 0, -1, views, priors);
+      noisy_set(first.clean, truth, noise, first.diag, 0, -1, views, priors);
       for (std::size_t v = 0; v < views.size(); ++v) write_cloud(dir + "/view_" + std::to_string(v) + ".ply", views[v]);
       nlohmann::json jt = nlohmann::json::array();
       for (const auto& T : truth) jt.push_back(std::vector<double>(T.matrix().data(), T.matrix().data() + 16));
       std::ofstream(dir + "/priors.json") << jt.dump();  // only their count is read
       std::printf("%s\n", mesh.c_str());
-      no_prior(views, truth, diag, dir);
+      no_prior(views, truth, first.diag, dir);
       continue;
     }
     // Ours with the defaults, then five variants: the final pass with the refreshes' own
@@ -287,14 +286,9 @@ int main(int argc, char** argv) {
     int converged = 0, refreshes = 0;
     double pairwise = 0, joint = 0, normals_window = 0, normals_triangles = 0;
     for (int seed = 0; seed < seeds; ++seed) {
-      clean = &sets[static_cast<std::size_t>(seed % renders)].clean;
-      diag = sets[static_cast<std::size_t>(seed % renders)].diag;
-      normals_window += noisy_set(*clean, truth, noise, diag, seed, -1, views, priors) / seeds;
-      const auto poses = [](const MultiviewResult& r) {
-        std::vector<Eigen::Isometry3d> est;
-        for (const auto& p : r.poses) est.push_back(p.world_from_view);
-        return est;
-      };
+      const bench::TurntableSet& set = sets[static_cast<std::size_t>(seed % renders)];
+      const double diag = set.diag;
+      normals_window += noisy_set(set.clean, truth, noise, diag, seed, -1, views, priors) / seeds;
       const MultiviewResult a = register_views(views, priors);
       {  // the same poses, their uncertainty from the residuals as independent
         MultiviewOptions independent;
@@ -305,18 +299,18 @@ int main(int argc, char** argv) {
       }
       for (std::size_t k = 0; k < variants.size(); ++k) {
         const MultiviewResult b = register_views(views, priors, variants[k].second);
-        ours_variant[k].add(errors(truth, poses(b), views, diag), b.seconds, seeds);
+        ours_variant[k].add(errors(truth, estimated_poses(b), views, diag), b.seconds, seeds);
       }
       {  // the same noise and priors, the views' normals from the grid triangles
         std::vector<PointCloud> tri_views;
         std::vector<Eigen::Isometry3d> tri_priors;
-        normals_triangles += noisy_set(*clean, truth, noise, diag, seed, 0, tri_views, tri_priors) / seeds;
+        normals_triangles += noisy_set(set.clean, truth, noise, diag, seed, 0, tri_views, tri_priors) / seeds;
         const MultiviewResult t = register_views(tri_views, tri_priors);
-        triangles.add(errors(truth, poses(t), tri_views, diag), t.seconds, seeds);
+        triangles.add(errors(truth, estimated_poses(t), tri_views, diag), t.seconds, seeds);
       }
       double o3d_s = 0;
       const std::vector<Eigen::Isometry3d> c = open3d_poses(views, priors, diag, dir, o3d_s);
-      ours.add(errors(truth, poses(a), views, diag), a.seconds, seeds);
+      ours.add(errors(truth, estimated_poses(a), views, diag), a.seconds, seeds);
       theirs.add(errors(truth, c, views, diag), o3d_s, seeds);
       for (const auto& p : a.pairs) accepted += p.accepted;
       candidates += a.pairs.size();
@@ -339,10 +333,8 @@ int main(int argc, char** argv) {
     std::printf("%-22s scanpipe's 1-sigma: error over it %.2f in rotation, %.2f in translation (residuals as independent, "
                 "uncertainty_cell 0: %.2f, %.2f); calibrated 0.8-1.6\n",
                 "", sigma_sandwich.rotation, sigma_sandwich.translation, sigma_independent.rotation, sigma_independent.translation);
-    clean = &sets[0].clean;
-    diag = sets[0].diag;
-    noisy_set(*clean, truth, noise, diag, 0, -1, views, priors);
-    no_prior(views, truth, diag, dir);
+    noisy_set(first.clean, truth, noise, first.diag, 0, -1, views, priors);
+    no_prior(views, truth, first.diag, dir);
     std::fflush(stdout);
   }
   return 0;

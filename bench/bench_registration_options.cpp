@@ -85,15 +85,23 @@ struct Mean {
   }
 };
 
+// The mean over all seeds from each render's: every render has as many seeds.
+Mean over_renders(const std::vector<Mean>& by_render) {
+  Mean m;
+  const double n = static_cast<double>(by_render.size());
+  for (const Mean& r : by_render) {
+    m.deg += r.deg / n;
+    m.translation += r.translation / n;
+    m.seconds += r.seconds / n;
+    m.pairwise_seconds += r.pairwise_seconds / n;
+    m.final_seconds += r.final_seconds / n;
+  }
+  return m;
+}
+
 void print(const std::string& mesh, const std::string& method, const Mean& m, double default_seconds) {
   std::printf("%-18s %-34s %9.4f %9.4f %8.3f %10.3f %8.3f %8.2fx\n", mesh.c_str(), method.c_str(), m.deg, 100 * m.translation, m.seconds,
               m.pairwise_seconds, m.final_seconds, m.seconds / default_seconds);
-}
-
-std::vector<Eigen::Isometry3d> poses(const MultiviewResult& r) {
-  std::vector<Eigen::Isometry3d> est;
-  for (const auto& p : r.poses) est.push_back(p.world_from_view);
-  return est;
 }
 
 int usage(const std::string& problem) {
@@ -104,101 +112,116 @@ int usage(const std::string& problem) {
   return 2;
 }
 
-}  // namespace
-
-int main(int argc, char** argv) {
-  keep_freed_memory();  // as the scanpipe command does
+// What one run compares: the sets (views, noise, seeds over renders, the mesh's scale) and
+// the options changed from the defaults.
+struct Run {
   int seeds = 4, views = 8, renders = 1;
   double scale = 100;
   bench::Noise noise;
   MultiviewOptions variant;
-  std::string changed;
+  std::string changed;  // the options as given, for the printout
   std::vector<std::string> meshes;
+};
+
+// The command line into `run`; returns 0, or usage()'s exit code.
+int parse(int argc, char** argv, Run& run) {
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     const auto eq = a.find('=');
     double v = 0;
     if (eq == std::string::npos) {
-      meshes.push_back(a);
+      run.meshes.push_back(a);
       continue;
     }
     const std::string name = a.substr(0, eq), value = a.substr(eq + 1);
     if (!parse_number(value, v)) return usage("'" + value + "' (of " + name + ") is not a number");
     if (name == "--seeds" || name == "--views" || name == "--renders") {
       if (v != static_cast<int>(v) || v < (name == "--views" ? 3 : 1) || v > 1000) return usage(name + ": '" + value + "' is not a count in range");
-      (name == "--seeds" ? seeds : name == "--views" ? views : renders) = static_cast<int>(v);
+      (name == "--seeds" ? run.seeds : name == "--views" ? run.views : run.renders) = static_cast<int>(v);
     } else if (name == "--noise") {
       if (!(v >= 0 && v < 0.1)) return usage("--noise: '" + value + "' is not a share of the diagonal in [0, 0.1)");
-      noise.share = v;
+      run.noise.share = v;
     } else if (name == "--scale") {
       if (!(v > 0)) return usage("--scale: '" + value + "' is not positive");
-      scale = v;
+      run.scale = v;
     } else if (const auto it = settable().find(name); it != settable().end()) {
       if (v < 0) return usage(name + ": '" + value + "' is negative");
       if (it->second.count && v != static_cast<double>(static_cast<long long>(v))) return usage(name + ": '" + value + "' is not a whole number");
       if (name == "symmetric" && v > 1) return usage("symmetric: '" + value + "' is not 0 (point to plane) or 1 (symmetric)");
-      it->second.set(variant, v);
-      changed += (changed.empty() ? "" : " ") + a;
+      it->second.set(run.variant, v);
+      run.changed += (run.changed.empty() ? "" : " ") + a;
     } else {
       return usage("'" + name + "' is no option this bench sets");
     }
   }
-  if (meshes.empty()) return usage("no mesh given");
-  if (changed.empty()) return usage("no option given: nothing to compare with the defaults");
-  if (seeds % renders != 0) return usage("--renders: the seeds must share the renders evenly (a multiple of them)");
-  std::printf("%d views, point noise %.3g%% of the diagonal per axis, priors 2-5 deg and 1-2%% off, %d seeds over %d render(s) of the sensor "
-              "noise; the defaults against %s\n", views, 100 * noise.share, seeds, renders, changed.c_str());
-  std::printf("%-18s %-34s %9s %9s %8s %10s %8s %9s\n", "mesh", "method", "mean deg", "mean t %", "seconds", "pairwise s", "final s", "time/def");
-  for (const std::string& mesh : meshes) {
-    sim::Rig rig = bench::turntable_rig(mesh, views, true);
-    rig.scene.scale = scale;
-    const std::vector<bench::TurntableSet> sets = bench::rendered_turntables(rig, "/tmp/scanpipe-bench-registration-options", renders);
-    Mean defaults, theirs;
-    // Each render's own means (its seeds' share), when there are several.
-    std::vector<Mean> defaults_by_render(static_cast<std::size_t>(renders)), theirs_by_render(static_cast<std::size_t>(renders));
-    const int seeds_per_render = seeds / renders;
-    if (&mesh == &meshes.front()) {  // untimed: a process's first registration meets cold caches and fresh pages
-      std::vector<PointCloud> noisy;
-      std::vector<Eigen::Isometry3d> priors;
-      bench::noisy_set(sets[0].clean, sets[0].truth, noise, sets[0].diag, 0, -1, noisy, priors);
-      try {
-        register_views(noisy, priors);
-      } catch (const Error&) {  // reported by the timed runs below, where it fails again
-      }
+  if (run.meshes.empty()) return usage("no mesh given");
+  if (run.changed.empty()) return usage("no option given: nothing to compare with the defaults");
+  if (run.seeds % run.renders != 0) return usage("--renders: the seeds must share the renders evenly (a multiple of them)");
+  return 0;
+}
+
+// One mesh's sets registered both ways, each render's means and the whole run's printed.
+// `warm_up`: one untimed registration first (a process's first meets cold caches and
+// fresh pages). Returns false when a registration failed (reported).
+bool compare(const std::string& mesh, const Run& run, bool warm_up) {
+  sim::Rig rig = bench::turntable_rig(mesh, run.views, true);
+  rig.scene.scale = run.scale;
+  const std::vector<bench::TurntableSet> sets = bench::rendered_turntables(rig, "/tmp/scanpipe-bench-registration-options", run.renders);
+  std::vector<Mean> defaults(static_cast<std::size_t>(run.renders)), theirs(static_cast<std::size_t>(run.renders));
+  const int seeds_per_render = run.seeds / run.renders;
+  if (warm_up) {
+    std::vector<PointCloud> noisy;
+    std::vector<Eigen::Isometry3d> priors;
+    bench::noisy_set(sets[0].clean, sets[0].truth, run.noise, sets[0].diag, 0, -1, noisy, priors);
+    try {
+      register_views(noisy, priors);
+    } catch (const Error&) {  // reported by the timed runs below, where it fails again
     }
-    for (int seed = 0; seed < seeds; ++seed) {
-      const bench::TurntableSet& set = sets[static_cast<std::size_t>(seed % renders)];
-      std::vector<PointCloud> noisy;
-      std::vector<Eigen::Isometry3d> priors;
-      bench::noisy_set(set.clean, set.truth, noise, set.diag, seed, -1, noisy, priors);
-      try {
-        // In turns which runs first, so that neither always meets cold caches.
-        MultiviewResult a, b;
-        if (seed % 2 == 0) a = register_views(noisy, priors), b = register_views(noisy, priors, variant);
-        else b = register_views(noisy, priors, variant), a = register_views(noisy, priors);
-        const bench::Errors ea = bench::errors(set.truth, poses(a), noisy, set.diag), eb = bench::errors(set.truth, poses(b), noisy, set.diag);
-        defaults.add(ea, a, seeds);
-        theirs.add(eb, b, seeds);
-        defaults_by_render[static_cast<std::size_t>(seed % renders)].add(ea, a, seeds_per_render);
-        theirs_by_render[static_cast<std::size_t>(seed % renders)].add(eb, b, seeds_per_render);
-      } catch (const Error& e) {
-        std::fprintf(stderr, "bench_registration_options: %s, seed %d: %s\n", mesh.c_str(), seed, e.what());
-        return 1;
-      }
-    }
-    const std::string name = std::filesystem::path(mesh).stem().string();
-    print(name, "defaults", defaults, defaults.seconds);
-    print("", changed, theirs, defaults.seconds);
-    if (renders > 1) {
-      const auto by_render = [&](const char* method, const std::vector<Mean>& m) {
-        std::printf("%-18s %s by render (deg / t %%):", "", method);
-        for (const Mean& r : m) std::printf(" %.4f / %.4f", r.deg, 100 * r.translation);
-        std::printf("\n");
-      };
-      by_render("defaults", defaults_by_render);
-      by_render(changed.c_str(), theirs_by_render);
-    }
-    std::fflush(stdout);
   }
+  for (int seed = 0; seed < run.seeds; ++seed) {
+    const std::size_t render = static_cast<std::size_t>(seed % run.renders);
+    const bench::TurntableSet& set = sets[render];
+    std::vector<PointCloud> noisy;
+    std::vector<Eigen::Isometry3d> priors;
+    bench::noisy_set(set.clean, set.truth, run.noise, set.diag, seed, -1, noisy, priors);
+    try {
+      // In turns which runs first, so that neither always meets cold caches.
+      MultiviewResult a, b;
+      if (seed % 2 == 0) a = register_views(noisy, priors), b = register_views(noisy, priors, run.variant);
+      else b = register_views(noisy, priors, run.variant), a = register_views(noisy, priors);
+      defaults[render].add(bench::errors(set.truth, bench::estimated_poses(a), noisy, set.diag), a, seeds_per_render);
+      theirs[render].add(bench::errors(set.truth, bench::estimated_poses(b), noisy, set.diag), b, seeds_per_render);
+    } catch (const Error& e) {
+      std::fprintf(stderr, "bench_registration_options: %s, seed %d: %s\n", mesh.c_str(), seed, e.what());
+      return false;
+    }
+  }
+  const Mean all_defaults = over_renders(defaults);
+  print(std::filesystem::path(mesh).stem().string(), "defaults", all_defaults, all_defaults.seconds);
+  print("", run.changed, over_renders(theirs), all_defaults.seconds);
+  if (run.renders > 1) {
+    const auto by_render = [&](const std::string& method, const std::vector<Mean>& m) {
+      std::printf("%-18s %s by render (deg / t %%):", "", method.c_str());
+      for (const Mean& r : m) std::printf(" %.4f / %.4f", r.deg, 100 * r.translation);
+      std::printf("\n");
+    };
+    by_render("defaults", defaults);
+    by_render(run.changed, theirs);
+  }
+  std::fflush(stdout);
+  return true;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  keep_freed_memory();  // as the scanpipe command does
+  Run run;
+  if (const int code = parse(argc, argv, run)) return code;
+  std::printf("%d views, point noise %.3g%% of the diagonal per axis, priors 2-5 deg and 1-2%% off, %d seeds over %d render(s) of the sensor "
+              "noise; the defaults against %s\n", run.views, 100 * run.noise.share, run.seeds, run.renders, run.changed.c_str());
+  std::printf("%-18s %-34s %9s %9s %8s %10s %8s %9s\n", "mesh", "method", "mean deg", "mean t %", "seconds", "pairwise s", "final s", "time/def");
+  for (const std::string& mesh : run.meshes)
+    if (!compare(mesh, run, &mesh == &run.meshes.front())) return 1;
   return 0;
 }

@@ -32,7 +32,7 @@ struct Errors {
 // The rigid motion taking the estimated set onto the true one, least squares over up to
 // 200 points of each view (Umeyama): the frame a set is scored in when no view is special.
 inline Eigen::Isometry3d common_motion(const std::vector<Eigen::Isometry3d>& truth, const std::vector<Eigen::Isometry3d>& est,
-                                const std::vector<PointCloud>& views) {
+                                       const std::vector<PointCloud>& views) {
   std::vector<Eigen::Vector3d> from, to;
   for (std::size_t v = 0; v < views.size(); ++v)
     for (std::size_t i = 0; i < views[v].size(); i += std::max<std::size_t>(1, views[v].size() / 200)) {
@@ -46,7 +46,7 @@ inline Eigen::Isometry3d common_motion(const std::vector<Eigen::Isometry3d>& tru
 }
 
 inline Errors errors(const std::vector<Eigen::Isometry3d>& truth, const std::vector<Eigen::Isometry3d>& est, const std::vector<PointCloud>& views,
-              double diag) {
+                     double diag) {
   Errors e;
   const Eigen::Isometry3d G = common_motion(truth, est, views);
   const double n = static_cast<double>(truth.size());
@@ -105,7 +105,7 @@ struct Noise {
 // seconds the views' normals took: a scan spends them before its registration, Open3D's
 // script inside its time.
 inline double noisy_set(const std::vector<PointCloud>& clean, const std::vector<Eigen::Isometry3d>& truth, const Noise& noise, double diag, int seed,
-                 int grid_radius, std::vector<PointCloud>& views, std::vector<Eigen::Isometry3d>& priors) {
+                        int grid_radius, std::vector<PointCloud>& views, std::vector<Eigen::Isometry3d>& priors) {
   std::mt19937 rng(static_cast<unsigned>(17 + 101 * seed));
   std::uniform_real_distribution<double> u(-1, 1);
   std::normal_distribution<double> g(0, noise.share * diag);
@@ -132,6 +132,12 @@ inline double noisy_set(const std::vector<PointCloud>& clean, const std::vector<
   return normals_seconds;
 }
 
+// A registration's world_from_view poses, to score with errors().
+inline std::vector<Eigen::Isometry3d> estimated_poses(const MultiviewResult& r) {
+  std::vector<Eigen::Isometry3d> est;
+  for (const auto& p : r.poses) est.push_back(p.world_from_view);
+  return est;
+}
 
 // A turntable run rendered into `dir` and decoded: each view on its pixel grid in its camera
 // frame, its true world_from_view, and the largest view's diagonal (the scale errors are in).
