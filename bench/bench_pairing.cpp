@@ -10,8 +10,11 @@
 // nearest found lies on its edge. Prints, per mesh, the median seconds (one thread) of
 // the tree's plain nearest, of the two nearest within 1.5 reaches (a tracked search,
 // kdtree.hpp) and of the lookup with w = 1 and 2, each as a ratio to the plain nearest,
-// and the pairs the lookup got wrong or missed. docs/registration.md, "Where the
-// registration's time goes".
+// and the pairs the lookup got wrong or missed; then the registration's own search, the
+// ray bins of core/ray_bins.hpp (the two nearest within 1.5 reaches, exact, the tree asked
+// where the bins cannot answer), as a ratio to the tree's two nearest, with the pairs that
+// differ from the tree's (none, if it is exact). docs/registration.md, "Where the
+// registration's time goes" and "Searches on the views' rays".
 //
 //   bench_pairing [meshes ...]
 #include <Eigen/Geometry>
@@ -27,6 +30,7 @@
 #include "bench_rig.hpp"
 #include "core/error.hpp"
 #include "core/kdtree.hpp"
+#include "core/ray_bins.hpp"
 #include "core/recording.hpp"
 #include "reconstruct/reconstruct.hpp"
 #include "sim/record.hpp"
@@ -37,7 +41,7 @@ using namespace scanpipe;
 namespace {
 
 // A view's points binned by their ray in its camera frame, bins listed in one array.
-struct RayBins {
+struct RayLookup {
   double pitch = 0, x0 = 0, y0 = 0;
   int nx = 0, ny = 0;
   std::vector<std::uint32_t> start, points;  // bin b holds points[start[b] .. start[b + 1])
@@ -49,8 +53,8 @@ struct RayBins {
   }
 };
 
-RayBins ray_bins(const std::vector<Eigen::Vector3d>& camera_points, double pitch) {
-  RayBins g;
+RayLookup ray_lookup(const std::vector<Eigen::Vector3d>& camera_points, double pitch) {
+  RayLookup g;
   g.pitch = pitch;
   double x1 = -1e300, y1 = -1e300;
   g.x0 = g.y0 = 1e300;
@@ -80,7 +84,7 @@ RayBins ray_bins(const std::vector<Eigen::Vector3d>& camera_points, double pitch
 
 // The nearest point to q within `reach` among the bins around q's ray, the window moved
 // (at most 3 times) while the nearest lies on its edge.
-bool ray_nearest(const RayBins& g, const std::vector<Eigen::Vector3d>& points, const Eigen::Vector3d& q, double reach, int w,
+bool ray_nearest(const RayLookup& g, const std::vector<Eigen::Vector3d>& points, const Eigen::Vector3d& q, double reach, int w,
                  std::uint32_t& index) {
   int cx = 0, cy = 0;
   if (!g.bin_of(q, cx, cy)) return false;
@@ -117,9 +121,9 @@ double timed(const std::vector<Eigen::Vector3d>& queries, Pairing& out, const Se
 }
 
 void compare(const std::string& mesh, const std::vector<Eigen::Vector3d>& queries, const std::vector<Eigen::Vector3d>& target,
-             double reach, double pitch) {
+             double reach, double pitch, double bins_pitch) {
   const KdTree tree(target);
-  const RayBins bins = ray_bins(target, pitch);
+  const RayLookup bins = ray_lookup(target, pitch);
   Pairing plain, tracked, lookup;
   const double t_plain = timed(queries, plain, [&](const Eigen::Vector3d& q, std::uint32_t& i) {
     double d2;
@@ -143,7 +147,26 @@ void compare(const std::string& mesh, const std::vector<Eigen::Vector3d>& querie
       else if (plain.found[i] != lookup.found[i] || (plain.found[i] && plain.index[i] != lookup.index[i])) ++wrong;
     std::printf(" | w=%d %8.4f %6.2fx %5zu %5zu", w, t, t / t_plain, wrong, missed);
   }
-  std::printf("\n");
+  // The registration's own search: core/ray_bins.hpp at the pitch it finds in the view,
+  // exact, the tree where it cannot say.
+  const scanpipe::RayBins exact(target, Eigen::Isometry3d::Identity(), bins_pitch);
+  Pairing binned;
+  const double t_bins = timed(queries, binned, [&](const Eigen::Vector3d& q, std::uint32_t& i) {
+    std::uint32_t two[2] = {0, 0};
+    double d2[2] = {0, 0};
+    int n = exact.two_nearest_within(q, 1.5 * reach, two, d2);
+    if (n < 0) n = static_cast<int>(tree.knn_within(q, 2, 1.5 * reach, two, d2));
+    i = two[0];
+    return n > 0 && d2[0] <= reach * reach;
+  });
+  std::size_t differ = 0, asked_tree = 0;
+  for (std::size_t i = 0; i < queries.size(); ++i) {
+    differ += tracked.found[i] != binned.found[i] || (tracked.found[i] && tracked.index[i] != binned.index[i]);
+    std::uint32_t two[2];
+    double d2[2];
+    asked_tree += exact.two_nearest_within(queries[i], 1.5 * reach, two, d2) < 0;
+  }
+  std::printf(" | ray bins %8.4f %6.2fx of 2-nn, %zu differ, %zu to the tree\n", t_bins, t_bins / t_tracked, differ, asked_tree);
   std::fflush(stdout);
 }
 
@@ -153,7 +176,7 @@ int main(int argc, char** argv) try {
   std::vector<std::string> meshes(argv + 1, argv + argc);
   if (meshes.empty()) meshes = {"meshes/fandisk.off", "meshes/bunny00.off", "meshes/couplingdown.off"};
   std::printf("nearest-point pairing, view 0's points (0.05%% noise) in view 1 at the true poses, one thread; ratios to the tree's nearest\n");
-  std::printf("%-24s %8s %8s %9s %9s %8s | lookup: seconds, ratio, wrong, missed\n", "mesh", "queries", "paired", "tree s", "2-nn s", "ratio");
+  std::printf("%-24s %8s %8s %9s %9s %8s | lookup: seconds, ratio, wrong, missed | ray bins: seconds, ratio, differ, to the tree\n", "mesh", "queries", "paired", "tree s", "2-nn s", "ratio");
   for (const std::string& mesh : meshes) {
     const sim::Rig rig = bench::turntable_rig(mesh, 8, true);
     const std::string dir = "/tmp/scanpipe-bench-pairing";
@@ -167,7 +190,7 @@ int main(int argc, char** argv) try {
     std::normal_distribution<double> gauss(0, 0.0005 * diag);
     std::vector<Eigen::Vector3d> queries;
     for (const auto& p : a.positions) queries.push_back(b_from_a * p + Eigen::Vector3d(gauss(rng), gauss(rng), gauss(rng)));
-    compare(mesh, queries, b.positions, 0.004 * diag, 1 / rig.camera.fx);
+    compare(mesh, queries, b.positions, 0.004 * diag, 1 / rig.camera.fx, ray_pitch(b));
     std::filesystem::remove_all(dir);
   }
   return 0;

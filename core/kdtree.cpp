@@ -94,22 +94,47 @@ std::size_t KdTree::knn_within(const Eigen::Vector3d& q, std::size_t k, double m
   return found;
 }
 
+namespace {
+float rounded_up(double d) {
+  const float f = static_cast<float>(d);
+  return f < d ? std::nextafter(f, std::numeric_limits<float>::infinity()) : f;
+}
+float rounded_down(double d) {
+  const float f = static_cast<float>(d);
+  return f > d ? std::nextafter(f, -std::numeric_limits<float>::infinity()) : f;
+}
+}  // namespace
+
+bool still_nearest(const TrackedNearest& t, const Eigen::Vector3d& q, double max_distance) {
+  // Each stored coordinate is within 2^-24 of its size of the searched one: the move is
+  // over-counted by at most sqrt(3) times that (NaN before the first search: the tests fail).
+  const Eigen::Vector3d at = t.searched_at.cast<double>();
+  const double moved = (q - at).norm() + at.cwiseAbs().maxCoeff() * 0x1p-23;
+  return t.distance == std::numeric_limits<float>::infinity() ? t.second - moved > max_distance : t.distance + moved < t.second - moved;
+}
+
+void record_search(TrackedNearest& t, const Eigen::Vector3d& q, double bound, std::size_t found, const std::uint32_t* indices,
+                   const double* squared_distances) {
+  t.searched_at = q.cast<float>();
+  t.index = found > 0 ? indices[0] : 0;
+  t.distance = found > 0 ? rounded_up(std::sqrt(squared_distances[0])) : std::numeric_limits<float>::infinity();
+  t.second = rounded_down(found > 1 ? std::sqrt(squared_distances[1]) : bound);
+}
+
+bool tracked_answer(const TrackedNearest& t, std::span<const Eigen::Vector3d> points, const Eigen::Vector3d& q, double max_distance,
+                    std::uint32_t& index) {
+  if (t.distance == std::numeric_limits<float>::infinity()) return false;
+  index = t.index;
+  return (points[index] - q).squaredNorm() <= max_distance * max_distance;
+}
+
 bool nearest_within(const KdTree& tree, const Eigen::Vector3d& q, double max_distance, double bound, TrackedNearest& t, std::uint32_t& index) {
-  const double moved = (q - t.searched_at).norm();  // NaN before the first search: the tests below fail
-  const bool same = t.distance == std::numeric_limits<double>::infinity() ? t.second - moved > max_distance
-                                                                         : t.distance + moved < t.second - moved;
-  if (!same) {
+  if (!still_nearest(t, q, max_distance)) {
     std::uint32_t found[2] = {0, 0};
     double d2[2];
-    const std::size_t n = tree.knn_within(q, 2, bound, found, d2);
-    t.searched_at = q;
-    t.index = found[0];
-    t.distance = n > 0 ? std::sqrt(d2[0]) : std::numeric_limits<double>::infinity();
-    t.second = n > 1 ? std::sqrt(d2[1]) : bound;
+    record_search(t, q, bound, tree.knn_within(q, 2, bound, found, d2), found, d2);
   }
-  if (t.distance == std::numeric_limits<double>::infinity()) return false;
-  index = t.index;
-  return (tree.points()[index] - q).squaredNorm() <= max_distance * max_distance;
+  return tracked_answer(t, tree.points(), q, max_distance, index);
 }
 
 void KdTree::ordered_radius(const Eigen::Vector3d& q, double r, std::vector<std::pair<std::uint32_t, double>>& out,

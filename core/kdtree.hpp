@@ -65,17 +65,30 @@ class KdTree {
 // position, the nearest it found within its bound and the distance to the second nearest.
 // While the query stays within half the gap between those two of where it was searched,
 // no other point can have come nearer (the triangle inequality), so the answer is exact.
+// Kept in single precision, the test's rounding counted against it (a distance rounded
+// up, the second down, the position's error added to the move): a registration's final
+// pass holds one per sample, hundreds of thousands written once each, and half the bytes
+// is half the fresh pages.
 struct TrackedNearest {
-  Eigen::Vector3d searched_at = Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN());  // never
+  Eigen::Vector3f searched_at = Eigen::Vector3f::Constant(std::numeric_limits<float>::quiet_NaN());  // never
   std::uint32_t index = 0;
-  double distance = std::numeric_limits<double>::infinity();  // to the nearest (infinity: none within the bound)
-  double second = 0;  // to the second nearest, or the bound when there is none
+  float distance = std::numeric_limits<float>::infinity();  // to the nearest (infinity: none within the bound)
+  float second = 0;  // to the second nearest, or the bound when there is none
 };
 
 // The nearest point to q within `max_distance` (false if none), through `tracked`; a search,
 // when one is needed, looks within `bound` (>= max_distance: the larger, the longer its
 // answer lasts, the more it costs).
 bool nearest_within(const KdTree& tree, const Eigen::Vector3d& q, double max_distance, double bound, TrackedNearest& tracked,
+                    std::uint32_t& index);
+
+// nearest_within's parts, for a search of another kind over the same points (ray_bins.hpp):
+// whether the last search's answer still holds at q; a new search's answer recorded (the
+// two nearest within `bound`, `found` of them); and the answer read back.
+bool still_nearest(const TrackedNearest& tracked, const Eigen::Vector3d& q, double max_distance);
+void record_search(TrackedNearest& tracked, const Eigen::Vector3d& q, double bound, std::size_t found, const std::uint32_t* indices,
+                   const double* squared_distances);
+bool tracked_answer(const TrackedNearest& tracked, std::span<const Eigen::Vector3d> points, const Eigen::Vector3d& q, double max_distance,
                     std::uint32_t& index);
 
 // The k nearest neighbours of many queries, one row of k per query (rows of clouds with

@@ -18,6 +18,7 @@
 
 #include "core/error.hpp"
 #include "core/kdtree.hpp"
+#include "core/ray_bins.hpp"
 #include "core/normals.hpp"
 #include "core/stopwatch.hpp"
 #include "registration/pair_form.hpp"
@@ -62,6 +63,10 @@ struct View {
   std::vector<char> on_crease;
   const PointCloud& full() const { return own_full_tree ? own_full : pyramid.clouds.back(); }
   const KdTree& full_tree() const { return own_full_tree ? *own_full_tree : *pyramid.trees.back(); }
+  // full()'s points binned by their camera rays (organized views; empty otherwise): the
+  // joint refinement's searches, exact and about half the tree's cost.
+  RayBins own_full_bins;  // unless the pyramid's last level is full()
+  const RayBins& full_bins() const { return own_full_tree ? own_full_bins : pyramid.finest_bins; }
   const PointCloud& coarse() const { return coarse_in_pyramid ? pyramid.clouds[coarse_level] : own_coarse; }
   const KdTree& coarse_tree() const { return coarse_in_pyramid ? *pyramid.trees[coarse_level] : *own_coarse_tree; }
 };
@@ -164,6 +169,11 @@ View centred_view(const PointCloud& view, const Eigen::Isometry3d& prior, const 
   if (!w.coarse_in_pyramid) {
     w.own_coarse = voxel_reduce(w.full(), coarse_voxel);
     w.own_coarse_tree = std::make_unique<KdTree>(w.own_coarse.positions);
+  }
+  // The view's own positions are in its camera's frame; full() is prior * p - centre.
+  if (view.organized()) {
+    RayBins bins(w.full().positions, prior.inverse() * Eigen::Translation3d(centre), ray_pitch(view));
+    (w.own_full_tree ? w.own_full_bins : w.pyramid.finest_bins) = std::move(bins);
   }
   return w;
 }
@@ -299,7 +309,7 @@ double refresh(Edge& e, const std::vector<View>& views, const std::vector<Pose6>
     const Eigen::Vector3d q = Tj_inv * p;
     double d2;
     bool found = e.nearest.empty() ? views[e.j].full_tree().nearest_within(q, reach, pr.target, d2)
-                                   : nearest_within(views[e.j].full_tree(), q, reach, search_bound * reach, e.nearest[k], pr.target);
+                                   : nearest_within(views[e.j].full_tree(), views[e.j].full_bins(), q, reach, search_bound * reach, e.nearest[k], pr.target);
     if (found && min_cos > -1) {
       // Mostly the nearest agrees (a face), and its tracked search is the answer; next to a
       // crease it lies on the other face, and the nearest on the sample's own face is sought.
@@ -647,11 +657,14 @@ Refined joint_refinement(const std::vector<View>& views, std::vector<PairReport>
     refined.refreshes += refine_jointly(edges, views, x, last, how, diagonal, cost, progress).refreshes;
     refined.final_seconds = seconds_since(t0);
   }
+  std::vector<double> rms_of_edge(edges.size());
   std::size_t active = 0;
+#pragma omp parallel for schedule(dynamic) reduction(+ : active)
   for (std::size_t k = 0; k < edges.size(); ++k) {
-    pairs[edge_pair[k]].final_rms = std::max(pairs[edge_pair[k]].final_rms, edge_rms(edges[k], views, x));
+    rms_of_edge[k] = edge_rms(edges[k], views, x);
     for (const auto& pr : edges[k].pairs) active += pr.weight > 0;
   }
+  for (std::size_t k = 0; k < edges.size(); ++k) pairs[edge_pair[k]].final_rms = std::max(pairs[edge_pair[k]].final_rms, rms_of_edge[k]);
   const double variance = active > 6 * x.size() ? 2 * cost / static_cast<double>(active - 6 * (x.size() - 1)) : 0;
   covariances(edges, views, x, o.fixed_view, variance, how.symmetry, o.uncertainty_cell * diagonal, poses);
   return refined;
@@ -696,19 +709,30 @@ struct IncrementalRegistration::State {
   // typical error) at the part's rim: candidates only, ICP and its checks decide.
   double reach() const { return 0.08 * frame.diagonal; }
 
-  // The pair (i, j) as a candidate when its prior overlap is enough. The smaller view is
-  // the source: its share seen by the other is the pair's overlap (a sliver seen whole by
-  // a wide view overlaps it fully, however little of the wide one it covers).
-  void consider(std::size_t i, std::size_t j) {
+  // The pair (i, j) with its prior overlap. The smaller view is the source: its share seen
+  // by the other is the pair's overlap (a sliver seen whole by a wide view overlaps it
+  // fully, however little of the wide one it covers).
+  PairReport prior_pair(std::size_t i, std::size_t j) const {
     PairReport r;
     const bool j_smaller = views[j].full().size() <= views[i].full().size();
     r.source = j_smaller ? j : i;
     r.target = j_smaller ? i : j;
     r.prior_overlap = overlap_share(views[r.source], views[r.target], reach());
-    if (r.prior_overlap < o.min_overlap) return;  // not a pair: distant views converge to plausible wrong answers
-    pairs.push_back(r);
-    motion.emplace_back(Eigen::Isometry3d::Identity());
-    aligned.push_back(0);
+    return r;
+  }
+
+  // Each pair (i, j) of `ends` a candidate when its prior overlap is enough, in that order;
+  // the overlaps measured in parallel.
+  void consider(const std::vector<std::array<std::size_t, 2>>& ends) {
+    std::vector<PairReport> r(ends.size());
+#pragma omp parallel for schedule(dynamic)
+    for (std::size_t k = 0; k < ends.size(); ++k) r[k] = prior_pair(ends[k][0], ends[k][1]);
+    for (const PairReport& p : r) {
+      if (p.prior_overlap < o.min_overlap) continue;  // not a pair: distant views converge to plausible wrong answers
+      pairs.push_back(p);
+      motion.emplace_back(Eigen::Isometry3d::Identity());
+      aligned.push_back(0);
+    }
   }
 
   // The pairs not aligned yet, in parallel, each on one thread (its ICP's own loops then
@@ -825,7 +849,9 @@ void IncrementalRegistration::add(const PointCloud& view, const Eigen::Isometry3
   check_view(view, k);
   s_->views.push_back(centred_view(view, prior, s_->frame.centre, s_->levels, s_->coarse_voxel, s_->o));
   s_->priors.push_back(prior);
-  for (std::size_t i = 0; i < k; ++i) s_->consider(i, k);
+  std::vector<std::array<std::size_t, 2>> ends;
+  for (std::size_t i = 0; i < k; ++i) ends.push_back({i, k});
+  s_->consider(ends);
   // Each view's pairs while the next is captured. With a cap per view, those the cap
   // leaves out at the end (it needs every view's overlaps) were aligned for nothing, but
   // in time the capture left idle.
@@ -855,8 +881,10 @@ MultiviewResult register_views(const std::vector<PointCloud>& input, const std::
 #pragma omp parallel for schedule(dynamic)
   for (std::size_t v = 0; v < input.size(); ++v) s.views[v] = centred_view(input[v], priors[v], s.frame.centre, s.levels, s.coarse_voxel, o);
   s.priors = priors;
+  std::vector<std::array<std::size_t, 2>> ends;
   for (std::size_t i = 0; i < input.size(); ++i)
-    for (std::size_t j = i + 1; j < input.size(); ++j) s.consider(i, j);
+    for (std::size_t j = i + 1; j < input.size(); ++j) ends.push_back({i, j});
+  s.consider(ends);
   s.setup_seconds = seconds_since(t0);
   return s.finish(progress);
 }

@@ -125,8 +125,9 @@ Level source_samples(const PointCloud& reduced, const Eigen::Vector3d& centroid,
   return L;
 }
 
-// Nearest target point of every moved sample, in parallel; returns how many are pairs.
-std::size_t refresh_pairs(Level& L, const KdTree& tree, const PointCloud& target, const double* x, const Eigen::Vector3d& centroid,
+// Nearest target point of every moved sample, in parallel (searched on `bins` when given,
+// over the same points as `tree`); returns how many are pairs.
+std::size_t refresh_pairs(Level& L, const KdTree& tree, const RayBins* bins, const PointCloud& target, const double* x, const Eigen::Vector3d& centroid,
                           double max_d, double cos_agree, double tukey_c) {
   const Eigen::Matrix3d R = so3::rotation(x);
   const Eigen::Vector3d t(x[3], x[4], x[5]);
@@ -137,7 +138,9 @@ std::size_t refresh_pairs(Level& L, const KdTree& tree, const PointCloud& target
     pr.weight = 0;
     const Eigen::Vector3d moved = R * L.p[i] + t + centroid;
     std::uint32_t j;
-    if (!nearest_within(tree, moved, max_d, 1.5 * max_d, L.nearest[i], j)) continue;
+    const bool near = bins ? nearest_within(tree, *bins, moved, max_d, 1.5 * max_d, L.nearest[i], j)
+                           : nearest_within(tree, moved, max_d, 1.5 * max_d, L.nearest[i], j);
+    if (!near) continue;
     if ((R * L.n[i]).dot(target.normals[j]) < cos_agree) continue;
     pr.q = target.positions[j] - centroid;
     pr.n = target.normals[j];
@@ -222,6 +225,7 @@ IcpResult icp_point_to_plane(const IcpPyramid& source, const IcpPyramid& target,
     const IcpLevel& lv = source.levels[level];
     const PointCloud& tg = target.clouds[level];
     const KdTree& tree = *target.trees[level];
+    const RayBins* bins = level + 1 == target.levels.size() && !target.finest_bins.empty() ? &target.finest_bins : nullptr;
     L = source_samples(source.clouds[level], c, o.max_points);
     // The problem is built once per level: its block reads the pairs' form, refreshed
     // below. The target's pose is a constant block at the identity.
@@ -234,7 +238,7 @@ IcpResult icp_point_to_plane(const IcpPyramid& source, const IcpPyramid& target,
     so.max_num_iterations = 2;  // the pairs move with the motion: refresh them rather than polish
     so.num_threads = 1;  // 16 residuals (the pairs' form)
     for (int it = 0; it < lv.iterations; ++it) {
-      res.pairs = refresh_pairs(L, tree, tg, x, c, lv.max_distance, cos_agree, o.tukey_factor * lv.max_distance);
+      res.pairs = refresh_pairs(L, tree, bins, tg, x, c, lv.max_distance, cos_agree, o.tukey_factor * lv.max_distance);
       if (res.pairs < o.min_pairs)
         throw Error("", "icp", fmt::format("{} pairs within {:.4g} (at least {} needed): the clouds do not overlap from this start", res.pairs,
                                            lv.max_distance, o.min_pairs));

@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "core/kdtree.hpp"
+#include "core/ray_bins.hpp"
 #include "core/point_cloud.hpp"
 
 namespace scanpipe {
@@ -56,6 +57,10 @@ struct IcpPyramid {
   std::vector<std::unique_ptr<KdTree>> trees;    // per level, over clouds[k]
   Eigen::Vector3d centroid = Eigen::Vector3d::Zero();  // of the whole cloud
   double diagonal = 0;                           // of the whole cloud's bounding box
+  // The last level's points by their camera rays (ray_bins.hpp), when it is the whole cloud
+  // of an organized view and its caller knows the camera; the searches into that level are
+  // then made on them (the same answers as its tree's). Empty: the tree alone.
+  RayBins finest_bins;
 };
 // Throws Error when the cloud is empty or has no normals, or a level is out of its domain.
 IcpPyramid icp_pyramid(PointCloud cloud, const std::vector<IcpLevel>& levels);

@@ -6,7 +6,7 @@ target_link_libraries(scanpipe_test_support PUBLIC scanpipe_core GTest::gtest PR
 target_compile_definitions(scanpipe_test_support PUBLIC
   SCANPIPE_DATA_DIR="${SCANPIPE_DATA_DIR}" SCANPIPE_TESTS_DIR="${CMAKE_CURRENT_SOURCE_DIR}" SCANPIPE_CONFIG_DIR="${PROJECT_SOURCE_DIR}/config" SCANPIPE_BIN="$<TARGET_FILE:scanpipe>")
 
-foreach(suite core_io core_kdtree core_normals core_sampling core_patterns simplify metrics baselines app_cli bad_inputs interop)
+foreach(suite core_io core_kdtree core_ray_bins core_normals core_sampling core_patterns simplify metrics baselines app_cli bad_inputs interop)
   add_executable(test_${suite} test_${suite}.cpp)
   target_link_libraries(test_${suite} PRIVATE scanpipe_test_support scanpipe_simplify GTest::gtest_main scanpipe_warnings)
   add_dependencies(test_${suite} scanpipe)

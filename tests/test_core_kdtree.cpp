@@ -107,7 +107,7 @@ TEST(KdTree, TrackedNearestIsExactAndSkipsSearches) {
     Eigen::Vector3d q = start;
     for (int s = 0; s < 60; ++s, ++steps) {
       q += Eigen::Vector3d(step(rng), step(rng), step(rng));
-      const Eigen::Vector3d before = t.searched_at;
+      const Eigen::Vector3f before = t.searched_at;
       std::uint32_t got = 0;
       const bool found = nearest_within(tree, q, 0.1, 0.15, t, got);
       searches += !(t.searched_at == before);

@@ -1,0 +1,65 @@
+#pragma once
+// A view's points binned by their ray from the camera that saw them: a nearest-point search
+// that answers exactly what the k-d tree would, at about half its cost, for the queries an
+// ICP makes against an organized scan (docs/registration.md, "Searches on the views' rays").
+//
+// A camera sees one surface point per pixel, so the points binned at the pixel pitch by
+// their ray coordinates (x/z, y/z in the camera frame) lie one or two to a bin, and the
+// points near a query lie in the bins around its ray. How many bins around is bounded:
+// every point within r of q (depth z > r, ray coordinates u, v) lies on a ray within
+// r sqrt(1 + u^2) / (z - r) of q's along x and r sqrt(1 + v^2) / (z - r) along y. The
+// search scans the 3 x 3 bins around q's ray, then the bins within that window of the
+// second nearest found so far, which for a query on the surface is a few pixels.
+#include <Eigen/Geometry>
+#include <cstdint>
+#include <span>
+#include <vector>
+
+#include "core/kdtree.hpp"
+#include "core/point_cloud.hpp"
+
+namespace scanpipe {
+
+class RayBins {
+ public:
+  RayBins() = default;
+  // `points` in the frame queries and answers are in (any), `camera_from_points` the motion
+  // into the camera's frame (its centre the origin, +z ahead), `pitch` the bins' side in
+  // ray coordinates (ray_pitch()); the bins keep their own copy. Points at or behind the
+  // camera's plane are in no bin, and the queries that could reach them get
+  // no answer; so do all when the rays spread over far more bins than there are points
+  // (a cloud not in its camera's frame: the k-d tree serves it better).
+  RayBins(std::span<const Eigen::Vector3d> points, const Eigen::Isometry3d& camera_from_points, double pitch);
+
+  bool empty() const { return start_.empty(); }
+
+  // The nearest and second nearest points to q within `bound` (inclusive), nearest first,
+  // as KdTree::knn_within(q, 2, bound) finds them; returns how many (0-2), or -1 where the
+  // bins cannot answer cheaply (q within the bound of the camera's plane, a window over
+  // max_window bins a side, empty bins): ask the tree then.
+  int two_nearest_within(const Eigen::Vector3d& q, double bound, std::uint32_t* indices, double* squared_distances) const;
+
+  static constexpr int max_window = 24;
+
+ private:
+  struct Best;
+  void scan_row(const Eigen::Vector3d& q, int y, int x0, int x1, Best& best) const;
+  Eigen::Isometry3d camera_from_points_ = Eigen::Isometry3d::Identity();
+  double pitch_ = 0, u0_ = 0, v0_ = 0;
+  int nx_ = 0, ny_ = 0;
+  std::vector<std::uint32_t> start_;  // bin b (row-major) holds slots start_[b] .. start_[b + 1]
+  std::vector<std::uint32_t> index_;  // slot -> point
+  std::vector<Eigen::Vector3d> slot_points_;  // the points in slot order, in the points' frame
+};
+
+// The ray pitch of an organized view in its camera's frame: the median step of x/z between
+// points on horizontally neighbouring pixels (the camera's 1/fx near its centre). 0 when
+// the view is not organized or has too few such neighbours.
+double ray_pitch(const PointCloud& view);
+
+// kdtree.hpp's tracked nearest_within over the same points as `tree`, its searches made on
+// `bins` where they answer and on the tree where not.
+bool nearest_within(const KdTree& tree, const RayBins& bins, const Eigen::Vector3d& q, double max_distance, double bound,
+                    TrackedNearest& tracked, std::uint32_t& index);
+
+}  // namespace scanpipe
