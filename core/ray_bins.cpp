@@ -10,6 +10,9 @@ namespace {
 // Rays spread over more bins than this many per point (plus a floor for small clouds):
 // not a camera-frame view, and the bins would cost more than they save.
 constexpr std::size_t max_bins_per_point = 16;
+// ... or more points than this to an occupied bin on average: a camera sees one surface
+// point a pixel, and a cloud seen from elsewhere stacks several on one ray.
+constexpr std::size_t max_points_per_bin = 3;
 // The window's half-widths grown by this share: the bound is exact in exact arithmetic,
 // and the rounding of a point's or the query's ray must not move one out of it.
 constexpr double window_margin = 1e-6;
@@ -39,7 +42,7 @@ struct RayBins::Best {
 };
 
 RayBins::RayBins(std::span<const Eigen::Vector3d> points, const Eigen::Isometry3d& camera_from_points, double pitch)
-    : camera_from_points_(camera_from_points), pitch_(pitch) {
+    : points_(points), camera_from_points_(camera_from_points), pitch_(pitch) {
   if (!(pitch > 0) || points.empty()) return;
   std::vector<Eigen::Vector2d> ray(points.size());
   std::vector<char> seen(points.size(), 0);
@@ -66,20 +69,25 @@ RayBins::RayBins(std::span<const Eigen::Vector3d> points, const Eigen::Isometry3
   start_.assign(static_cast<std::size_t>(nx_) * static_cast<std::size_t>(ny_) + 1, 0);
   for (std::size_t i = 0; i < points.size(); ++i)
     if (seen[i]) ++start_[bin_of(ray[i]) + 1];
+  const auto occupied = static_cast<std::size_t>(std::count_if(start_.begin() + 1, start_.end(), [](std::uint32_t n) { return n > 0; }));
+  std::size_t binned = 0;
+  for (std::size_t b = 1; b < start_.size(); ++b) binned += start_[b];
+  if (binned > max_points_per_bin * occupied) {  // rays that overlap: not seen from this origin
+    start_.clear();
+    return;
+  }
   for (std::size_t b = 1; b < start_.size(); ++b) start_[b] += start_[b - 1];
   std::vector<std::uint32_t> next(start_.begin(), start_.end() - 1);
   index_.resize(start_.back());
   for (std::size_t i = 0; i < points.size(); ++i)
     if (seen[i]) index_[next[bin_of(ray[i])]++] = static_cast<std::uint32_t>(i);
-  slot_points_.reserve(index_.size());
-  for (const std::uint32_t i : index_) slot_points_.push_back(points[i]);
 }
 
 void RayBins::scan_row(const Eigen::Vector3d& q, int y, int x0, int x1, Best& best) const {
   if (x0 > x1) return;
   const std::size_t row = static_cast<std::size_t>(y) * static_cast<std::size_t>(nx_);
   const std::uint32_t end = start_[row + static_cast<std::size_t>(x1) + 1];
-  for (std::uint32_t s = start_[row + static_cast<std::size_t>(x0)]; s < end; ++s) best.add((slot_points_[s] - q).squaredNorm(), s);
+  for (std::uint32_t s = start_[row + static_cast<std::size_t>(x0)]; s < end; ++s) best.add((points_[index_[s]] - q).squaredNorm(), s);
 }
 
 int RayBins::two_nearest_within(const Eigen::Vector3d& q, double bound, std::uint32_t* indices, double* squared_distances) const {

@@ -25,10 +25,11 @@ class RayBins {
   RayBins() = default;
   // `points` in the frame queries and answers are in (any), `camera_from_points` the motion
   // into the camera's frame (its centre the origin, +z ahead), `pitch` the bins' side in
-  // ray coordinates (ray_pitch()); the bins keep their own copy. Points at or behind the
-  // camera's plane are in no bin, and the queries that could reach them get
-  // no answer; so do all when the rays spread over far more bins than there are points
-  // (a cloud not in its camera's frame: the k-d tree serves it better).
+  // ray coordinates (ray_pitch()). The points must outlive the bins and not move (as a
+  // KdTree's). Points at or behind the camera's plane are in no bin, and the queries that could reach them get
+  // no answer; so do all when the rays spread over far more bins than there are points, or
+  // stack several points to a bin on average (a cloud not in its camera's frame: the k-d
+  // tree serves it better).
   RayBins(std::span<const Eigen::Vector3d> points, const Eigen::Isometry3d& camera_from_points, double pitch);
 
   bool empty() const { return start_.empty(); }
@@ -44,12 +45,12 @@ class RayBins {
  private:
   struct Best;
   void scan_row(const Eigen::Vector3d& q, int y, int x0, int x1, Best& best) const;
+  std::span<const Eigen::Vector3d> points_;
   Eigen::Isometry3d camera_from_points_ = Eigen::Isometry3d::Identity();
   double pitch_ = 0, u0_ = 0, v0_ = 0;
   int nx_ = 0, ny_ = 0;
   std::vector<std::uint32_t> start_;  // bin b (row-major) holds slots start_[b] .. start_[b + 1]
-  std::vector<std::uint32_t> index_;  // slot -> point
-  std::vector<Eigen::Vector3d> slot_points_;  // the points in slot order, in the points' frame
+  std::vector<std::uint32_t> index_;  // slot -> point (in pixel order, as a scan's points are, nearly in slot order)
 };
 
 // The ray pitch of an organized view in its camera's frame: the median step of x/z between

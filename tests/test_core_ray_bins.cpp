@@ -118,6 +118,12 @@ TEST(RayBins, ACloudNotInItsCamerasFrameGetsNoBins) {
   for (int k = 0; k < 5000; ++k) around.emplace_back(u(rng), u(rng), u(rng));
   EXPECT_TRUE(RayBins(around, Eigen::Isometry3d::Identity(), 1 / fx).empty());
   EXPECT_TRUE(RayBins(around, Eigen::Isometry3d::Identity(), 0).empty()) << "no pitch";
+  // A view seen from 2 m behind its camera: its rays from there stack several points a bin.
+  const PointCloud view = wavy_view(8);
+  Eigen::Isometry3d from_behind = Eigen::Isometry3d::Identity();
+  from_behind.translation() = Eigen::Vector3d(0, 0, 2000);
+  EXPECT_FALSE(RayBins(view.positions, Eigen::Isometry3d::Identity(), ray_pitch(view)).empty());
+  EXPECT_TRUE(RayBins(view.positions, from_behind, ray_pitch(view)).empty());
 }
 
 TEST(RayBins, ThePitchIsTheCamerasOneOverFx) {
