@@ -154,8 +154,7 @@ void compare(const std::string& mesh, const std::vector<Eigen::Vector3d>& querie
   const double t_bins = timed(queries, binned, [&](const Eigen::Vector3d& q, std::uint32_t& i) {
     std::uint32_t two[2] = {0, 0};
     double d2[2] = {0, 0};
-    int n = exact.two_nearest_within(q, 1.5 * reach, two, d2);
-    if (n < 0) n = static_cast<int>(tree.knn_within(q, 2, 1.5 * reach, two, d2));
+    const std::size_t n = two_nearest_within(tree, exact, q, 1.5 * reach, two, d2);
     i = two[0];
     return n > 0 && d2[0] <= reach * reach;
   });

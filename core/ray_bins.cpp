@@ -46,6 +46,7 @@ RayBins::RayBins(std::span<const Eigen::Vector3d> points, const Eigen::Isometry3
   if (!(pitch > 0) || points.empty()) return;
   std::vector<Eigen::Vector2d> ray(points.size());
   std::vector<char> seen(points.size(), 0);
+  std::size_t binned = 0;
   double u1 = -std::numeric_limits<double>::infinity(), v1 = u1;
   u0_ = v0_ = std::numeric_limits<double>::infinity();
   for (std::size_t i = 0; i < points.size(); ++i) {
@@ -54,6 +55,7 @@ RayBins::RayBins(std::span<const Eigen::Vector3d> points, const Eigen::Isometry3
     ray[i] = c.head<2>() / c.z();
     seen[i] = std::isfinite(ray[i].x()) && std::isfinite(ray[i].y());
     if (!seen[i]) continue;
+    ++binned;
     u0_ = std::min(u0_, ray[i].x()), u1 = std::max(u1, ray[i].x());
     v0_ = std::min(v0_, ray[i].y()), v1 = std::max(v1, ray[i].y());
   }
@@ -70,8 +72,6 @@ RayBins::RayBins(std::span<const Eigen::Vector3d> points, const Eigen::Isometry3
   for (std::size_t i = 0; i < points.size(); ++i)
     if (seen[i]) ++start_[bin_of(ray[i]) + 1];
   const auto occupied = static_cast<std::size_t>(std::count_if(start_.begin() + 1, start_.end(), [](std::uint32_t n) { return n > 0; }));
-  std::size_t binned = 0;
-  for (std::size_t b = 1; b < start_.size(); ++b) binned += start_[b];
   if (binned > max_points_per_bin * occupied) {  // rays that overlap: not seen from this origin
     start_.clear();
     return;
@@ -144,14 +144,18 @@ double ray_pitch(const PointCloud& view) {
   return steps[steps.size() / 2];
 }
 
+std::size_t two_nearest_within(const KdTree& tree, const RayBins& bins, const Eigen::Vector3d& q, double bound, std::uint32_t* indices,
+                               double* squared_distances) {
+  const int n = bins.two_nearest_within(q, bound, indices, squared_distances);
+  return n < 0 ? tree.knn_within(q, 2, bound, indices, squared_distances) : static_cast<std::size_t>(n);
+}
+
 bool nearest_within(const KdTree& tree, const RayBins& bins, const Eigen::Vector3d& q, double max_distance, double bound,
                     TrackedNearest& t, std::uint32_t& index) {
   if (!still_nearest(t, q, max_distance)) {
     std::uint32_t found[2] = {0, 0};
     double d2[2];
-    int n = bins.two_nearest_within(q, bound, found, d2);
-    if (n < 0) n = static_cast<int>(tree.knn_within(q, 2, bound, found, d2));
-    record_search(t, q, bound, static_cast<std::size_t>(n), found, d2);
+    record_search(t, q, bound, two_nearest_within(tree, bins, q, bound, found, d2), found, d2);
   }
   return tracked_answer(t, tree.points(), q, max_distance, index);
 }

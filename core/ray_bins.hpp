@@ -26,10 +26,10 @@ class RayBins {
   // `points` in the frame queries and answers are in (any), `camera_from_points` the motion
   // into the camera's frame (its centre the origin, +z ahead), `pitch` the bins' side in
   // ray coordinates (ray_pitch()). The points must outlive the bins and not move (as a
-  // KdTree's). Points at or behind the camera's plane are in no bin, and the queries that could reach them get
-  // no answer; so do all when the rays spread over far more bins than there are points, or
-  // stack several points to a bin on average (a cloud not in its camera's frame: the k-d
-  // tree serves it better).
+  // KdTree's). Points at or behind the camera's plane are in no bin, and the queries that
+  // could reach them get no answer; so do all when the rays spread over far more bins than
+  // there are points, or stack several points to a bin on average (a cloud not in its
+  // camera's frame: the k-d tree serves it better).
   RayBins(std::span<const Eigen::Vector3d> points, const Eigen::Isometry3d& camera_from_points, double pitch);
 
   bool empty() const { return start_.empty(); }
@@ -58,8 +58,13 @@ class RayBins {
 // the view is not organized or has too few such neighbours.
 double ray_pitch(const PointCloud& view);
 
-// kdtree.hpp's tracked nearest_within over the same points as `tree`, its searches made on
-// `bins` where they answer and on the tree where not.
+// The two nearest within `bound` as KdTree::knn_within(q, 2, bound) finds them, asked of
+// `bins` (over the same points as `tree`) and of the tree where the bins cannot answer.
+std::size_t two_nearest_within(const KdTree& tree, const RayBins& bins, const Eigen::Vector3d& q, double bound, std::uint32_t* indices,
+                               double* squared_distances);
+
+// kdtree.hpp's tracked nearest_within over the same points as `tree`, its searches made by
+// two_nearest_within above.
 bool nearest_within(const KdTree& tree, const RayBins& bins, const Eigen::Vector3d& q, double max_distance, double bound,
                     TrackedNearest& tracked, std::uint32_t& index);
 
