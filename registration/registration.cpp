@@ -42,12 +42,29 @@ double robust_diagonal(const std::vector<Eigen::Vector3d>& p) {
 }
 
 namespace {
+// `order` (the points' indices in input order) sorted stably by `key`, its low `bits`
+// significant: a least-significant-digit radix sort, 11 bits a pass, so that points of one
+// voxel keep their input order, as the (voxel, index) order wants.
+void radix_sort(std::vector<std::uint32_t>& key, std::vector<std::uint32_t>& order, int bits) {
+  constexpr int digit = 11;
+  constexpr std::size_t buckets = std::size_t{1} << digit;
+  std::vector<std::uint32_t> key2(key.size()), order2(order.size());
+  for (int shift = 0; shift < bits; shift += digit) {
+    std::vector<std::uint32_t> start(buckets + 1, 0);
+    for (const std::uint32_t k : key) ++start[((k >> shift) & (buckets - 1)) + 1];
+    for (std::size_t b = 1; b <= buckets; ++b) start[b] += start[b - 1];
+    for (std::size_t i = 0; i < key.size(); ++i) {
+      const std::uint32_t at = start[(key[i] >> shift) & (buckets - 1)]++;
+      key2[at] = key[i], order2[at] = order[i];
+    }
+    key.swap(key2), order.swap(order2);
+  }
+}
+
 // The points' order by voxel (x, then y, then z) and by index within one. Where the
-// occupied voxels' span fits 32 bits (any view at the pyramid's voxel sizes), the voxel and
-// the index are packed into one 64-bit key and sorted as integers: the whole reduction then
-// took 0.50-0.66x its time with a sort of (x, y, z, index) records, on 137,266 points of the
-// default scan's part at 0.3-3.2 mm voxels (a driver, best of seven, two runs). Otherwise
-// the records are sorted.
+// occupied voxels' span fits 32 bits (any view at the pyramid's voxel sizes), each voxel is
+// packed into one 32-bit key and radix sorted, stably, so that the points of a voxel keep
+// their input order. Otherwise the (x, y, z, index) records are sorted.
 std::vector<std::uint32_t> voxel_order(const std::vector<std::array<std::int64_t, 3>>& cell) {
   const std::size_t n = cell.size();
   std::array<std::int64_t, 3> lo{INT64_MAX, INT64_MAX, INT64_MAX}, hi{INT64_MIN, INT64_MIN, INT64_MIN};
@@ -57,19 +74,17 @@ std::vector<std::uint32_t> voxel_order(const std::vector<std::array<std::int64_t
   int total = 0;
   for (std::size_t a = 0; a < 3 && n > 0; ++a) total += bits[a] = std::bit_width(static_cast<std::uint64_t>(hi[a] - lo[a]));
   std::vector<std::uint32_t> order(n);
+  std::iota(order.begin(), order.end(), 0u);
   if (n > 0 && total <= 32) {
-    std::vector<std::uint64_t> key(n);
+    std::vector<std::uint32_t> key(n);
     for (std::size_t i = 0; i < n; ++i) {
       const auto& c = cell[i];
-      const std::uint64_t packed = (static_cast<std::uint64_t>(c[0] - lo[0]) << (bits[1] + bits[2])) |
-                                   (static_cast<std::uint64_t>(c[1] - lo[1]) << bits[2]) | static_cast<std::uint64_t>(c[2] - lo[2]);
-      key[i] = packed << 32 | i;
+      key[i] = static_cast<std::uint32_t>((static_cast<std::uint64_t>(c[0] - lo[0]) << (bits[1] + bits[2])) |
+                                          (static_cast<std::uint64_t>(c[1] - lo[1]) << bits[2]) | static_cast<std::uint64_t>(c[2] - lo[2]));
     }
-    std::sort(key.begin(), key.end());
-    for (std::size_t i = 0; i < n; ++i) order[i] = static_cast<std::uint32_t>(key[i]);
+    radix_sort(key, order, total);
     return order;
   }
-  std::iota(order.begin(), order.end(), 0u);
   std::sort(order.begin(), order.end(), [&](std::uint32_t a, std::uint32_t b) { return cell[a] < cell[b] || (cell[a] == cell[b] && a < b); });
   return order;
 }
