@@ -371,13 +371,20 @@ std::vector<Eigen::Vector3d> positions_on_window_planes(const PointCloud& c, dou
   check_grid_options(o);
   const double min_cos = crease_min_cos(c, max_turn_deg);
   const PixelGrid g = pixel_grid(c);
-  const std::vector<WindowFit> fits = window_fits(c, g, 1, o);
+  // Refitted planes need every window's first fit (the refits' cutoff is their median
+  // rms); plain ones only the fits of the points that move, which spares the crease's.
+  std::vector<WindowFit> fits;
+  if (o.crease_iterations > 0) fits = window_fits(c, g, 1, o);
+  const Window w = window(1, o.max_edge_factor * g.median_edge);
   std::vector<Eigen::Vector3d> moved = c.positions;
   const long n = static_cast<long>(c.size());
 #pragma omp parallel for schedule(dynamic, 4096)
-  for (long i = 0; i < n; ++i)
-    if (fits[i].normal.squaredNorm() > 0 && smooth_around(c, g, static_cast<std::size_t>(i), min_cos))
-      moved[i] += fits[i].normal * fits[i].normal.dot(fits[i].centroid - c.positions[i]);
+  for (long i = 0; i < n; ++i) {
+    const auto k = static_cast<std::size_t>(i);
+    if (!smooth_around(c, g, k, min_cos)) continue;
+    const WindowFit f = fits.empty() ? fit_window(c, g, k, w, nullptr, 0) : fits[k];
+    if (f.normal.squaredNorm() > 0) moved[k] += f.normal * f.normal.dot(f.centroid - c.positions[k]);
+  }
   return moved;
 }
 

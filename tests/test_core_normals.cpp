@@ -225,6 +225,23 @@ TEST(Normals, PointsMoveOntoTheirWindowPlanesOffTheCrease) {
   std::printf("roof: %zu points on the crease by the normals' turn, %zu of them next to it\n", marked, marked_at_crease);
   EXPECT_GT(marked_at_crease, at_crease * 9 / 10);
   EXPECT_LT(marked, c.size() - moved + c.size() / 100);
+  // Without the planes' crease refits (the registration's choice, which fits only the
+  // points that move): the same points move, as far onto their faces.
+  NormalOptions plain;
+  plain.crease_iterations = 0;
+  PointCloud p = roof.cloud;
+  p.positions = positions_on_window_planes(roof.cloud, 10, plain);
+  std::size_t moved_plain = 0, same_set = 0;
+  for (std::size_t i = 0; i < c.size(); ++i) {
+    const bool a = c.positions[i] != roof.cloud.positions[i], b = p.positions[i] != roof.cloud.positions[i];
+    moved_plain += b, same_set += a == b;
+  }
+  double mean_plain = 0;
+  const double after_plain = spread(p, mean_plain);
+  std::printf("roof, no refits: %zu points moved; faces' rms %.4f mm (mean %.4f)\n", moved_plain, after_plain, mean_plain);
+  EXPECT_EQ(same_set, c.size());
+  EXPECT_LT(after_plain, 0.7 * before);
+  EXPECT_LT(std::abs(mean_plain - mean_before), 0.005);
   expect_error([&] { crease_points(roof.cloud, 0); }, {"max_turn_deg"});
   expect_error([&] { positions_on_window_planes(c, 0, NormalOptions{}); }, {"max_turn_deg"});
   expect_error([&] { positions_on_window_planes(c, 90, NormalOptions{}); }, {"max_turn_deg"});
