@@ -150,11 +150,12 @@ void compare(const std::string& mesh, const std::vector<Eigen::Vector3d>& querie
   // The registration's own search: core/ray_bins.hpp at the pitch it finds in the view,
   // exact, the tree where it cannot say.
   const scanpipe::RayBins exact(target, Eigen::Isometry3d::Identity(), bins_pitch);
+  const LazyKdTree fallback(target);
   Pairing binned;
   const double t_bins = timed(queries, binned, [&](const Eigen::Vector3d& q, std::uint32_t& i) {
     std::uint32_t two[2] = {0, 0};
     double d2[2] = {0, 0};
-    const std::size_t n = two_nearest_within(tree, exact, q, 1.5 * reach, two, d2);
+    const std::size_t n = two_nearest_within(fallback, exact, q, 1.5 * reach, two, d2);
     i = two[0];
     return n > 0 && d2[0] <= reach * reach;
   });

@@ -3,9 +3,12 @@
 #include <nanoflann.hpp>
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <limits>
+#include <mutex>
 
+#include "core/error.hpp"
 #include "core/point_cloud.hpp"
 
 namespace scanpipe {
@@ -73,6 +76,29 @@ KdTree::KdTree(std::span<const Eigen::Vector3d> points, std::size_t leaf_size)
 KdTree::~KdTree() = default;
 KdTree::KdTree(KdTree&&) noexcept = default;
 KdTree& KdTree::operator=(KdTree&&) noexcept = default;
+
+struct LazyKdTree::Once {
+  std::once_flag flag;
+  std::unique_ptr<KdTree> tree;
+  std::atomic<bool> built{false};
+};
+
+LazyKdTree::LazyKdTree(std::span<const Eigen::Vector3d> points) : points_(points), once_(std::make_unique<Once>()) {}
+LazyKdTree::LazyKdTree() = default;
+LazyKdTree::~LazyKdTree() = default;
+LazyKdTree::LazyKdTree(LazyKdTree&&) noexcept = default;
+LazyKdTree& LazyKdTree::operator=(LazyKdTree&&) noexcept = default;
+
+const KdTree& LazyKdTree::tree() const {
+  if (!once_) throw Error("", "k-d tree", "asked of an empty LazyKdTree (no points given)");
+  std::call_once(once_->flag, [this] {
+    once_->tree = std::make_unique<KdTree>(points_);
+    once_->built = true;
+  });
+  return *once_->tree;
+}
+
+bool LazyKdTree::built() const { return once_ && once_->built; }
 
 std::size_t KdTree::knn(const Eigen::Vector3d& q, std::size_t k, std::uint32_t* indices, double* sq) const {
   if (points_.empty() || k == 0) return 0;

@@ -60,6 +60,28 @@ class KdTree {
   std::unique_ptr<Index> index_;
 };
 
+// A KdTree over `points` built the first time it is asked for: once, by whichever thread
+// asks first while the others wait. For a tree that is only a fallback (a scan's views are
+// searched on their ray bins, ray_bins.hpp, and the bins answered every query of the
+// registration bench's sets): building it is a fifth of a view's setup.
+class LazyKdTree {
+ public:
+  LazyKdTree();
+  explicit LazyKdTree(std::span<const Eigen::Vector3d> points);
+  ~LazyKdTree();
+  LazyKdTree(LazyKdTree&&) noexcept;
+  LazyKdTree& operator=(LazyKdTree&&) noexcept;
+
+  std::span<const Eigen::Vector3d> points() const { return points_; }
+  const KdTree& tree() const;
+  bool built() const;
+
+ private:
+  struct Once;
+  std::span<const Eigen::Vector3d> points_;
+  std::unique_ptr<Once> once_;
+};
+
 // The nearest point to a query that moves a little between calls (an ICP sample as the
 // motion converges), searched again only when it may have changed: the last search's
 // position, the nearest it found within its bound and the distance to the second nearest.

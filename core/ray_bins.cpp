@@ -144,13 +144,13 @@ double ray_pitch(const PointCloud& view) {
   return steps[steps.size() / 2];
 }
 
-std::size_t two_nearest_within(const KdTree& tree, const RayBins& bins, const Eigen::Vector3d& q, double bound, std::uint32_t* indices,
+std::size_t two_nearest_within(const LazyKdTree& tree, const RayBins& bins, const Eigen::Vector3d& q, double bound, std::uint32_t* indices,
                                double* squared_distances) {
   const int n = bins.two_nearest_within(q, bound, indices, squared_distances);
-  return n < 0 ? tree.knn_within(q, 2, bound, indices, squared_distances) : static_cast<std::size_t>(n);
+  return n < 0 ? tree.tree().knn_within(q, 2, bound, indices, squared_distances) : static_cast<std::size_t>(n);
 }
 
-bool nearest_within(const KdTree& tree, const RayBins& bins, const Eigen::Vector3d& q, double max_distance, double bound,
+bool nearest_within(const LazyKdTree& tree, const RayBins& bins, const Eigen::Vector3d& q, double max_distance, double bound,
                     TrackedNearest& t, std::uint32_t& index) {
   if (!still_nearest(t, q, max_distance)) {
     std::uint32_t found[2] = {0, 0};

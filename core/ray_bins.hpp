@@ -20,6 +20,13 @@
 
 namespace scanpipe {
 
+// Where a cloud's points were seen from: the motion into its camera's frame and the bins'
+// pitch in ray coordinates (ray_pitch()); a pitch of 0: not one camera's view (no bins).
+struct RayFrame {
+  Eigen::Isometry3d camera_from_points = Eigen::Isometry3d::Identity();
+  double pitch = 0;
+};
+
 class RayBins {
  public:
   RayBins() = default;
@@ -59,13 +66,14 @@ class RayBins {
 double ray_pitch(const PointCloud& view);
 
 // The two nearest within `bound` as KdTree::knn_within(q, 2, bound) finds them, asked of
-// `bins` (over the same points as `tree`) and of the tree where the bins cannot answer.
-std::size_t two_nearest_within(const KdTree& tree, const RayBins& bins, const Eigen::Vector3d& q, double bound, std::uint32_t* indices,
+// `bins` (over the same points as `tree`) and of the tree where the bins cannot answer
+// (built then, if it was not).
+std::size_t two_nearest_within(const LazyKdTree& tree, const RayBins& bins, const Eigen::Vector3d& q, double bound, std::uint32_t* indices,
                                double* squared_distances);
 
 // kdtree.hpp's tracked nearest_within over the same points as `tree`, its searches made by
 // two_nearest_within above.
-bool nearest_within(const KdTree& tree, const RayBins& bins, const Eigen::Vector3d& q, double max_distance, double bound,
+bool nearest_within(const LazyKdTree& tree, const RayBins& bins, const Eigen::Vector3d& q, double max_distance, double bound,
                     TrackedNearest& tracked, std::uint32_t& index);
 
 }  // namespace scanpipe

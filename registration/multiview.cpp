@@ -52,8 +52,10 @@ Pose6 pose6(const Eigen::Isometry3d& T) {
 // A view in the centred world frame of the priors: prior * p - centre.
 struct View {
   IcpPyramid pyramid;  // for pairwise ICP, built once for all the view's pairs
-  PointCloud own_full;  // the full cloud and its tree, unless the pyramid's last level is it
-  std::unique_ptr<KdTree> own_full_tree;
+  bool full_in_pyramid = true;  // the pyramid's last level is the full cloud; otherwise:
+  PointCloud own_full;          // ... the full cloud, its tree and its ray bins
+  LazyKdTree own_full_tree;
+  RayBins own_full_bins;
   PointCloud own_coarse;  // for the overlap test, unless a pyramid level is it
   std::unique_ptr<KdTree> own_coarse_tree;
   std::size_t coarse_level = 0;
@@ -61,14 +63,14 @@ struct View {
   // Per point of full(): on a crease of the view (MultiviewOptions::final_crease_turn_deg),
   // empty when not told.
   std::vector<char> on_crease;
-  const PointCloud& full() const { return own_full_tree ? own_full : pyramid.clouds.back(); }
-  const KdTree& full_tree() const { return own_full_tree ? *own_full_tree : *pyramid.trees.back(); }
-  // full()'s points binned by their camera rays (organized views; empty otherwise): the
-  // joint refinement's searches, exact and about half the tree's cost.
-  RayBins own_full_bins;  // unless the pyramid's last level is full()
-  const RayBins& full_bins() const { return own_full_tree ? own_full_bins : pyramid.finest_bins; }
+  const PointCloud& full() const { return full_in_pyramid ? pyramid.clouds.back() : own_full; }
+  // full()'s tree, and its points binned by their camera rays (organized views; empty
+  // otherwise): the joint refinement's searches, exact and about half the tree's cost. With
+  // the bins, the tree is built only if they cannot answer a search.
+  const LazyKdTree& full_tree() const { return full_in_pyramid ? pyramid.trees.back() : own_full_tree; }
+  const RayBins& full_bins() const { return full_in_pyramid ? pyramid.finest_bins : own_full_bins; }
   const PointCloud& coarse() const { return coarse_in_pyramid ? pyramid.clouds[coarse_level] : own_coarse; }
-  const KdTree& coarse_tree() const { return coarse_in_pyramid ? *pyramid.trees[coarse_level] : *own_coarse_tree; }
+  const KdTree& coarse_tree() const { return coarse_in_pyramid ? pyramid.trees[coarse_level].tree() : *own_coarse_tree; }
 };
 
 struct Pair {
@@ -159,21 +161,22 @@ View centred_view(const PointCloud& view, const Eigen::Isometry3d& prior, const 
   }
   View w;
   if (has_final_pass(o) && o.final_crease_turn_deg > 0 && view.organized()) w.on_crease = crease_points(view, o.final_crease_turn_deg);
+  // The view's own positions are in its camera's frame; full() is prior * p - centre.
+  RayFrame rays;
+  if (view.organized()) rays = {prior.inverse() * Eigen::Translation3d(centre), ray_pitch(view)};
   if (levels.back().voxel != 0) {
+    w.full_in_pyramid = false;
     w.own_full = c;
-    w.own_full_tree = std::make_unique<KdTree>(w.own_full.positions);
+    w.own_full_bins = RayBins(w.own_full.positions, rays.camera_from_points, rays.pitch);
+    w.own_full_tree = LazyKdTree(w.own_full.positions);
+    if (w.own_full_bins.empty()) w.own_full_tree.tree();
   }
-  w.pyramid = icp_pyramid(std::move(c), levels);
+  w.pyramid = icp_pyramid(std::move(c), levels, rays);
   for (std::size_t l = 0; l < levels.size(); ++l)
     if (levels[l].voxel == coarse_voxel) w.coarse_in_pyramid = true, w.coarse_level = l;
   if (!w.coarse_in_pyramid) {
     w.own_coarse = voxel_reduce(w.full(), coarse_voxel);
     w.own_coarse_tree = std::make_unique<KdTree>(w.own_coarse.positions);
-  }
-  // The view's own positions are in its camera's frame; full() is prior * p - centre.
-  if (view.organized()) {
-    RayBins bins(w.full().positions, prior.inverse() * Eigen::Translation3d(centre), ray_pitch(view));
-    (w.own_full_tree ? w.own_full_bins : w.pyramid.finest_bins) = std::move(bins);
   }
   return w;
 }
@@ -274,7 +277,7 @@ constexpr std::size_t agreeing_candidates = 8;
 bool agreeing_nearest(const View& target, const Eigen::Vector3d& q, const Eigen::Vector3d& n, double reach, double min_cos, std::uint32_t& index) {
   std::array<std::uint32_t, agreeing_candidates> near;
   std::array<double, agreeing_candidates> d2;
-  const std::size_t found = target.full_tree().knn_within(q, agreeing_candidates, reach, near.data(), d2.data());
+  const std::size_t found = target.full_tree().tree().knn_within(q, agreeing_candidates, reach, near.data(), d2.data());
   for (std::size_t a = 0; a < found; ++a)
     if (n.dot(target.full().normals[near[a]]) >= min_cos) {
       index = near[a];
@@ -308,7 +311,7 @@ double refresh(Edge& e, const std::vector<View>& views, const std::vector<Pose6>
     const Eigen::Vector3d p = Ti * source.positions[k * e.stride];
     const Eigen::Vector3d q = Tj_inv * p;
     double d2;
-    bool found = e.nearest.empty() ? views[e.j].full_tree().nearest_within(q, reach, pr.target, d2)
+    bool found = e.nearest.empty() ? views[e.j].full_tree().tree().nearest_within(q, reach, pr.target, d2)
                                    : nearest_within(views[e.j].full_tree(), views[e.j].full_bins(), q, reach, search_bound * reach, e.nearest[k], pr.target);
     if (found && min_cos > -1) {
       // Mostly the nearest agrees (a face), and its tracked search is the answer; next to a

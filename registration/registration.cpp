@@ -142,7 +142,7 @@ Level source_samples(const PointCloud& reduced, const Eigen::Vector3d& centroid,
 
 // Nearest target point of every moved sample, in parallel (searched on `bins` when given,
 // over the same points as `tree`); returns how many are pairs.
-std::size_t refresh_pairs(Level& L, const KdTree& tree, const RayBins* bins, const PointCloud& target, const double* x, const Eigen::Vector3d& centroid,
+std::size_t refresh_pairs(Level& L, const LazyKdTree& tree, const RayBins* bins, const PointCloud& target, const double* x, const Eigen::Vector3d& centroid,
                           double max_d, double cos_agree, double tukey_c) {
   const Eigen::Matrix3d R = so3::rotation(x);
   const Eigen::Vector3d t(x[3], x[4], x[5]);
@@ -154,7 +154,7 @@ std::size_t refresh_pairs(Level& L, const KdTree& tree, const RayBins* bins, con
     const Eigen::Vector3d moved = R * L.p[i] + t + centroid;
     std::uint32_t j;
     const bool near = bins ? nearest_within(tree, *bins, moved, max_d, 1.5 * max_d, L.nearest[i], j)
-                           : nearest_within(tree, moved, max_d, 1.5 * max_d, L.nearest[i], j);
+                           : nearest_within(tree.tree(), moved, max_d, 1.5 * max_d, L.nearest[i], j);
     if (!near) continue;
     if ((R * L.n[i]).dot(target.normals[j]) < cos_agree) continue;
     pr.q = target.positions[j] - centroid;
@@ -183,7 +183,7 @@ void check_levels(const std::vector<IcpLevel>& levels) {
 
 }  // namespace
 
-IcpPyramid icp_pyramid(PointCloud cloud, const std::vector<IcpLevel>& levels) {
+IcpPyramid icp_pyramid(PointCloud cloud, const std::vector<IcpLevel>& levels, const RayFrame& rays) {
   if (cloud.empty()) throw Error("", "icp", "both clouds need points");
   if (!cloud.has_normals()) throw Error("", "icp", "both clouds need normals for point-to-plane distances and normal agreement");
   check_levels(levels);
@@ -194,7 +194,8 @@ IcpPyramid icp_pyramid(PointCloud cloud, const std::vector<IcpLevel>& levels) {
   p.diagonal = bounding_box(cloud.positions).diagonal();
   // The levels are independent: each on a thread of its own (the full cloud's tree on one,
   // the reductions and their small trees on the other, with two). The clouds are in
-  // place before any tree keeps a view of one.
+  // place before any tree keeps a view of one. Where the full cloud has ray bins, its tree
+  // is left to be built if they ever cannot answer (never, on the bench's sets).
   const std::size_t n = levels.size();
   p.clouds.resize(n);
   p.trees.resize(n);
@@ -202,11 +203,13 @@ IcpPyramid icp_pyramid(PointCloud cloud, const std::vector<IcpLevel>& levels) {
   const bool last_full = levels.back().voxel <= 0;
   if (last_full) p.clouds.back() = std::move(cloud);
   const PointCloud& full = last_full ? p.clouds.back() : cloud;
+  if (last_full) p.finest_bins = RayBins(full.positions, rays.camera_from_points, rays.pitch);
 #pragma omp parallel for schedule(dynamic)
   for (std::size_t k = 0; k < n; ++k) {
     const std::size_t l = n - 1 - k;  // the finest, largest level first
     if (!(last_full && l + 1 == n)) p.clouds[l] = voxel_reduce(full, levels[l].voxel);
-    p.trees[l] = std::make_unique<KdTree>(p.clouds[l].positions);
+    p.trees[l] = LazyKdTree(p.clouds[l].positions);
+    if (!(l + 1 == n && !p.finest_bins.empty())) p.trees[l].tree();
   }
   return p;
 }
@@ -239,7 +242,7 @@ IcpResult icp_point_to_plane(const IcpPyramid& source, const IcpPyramid& target,
   for (std::size_t level = 0; level < source.levels.size(); ++level) {
     const IcpLevel& lv = source.levels[level];
     const PointCloud& tg = target.clouds[level];
-    const KdTree& tree = *target.trees[level];
+    const LazyKdTree& tree = target.trees[level];
     const RayBins* bins = level + 1 == target.levels.size() && !target.finest_bins.empty() ? &target.finest_bins : nullptr;
     L = source_samples(source.clouds[level], c, o.max_points);
     // The problem is built once per level: its block reads the pairs' form, refreshed

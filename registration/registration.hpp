@@ -53,17 +53,19 @@ IcpResult icp_point_to_plane(const PointCloud& source, const PointCloud& target,
 // takes part in several pairs is reduced and indexed once, not once per pair.
 struct IcpPyramid {
   std::vector<IcpLevel> levels;
-  std::vector<PointCloud> clouds;                // per level
-  std::vector<std::unique_ptr<KdTree>> trees;    // per level, over clouds[k]
+  std::vector<PointCloud> clouds;   // per level
+  std::vector<LazyKdTree> trees;    // per level, over clouds[k]: built with the pyramid, but for finest_bins' fallback
   Eigen::Vector3d centroid = Eigen::Vector3d::Zero();  // of the whole cloud
-  double diagonal = 0;                           // of the whole cloud's bounding box
+  double diagonal = 0;              // of the whole cloud's bounding box
   // The last level's points by their camera rays (ray_bins.hpp), when it is the whole cloud
-  // of an organized view and its caller knows the camera; the searches into that level are
-  // then made on them (the same answers as its tree's). Empty: the tree alone.
+  // and `rays` was given; the searches into that level are then made on them (the same
+  // answers as its tree's), and its tree is built only if they cannot answer one. Empty:
+  // the tree alone.
   RayBins finest_bins;
 };
 // Throws Error when the cloud is empty or has no normals, or a level is out of its domain.
-IcpPyramid icp_pyramid(PointCloud cloud, const std::vector<IcpLevel>& levels);
+// `rays`: where the cloud was seen from, for finest_bins (a pitch of 0: no bins).
+IcpPyramid icp_pyramid(PointCloud cloud, const std::vector<IcpLevel>& levels, const RayFrame& rays = {});
 
 // The same alignment over pyramids built with the same levels (options.levels is ignored).
 IcpResult icp_point_to_plane(const IcpPyramid& source, const IcpPyramid& target, const IcpOptions& options = {},

@@ -6,6 +6,7 @@
 #include <random>
 #include <cstdint>
 
+#include "core/error.hpp"
 #include "core/kdtree.hpp"
 
 using namespace scanpipe;
@@ -191,4 +192,30 @@ TEST(KdTree, FewerPointsThanK) {
   EXPECT_EQ(idx[0], 1u);
   const Neighbours nb = knn_batch(tree, pts, 4);
   EXPECT_EQ(nb.of(0)[3], nb.of(0)[1]);  // padded with the last found
+}
+
+// A lazy tree is built on its first use only, once however many threads ask at the same
+// time, and it is the tree over the same points (moving it keeps it).
+TEST(KdTree, ALazyTreeIsBuiltOnceOnFirstUse) {
+  const auto pts = random_points(5000, 11);
+  LazyKdTree lazy(pts);
+  EXPECT_FALSE(lazy.built());
+  EXPECT_EQ(lazy.points().data(), pts.data());
+  std::vector<const KdTree*> seen(64, nullptr);
+#pragma omp parallel for schedule(static, 1)
+  for (std::size_t k = 0; k < seen.size(); ++k) seen[k] = &lazy.tree();
+  EXPECT_TRUE(lazy.built());
+  for (const KdTree* t : seen) EXPECT_EQ(t, seen[0]);
+  const LazyKdTree moved = std::move(lazy);
+  EXPECT_EQ(&moved.tree(), seen[0]);
+  const KdTree tree(pts);
+  for (const auto& q : random_points(50, 12)) {
+    std::uint32_t a = 0, b = 1;
+    double da = 0, db = 1;
+    ASSERT_TRUE(tree.nearest_within(q, 1.0, a, da));
+    ASSERT_TRUE(moved.tree().nearest_within(q, 1.0, b, db));
+    EXPECT_EQ(a, b);
+    EXPECT_EQ(da, db);
+  }
+  EXPECT_THROW(LazyKdTree().tree(), Error) << "no points given";
 }

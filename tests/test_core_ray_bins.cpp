@@ -136,10 +136,12 @@ TEST(RayBins, ThePitchIsTheCamerasOneOverFx) {
 }
 
 // The tracked search over the bins answers as the tracked search over the tree, step by
-// step, for samples that move as an ICP's converge.
+// step, for samples that move as an ICP's converge; and the bins answer every search, so
+// that the fallback tree is never built.
 TEST(RayBins, TheTrackedNearestIsTheTreesToo) {
   const PointCloud view = wavy_view(6);
   const KdTree tree(view.positions);
+  const LazyKdTree fallback(view.positions);
   const RayBins bins(view.positions, Eigen::Isometry3d::Identity(), ray_pitch(view));
   std::mt19937 rng(7);
   std::normal_distribution<double> step(0, 0.02);
@@ -151,7 +153,7 @@ TEST(RayBins, TheTrackedNearestIsTheTreesToo) {
       q += Eigen::Vector3d(step(rng), step(rng), step(rng));
       std::uint32_t a = 0, b = 0;
       const bool fa = nearest_within(tree, q, 0.6, 0.9, by_tree, a);
-      const bool fb = nearest_within(tree, bins, q, 0.6, 0.9, by_bins, b);
+      const bool fb = nearest_within(fallback, bins, q, 0.6, 0.9, by_bins, b);
       ASSERT_EQ(fa, fb) << "point " << i << " step " << s;
       if (fa) {
         ASSERT_EQ(a, b) << "point " << i << " step " << s;
@@ -159,4 +161,5 @@ TEST(RayBins, TheTrackedNearestIsTheTreesToo) {
     }
   }
   EXPECT_GT(steps, 1000u);
+  EXPECT_FALSE(fallback.built()) << "a search the bins could not answer";
 }

@@ -156,11 +156,12 @@ TEST(Registration, APyramidsLevelsAreTheCloudReducedWithATreeEach) {
       ASSERT_EQ(p.clouds[l].size(), want.size()) << "level " << l;
       EXPECT_EQ(p.clouds[l].positions, want.positions) << "level " << l;
       EXPECT_EQ(p.clouds[l].normals, want.normals) << "level " << l;
-      ASSERT_EQ(p.trees[l]->size(), want.size()) << "level " << l;
+      ASSERT_TRUE(p.trees[l].built()) << "level " << l << ": no ray bins stand in for a tree";
+      ASSERT_EQ(p.trees[l].tree().size(), want.size()) << "level " << l;
       for (std::size_t i = 0; i < want.size(); i += 97) {
         std::uint32_t j = 0;
         double d2 = 0;
-        ASSERT_TRUE(p.trees[l]->nearest_within(want.positions[i], 1e-12, j, d2)) << "level " << l << " point " << i;
+        ASSERT_TRUE(p.trees[l].tree().nearest_within(want.positions[i], 1e-12, j, d2)) << "level " << l << " point " << i;
         EXPECT_EQ(p.clouds[l].positions[j], want.positions[i]);
       }
     }
@@ -447,6 +448,37 @@ void noisy_decoded_set(const DecodedTurntable& d, unsigned seed, std::vector<Poi
     }
     priors.push_back(off * d.truth[v]);
   }
+}
+
+// A pyramid told where its cloud was seen from searches its full level on the ray bins:
+// pairwise ICP between two neighbouring decoded views of the fandisk ends at the very
+// motion it reaches on the full level's tree, and that tree was never built.
+TEST(Registration, APyramidOnItsCamerasRaysAlignsAsOnItsTreeWithNoTreeBuilt) {
+  Scratch s;
+  const DecodedTurntable d = decoded_turntable(s, "meshes/fandisk.off");
+  std::vector<PointCloud> views;
+  std::vector<Eigen::Isometry3d> priors;
+  noisy_decoded_set(d, 0, views, priors);
+  const auto in_world = [&](std::size_t v, const Eigen::Isometry3d& pose) {
+    PointCloud c = views[v];
+    for (auto& p : c.positions) p = pose * p;
+    for (auto& n : c.normals) n = pose.linear() * n;
+    return c;
+  };
+  const std::vector<IcpLevel> levels = default_levels(d.diagonal);
+  const IcpPyramid source = icp_pyramid(in_world(1, priors[1]), levels);
+  const IcpPyramid on_tree = icp_pyramid(in_world(0, d.truth[0]), levels);
+  const IcpPyramid on_rays = icp_pyramid(in_world(0, d.truth[0]), levels, {d.truth[0].inverse(), ray_pitch(views[0])});
+  ASSERT_FALSE(on_rays.finest_bins.empty());
+  EXPECT_TRUE(on_tree.finest_bins.empty());
+  EXPECT_FALSE(on_rays.trees.back().built());
+  const IcpResult a = icp_point_to_plane(source, on_tree, {}), b = icp_point_to_plane(source, on_rays, {});
+  EXPECT_FALSE(on_rays.trees.back().built()) << "a search the bins could not answer";
+  for (std::size_t l = 0; l + 1 < levels.size(); ++l) EXPECT_TRUE(on_rays.trees[l].built()) << "level " << l;
+  EXPECT_TRUE(a.target_from_source.isApprox(b.target_from_source, 0)) << "the same pairs give the same motion";
+  EXPECT_EQ(a.rms, b.rms);
+  EXPECT_EQ(a.pairs, b.pairs);
+  EXPECT_LT(rotation_between_deg(b.target_from_source * priors[1], d.truth[1]), 0.1);
 }
 
 // Each free view's `error(v, pose)`, mean over the free views and 3 sets of noise and
