@@ -45,6 +45,7 @@ RayBins::RayBins(std::span<const Eigen::Vector3d> points, const Eigen::Isometry3
     : points_(points), camera_from_points_(camera_from_points), pitch_(pitch) {
   if (!(pitch > 0) || points.empty()) return;
   std::vector<Eigen::Vector2d> ray(points.size());
+  std::vector<double> depth(points.size());
   std::vector<char> seen(points.size(), 0);
   std::size_t binned = 0;
   double u1 = -std::numeric_limits<double>::infinity(), v1 = u1;
@@ -53,6 +54,7 @@ RayBins::RayBins(std::span<const Eigen::Vector3d> points, const Eigen::Isometry3
     const Eigen::Vector3d c = camera_from_points * points[i];
     if (!(c.z() > 0)) continue;
     ray[i] = c.head<2>() / c.z();
+    depth[i] = c.z();
     seen[i] = std::isfinite(ray[i].x()) && std::isfinite(ray[i].y());
     if (!seen[i]) continue;
     ++binned;
@@ -81,6 +83,26 @@ RayBins::RayBins(std::span<const Eigen::Vector3d> points, const Eigen::Isometry3
   index_.resize(start_.back());
   for (std::size_t i = 0; i < points.size(); ++i)
     if (seen[i]) index_[next[bin_of(ray[i])]++] = static_cast<std::uint32_t>(i);
+  // Each tile's depths, rounded outwards to floats so that they hold the doubles.
+  tiles_x_ = (nx_ + tile - 1) / tile;
+  tile_depth_.assign(static_cast<std::size_t>(tiles_x_) * static_cast<std::size_t>((ny_ + tile - 1) / tile),
+                     {std::numeric_limits<float>::infinity(), -std::numeric_limits<float>::infinity()});
+  for (std::size_t i = 0; i < points.size(); ++i) {
+    if (!seen[i]) continue;
+    const std::size_t b = bin_of(ray[i]);
+    auto& range = tile_depth_[tile_of(static_cast<int>(b % static_cast<std::size_t>(nx_)), static_cast<int>(b / static_cast<std::size_t>(nx_)))];
+    range[0] = std::min(range[0], std::nextafter(static_cast<float>(depth[i]), -std::numeric_limits<float>::infinity()));
+    range[1] = std::max(range[1], std::nextafter(static_cast<float>(depth[i]), std::numeric_limits<float>::infinity()));
+  }
+}
+
+bool RayBins::depth_within(int x0, int x1, int y0, int y1, double z, double r) const {
+  for (int ty = y0 / tile; ty <= y1 / tile; ++ty)
+    for (int tx = x0 / tile; tx <= x1 / tile; ++tx) {
+      const auto& range = tile_depth_[static_cast<std::size_t>(ty) * static_cast<std::size_t>(tiles_x_) + static_cast<std::size_t>(tx)];
+      if (range[0] <= z + r && range[1] >= z - r) return true;
+    }
+  return false;
 }
 
 void RayBins::scan_row(const Eigen::Vector3d& q, int y, int x0, int x1, Best& best) const {
@@ -112,6 +134,14 @@ int RayBins::two_nearest_within(const Eigen::Vector3d& q, double bound, std::uin
   const int cx = static_cast<int>(std::clamp(std::floor(fx), -2.0, nx_ + 1.0));
   const int cy = static_cast<int>(std::clamp(std::floor(fy), -2.0, ny_ + 1.0));
   for (int y = std::max(0, cy - 1); y <= std::min(ny_ - 1, cy + 1); ++y) scan_row(q, y, std::max(0, cx - 1), std::min(nx_ - 1, cx + 1), best);
+  // A point within the bound of q lies within it in depth too. When round 1 found none and
+  // no tile the bound's window touches holds such a depth (q hidden behind the view's
+  // surface, or before it), there is none: most samples outside a pair's overlap end here,
+  // spared round 2's widest window.
+  if (best.found == 0) {
+    const Window reach = clipped(fx, fy, du, dv, nx_, ny_);
+    if (!depth_within(reach.x0, reach.x1, reach.y0, reach.y1, c.z(), bound * (1 + window_margin))) return 0;
+  }
   // Round 2: every bin a point nearer than the second found so far can lie in, but those.
   half_widths(std::min(bound, std::sqrt(best.d2[1])), du, dv);
   if (2 * du + 1 > max_window || 2 * dv + 1 > max_window) return -1;

@@ -9,8 +9,13 @@
 // every point within r of q (depth z > r, ray coordinates u, v) lies on a ray within
 // r sqrt(1 + u^2) / (z - r) of q's along x and r sqrt(1 + v^2) / (z - r) along y. The
 // search scans the 3 x 3 bins around q's ray, then the bins within that window of the
-// second nearest found so far, which for a query on the surface is a few pixels.
+// second nearest found so far, which for a query on the surface is a few pixels. A query
+// whose ray meets the view's surface far from it in depth (hidden behind it: a quarter of
+// a registration's searches, samples outside their pair's overlap) finds nothing in its
+// 3 x 3 bins, and is then answered from the depth range of the 8 x 8-bin tiles its window
+// touches instead of a scan of that window.
 #include <Eigen/Geometry>
+#include <array>
 #include <cstdint>
 #include <span>
 #include <vector>
@@ -52,12 +57,20 @@ class RayBins {
  private:
   struct Best;
   void scan_row(const Eigen::Vector3d& q, int y, int x0, int x1, Best& best) const;
+  // Whether a tile over bins x0..x1, y0..y1 holds a point of camera depth within r of z.
+  bool depth_within(int x0, int x1, int y0, int y1, double z, double r) const;
+  static constexpr int tile = 8;  // bins a side
+  std::size_t tile_of(int x, int y) const {
+    return static_cast<std::size_t>(y / tile) * static_cast<std::size_t>(tiles_x_) + static_cast<std::size_t>(x / tile);
+  }
   std::span<const Eigen::Vector3d> points_;
   Eigen::Isometry3d camera_from_points_ = Eigen::Isometry3d::Identity();
   double pitch_ = 0, u0_ = 0, v0_ = 0;
   int nx_ = 0, ny_ = 0;
   std::vector<std::uint32_t> start_;  // bin b (row-major) holds slots start_[b] .. start_[b + 1]
   std::vector<std::uint32_t> index_;  // slot -> point (in pixel order, as a scan's points are, nearly in slot order)
+  int tiles_x_ = 0;
+  std::vector<std::array<float, 2>> tile_depth_;  // per tile of tile x tile bins: its points' least and greatest camera depth
 };
 
 // The ray pitch of an organized view in its camera's frame: the median step of x/z between

@@ -42,13 +42,15 @@ Eigen::Isometry3d some_motion() {
 }
 
 // Queries about the view: its own points moved a little (a neighbouring view's), points
-// off the surface, behind the camera's plane, off to the side and far away.
+// hidden behind the surface by the largest bound asked (5 mm along their ray), points off
+// the surface, behind the camera's plane, off to the side and far away.
 std::vector<Eigen::Vector3d> queries_about(const PointCloud& view, unsigned seed) {
   std::mt19937 rng(seed);
   std::normal_distribution<double> near(0, 0.3);
   std::uniform_real_distribution<double> box(-400, 800);
   std::vector<Eigen::Vector3d> q;
   for (std::size_t i = 0; i < view.size(); i += 7) q.push_back(view.positions[i] + Eigen::Vector3d(near(rng), near(rng), near(rng)));
+  for (std::size_t i = 3; i < view.size(); i += 29) q.push_back(view.positions[i] + 5.0 * view.positions[i].normalized());
   for (int k = 0; k < 2000; ++k) q.emplace_back(box(rng), box(rng), box(rng));
   q.emplace_back(0, 0, 0.2);
   q.emplace_back(1e9, -1e9, 1);
@@ -101,12 +103,45 @@ TEST(RayBins, TheQueriesTheyCannotAnswerAreSaidSo) {
   std::uint32_t i[2];
   double d2[2];
   EXPECT_EQ(bins.two_nearest_within({0, 0, 0.5}, 1.0, i, d2), -1) << "within the bound of the camera's plane";
-  EXPECT_EQ(bins.two_nearest_within({0, 0, 1000}, 50.0, i, d2), -1) << "nothing near, and the bound's window wider than max_window bins";
+  EXPECT_EQ(bins.two_nearest_within({0, 0, 430}, 50.0, i, d2), -1) << "the second nearest 30 mm off: a window wider than max_window bins";
+  EXPECT_EQ(bins.two_nearest_within({0, 0, 1000}, 50.0, i, d2), 0) << "far behind the surface: no tile the window touches is within the bound in depth";
   EXPECT_EQ(bins.two_nearest_within({0, 0, 1000}, 1.0, i, d2), 0) << "in the bins' rays but far behind the surface";
   EXPECT_EQ(bins.two_nearest_within({1e9, 0, 400}, 1.0, i, d2), 0) << "off the grid";
   const RayBins none;
   EXPECT_TRUE(none.empty());
   EXPECT_EQ(none.two_nearest_within({0, 0, 400}, 1.0, i, d2), -1);
+}
+
+// The depth test is exact: behind a flat view at 400 mm by just the bound, a query still
+// finds the point it is that far from (the bound included, as the tree's), and by a hair
+// more it finds none; both answered by the bins. The patch lies 85-102 mm off the camera's
+// axis, so that the query's ray passes 2 bins or more from that point's: the 3 x 3 bins about it
+// hold nothing within the bound, and the depth of the tiles decides.
+TEST(RayBins, AQueryHiddenBehindTheSurfaceByTheBoundStillFindsItsPoint) {
+  PointCloud flat;
+  flat.width = flat.height = 64;
+  for (int v = 0; v < 64; ++v)
+    for (int u = 0; u < 64; ++u) {
+      flat.positions.emplace_back(400 * (u + 320) / fx, 400 * (v - 32) / fx, 400);
+      flat.pixels.emplace_back(u, v);
+    }
+  const KdTree tree(flat.positions);
+  const RayBins bins(flat.positions, Eigen::Isometry3d::Identity(), ray_pitch(flat));
+  ASSERT_FALSE(bins.empty());
+  for (std::size_t i = 0; i < flat.size(); i += 37) {
+    for (const double behind : {2.5, 2.5001}) {
+      const Eigen::Vector3d q = flat.positions[i] + Eigen::Vector3d(0, 0, behind);
+      std::uint32_t want[2], got[2];
+      double want_d2[2], got_d2[2];
+      const std::size_t n = tree.knn_within(q, 2, 2.5, want, want_d2);
+      const int m = bins.two_nearest_within(q, 2.5, got, got_d2);
+      ASSERT_EQ(n, behind == 2.5 ? 1u : 0u) << "point " << i;
+      ASSERT_EQ(m, static_cast<int>(n)) << "point " << i << ", " << behind << " mm behind";
+      if (n) {
+        EXPECT_EQ(got[0], want[0]);
+      }
+    }
+  }
 }
 
 // Points not seen from the frame's origin (a cloud all round it) spread over far more bins
