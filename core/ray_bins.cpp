@@ -81,16 +81,20 @@ RayBins::RayBins(std::span<const Eigen::Vector3d> points, const Eigen::Isometry3
   for (std::size_t b = 1; b < start_.size(); ++b) start_[b] += start_[b - 1];
   std::vector<std::uint32_t> next(start_.begin(), start_.end() - 1);
   index_.resize(start_.back());
-  for (std::size_t i = 0; i < points.size(); ++i)
-    if (seen[i]) index_[next[bin_of(ray[i])]++] = static_cast<std::uint32_t>(i);
-  // Each tile's depths, rounded outwards to floats so that they hold the doubles.
+  // Each tile's depths as the points are placed, rounded outwards to floats so that they
+  // hold the doubles.
   tiles_x_ = (nx_ + tile - 1) / tile;
   tile_depth_.assign(static_cast<std::size_t>(tiles_x_) * static_cast<std::size_t>((ny_ + tile - 1) / tile),
                      {std::numeric_limits<float>::infinity(), -std::numeric_limits<float>::infinity()});
+  const auto tile_of = [&](std::size_t b) {
+    const std::size_t x = b % static_cast<std::size_t>(nx_), y = b / static_cast<std::size_t>(nx_);
+    return y / tile * static_cast<std::size_t>(tiles_x_) + x / tile;
+  };
   for (std::size_t i = 0; i < points.size(); ++i) {
     if (!seen[i]) continue;
     const std::size_t b = bin_of(ray[i]);
-    auto& range = tile_depth_[tile_of(static_cast<int>(b % static_cast<std::size_t>(nx_)), static_cast<int>(b / static_cast<std::size_t>(nx_)))];
+    index_[next[b]++] = static_cast<std::uint32_t>(i);
+    auto& range = tile_depth_[tile_of(b)];
     range[0] = std::min(range[0], std::nextafter(static_cast<float>(depth[i]), -std::numeric_limits<float>::infinity()));
     range[1] = std::max(range[1], std::nextafter(static_cast<float>(depth[i]), std::numeric_limits<float>::infinity()));
   }

@@ -60,9 +60,6 @@ class RayBins {
   // Whether a tile over bins x0..x1, y0..y1 holds a point of camera depth within r of z.
   bool depth_within(int x0, int x1, int y0, int y1, double z, double r) const;
   static constexpr int tile = 8;  // bins a side
-  std::size_t tile_of(int x, int y) const {
-    return static_cast<std::size_t>(y / tile) * static_cast<std::size_t>(tiles_x_) + static_cast<std::size_t>(x / tile);
-  }
   std::span<const Eigen::Vector3d> points_;
   Eigen::Isometry3d camera_from_points_ = Eigen::Isometry3d::Identity();
   double pitch_ = 0, u0_ = 0, v0_ = 0;
