@@ -286,6 +286,18 @@ bool agreeing_nearest(const View& target, const Eigen::Vector3d& q, const Eigen:
   return false;
 }
 
+// An untracked sample's search (a final pass of one refresh: searched once, no state kept):
+// the nearest target point within the reach, asked of the view's ray bins where it has
+// them, so that its k-d tree is built only where they cannot answer (as for tracked ones).
+bool nearest_once(const View& target, const Eigen::Vector3d& q, double reach, std::uint32_t& index) {
+  std::uint32_t found[2];
+  double d2[2];
+  if (target.full_bins().empty()) return target.full_tree().tree().nearest_within(q, reach, index, d2[0]);
+  if (two_nearest_within(target.full_tree(), target.full_bins(), q, reach, found, d2) == 0) return false;
+  index = found[0];
+  return true;
+}
+
 // How a refresh pairs its samples: each with its nearest target point within `reach`,
 // weighed by Tukey's loss at half the reach, by the residual of this symmetry; min_cos > -1:
 // the pair's normals agree (agreeing_nearest) where the nearest's do not; and whether a
@@ -310,8 +322,7 @@ double refresh(Edge& e, const std::vector<View>& views, const std::vector<Pose6>
     energy += saturated;
     const Eigen::Vector3d p = Ti * source.positions[k * e.stride];
     const Eigen::Vector3d q = Tj_inv * p;
-    double d2;
-    bool found = e.nearest.empty() ? views[e.j].full_tree().tree().nearest_within(q, reach, pr.target, d2)
+    bool found = e.nearest.empty() ? nearest_once(views[e.j], q, reach, pr.target)
                                    : nearest_within(views[e.j].full_tree(), views[e.j].full_bins(), q, reach, search_bound * reach, e.nearest[k], pr.target);
     if (found && min_cos > -1) {
       // Mostly the nearest agrees (a face), and its tracked search is the answer; next to a
@@ -649,8 +660,8 @@ Refined joint_refinement(const std::vector<View>& views, std::vector<PairReport>
     const auto t0 = SteadyClock::now();
     // The final pass: new samples, so plain (nothing to extrapolate from), at most
     // final_refreshes refreshes. With one refresh the samples are searched once and not
-    // tracked: a plain nearest within the reach, no second nearest, no state kept (fresh
-    // pages cost more than the searches then).
+    // tracked: the nearest within the reach (nearest_once), no state kept (fresh pages
+    // cost more than the searches then).
     MultiviewOptions last = o;
     last.global_iterations = o.final_refreshes;
     last.global_acceleration = 0;

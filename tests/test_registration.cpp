@@ -546,6 +546,21 @@ TEST(Multiview, TheFinalPassWithoutCreasePairsPlacesTheViewsNearer) {
   }
 }
 
+// A final pass of one refresh searches its samples once, untracked, on the views' ray bins
+// (the k-d tree only where they cannot answer): fandisk's decoded turntable, over 3 sets of
+// noise and priors, comes out nearer the truth in rotation than with no final pass.
+TEST(Multiview, AFinalPassOfOneRefreshSearchedOnceHoldsTheNoiseDownToo) {
+  Scratch s;
+  const DecodedTurntable d = decoded_turntable(s, "meshes/fandisk.off");
+  MultiviewOptions once, none;
+  once.final_refreshes = 1;
+  none.final_samples = 0;
+  const auto [once_deg, none_deg] = mean_errors_both_ways(
+      d, once, none, [&](std::size_t v, const Eigen::Isometry3d& pose) { return rotation_between_deg(d.truth[v], pose); });
+  std::printf("fandisk, 8 rendered views, 0.05%% noise: mean %.4f deg with one final refresh, %.4f with no final pass\n", once_deg, none_deg);
+  EXPECT_LT(once_deg, 0.95 * none_deg);  // measured 0.0088 against 0.0104
+}
+
 // Pairs across a sharp crease: a sample on one face next to it finds its nearest point on
 // the other face, where the residual keeps one sign instead of cancelling, and the views
 // slide along the crease. With pair_normal_agreement_deg such a sample takes the nearest
