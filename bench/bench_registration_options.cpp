@@ -62,6 +62,7 @@ const std::map<std::string, Settable>& settable() {
       {"uncertainty_cell", {false, [](MultiviewOptions& o, double v) { o.uncertainty_cell = v; }}},
       {"pairwise.max_points", {true, [](MultiviewOptions& o, double v) { o.pairwise.max_points = static_cast<std::size_t>(v); }}},
       {"pairwise.convergence", {false, [](MultiviewOptions& o, double v) { o.pairwise.convergence = v; }}},
+      {"check_from_placement", {true, [](MultiviewOptions& o, double v) { o.check_from_placement = v != 0; }}},
       {"symmetric", {true, [](MultiviewOptions& o, double v) { o.symmetric = v != 0; }}},
   };
   return s;
@@ -148,6 +149,7 @@ int parse(int argc, char** argv, Run& run) {
       if (v < 0) return usage(name + ": '" + value + "' is negative");
       if (it->second.count && v != static_cast<double>(static_cast<long long>(v))) return usage(name + ": '" + value + "' is not a whole number");
       if (name == "symmetric" && v > 1) return usage("symmetric: '" + value + "' is not 0 (point to plane) or 1 (symmetric)");
+      if (name == "check_from_placement" && v > 1) return usage("check_from_placement: '" + value + "' is not 0 (every pair from the priors) or 1");
       it->second.set(run.variant, v);
       run.changed += (run.changed.empty() ? "" : " ") + a;
     } else {

@@ -279,7 +279,7 @@ nlohmann::json registration_report(const MultiviewResult& r) {
   for (const auto& p : r.pairs)
     pairs.push_back({{"source", p.source}, {"target", p.target}, {"prior_overlap", p.prior_overlap}, {"accepted", p.accepted}, {"why", p.why},
                      {"overlap", p.overlap}, {"rms", p.rms}, {"final_rms", p.final_rms}, {"correction_deg", p.correction_deg},
-                     {"correction", p.correction}});
+                     {"correction", p.correction}, {"from_placement", p.from_placement}, {"icp_iterations", p.icp_iterations}});
   for (const auto& p : r.poses) poses.push_back({{"rotation_sigma_deg", p.rotation_sigma_deg}, {"translation_sigma", p.translation_sigma}});
   return {{"seconds", r.seconds}, {"pairwise_seconds", r.pairwise_seconds}, {"joint_seconds", r.joint_seconds},
           {"final_seconds", r.final_seconds},

@@ -12,6 +12,7 @@
 #include <memory>
 #include <numeric>
 #include <numbers>
+#include <optional>
 #include <unordered_map>
 
 #include <fmt/format.h>
@@ -197,11 +198,16 @@ std::vector<char> best_pairs_per_view(const std::vector<PairReport>& pairs, std:
   return keep;
 }
 
-// Pairwise ICP of one candidate pair from the priors, judged; returns its motion.
-Eigen::Isometry3d align_pair(PairReport& r, const std::vector<View>& views, const MultiviewOptions& o, double diagonal) {
+// Pairwise ICP of one candidate pair, judged; returns its motion. From `initial` (the
+// identity: the priors), at the pyramid's levels from `first_level` on.
+Eigen::Isometry3d align_pair(PairReport& r, const std::vector<View>& views, const MultiviewOptions& o, double diagonal,
+                             const Eigen::Isometry3d& initial = Eigen::Isometry3d::Identity(), std::size_t first_level = 0) {
   try {
-    const IcpResult res = icp_point_to_plane(views[r.source].pyramid, views[r.target].pyramid, o.pairwise);
+    IcpOptions io = o.pairwise;
+    io.first_level = first_level;
+    const IcpResult res = icp_point_to_plane(views[r.source].pyramid, views[r.target].pyramid, io, initial);
     r.aligned = true;
+    r.icp_iterations = res.iterations;
     r.overlap = res.overlap;
     r.rms = res.rms;
     r.correction_deg = Eigen::AngleAxisd(res.target_from_source.linear()).angle() * 180 / std::numbers::pi;
@@ -766,6 +772,75 @@ struct IncrementalRegistration::State {
     }
   }
 
+  using Placement = std::vector<std::optional<Eigen::Isometry3d>>;  // per view: its correction, once placed
+
+  // Per view not placed yet: its pairs to a view of `wave`, the wave's views in order, then the pairs'.
+  std::vector<std::vector<std::size_t>> pairs_to(const std::vector<std::size_t>& wave, const Placement& placed) const {
+    std::vector<std::vector<std::size_t>> to(views.size());
+    for (const std::size_t v : wave)
+      for (std::size_t k = 0; k < pairs.size(); ++k) {
+        const std::size_t u = pairs[k].source == v ? pairs[k].target : pairs[k].target == v ? pairs[k].source : views.size();
+        if (u < views.size() && !placed[u]) to[u].push_back(k);
+      }
+    return to;
+  }
+
+  // The views placed wave by wave from the held one, each by the first pair (in order) to a
+  // view of the last wave that ICP from the priors accepts: the spanning tree's pairs,
+  // aligned in parallel within a wave. Unplaced views: none of their pairs to a placed view passed.
+  Placement place_by_waves() {
+    const std::size_t n = views.size();
+    Placement placed(n);
+    placed[o.fixed_view] = Eigen::Isometry3d::Identity();
+    std::vector<std::size_t> wave{o.fixed_view};
+    while (!wave.empty()) {
+      const std::vector<std::vector<std::size_t>> candidates = pairs_to(wave, placed);
+      std::vector<std::size_t> tried(n, 0), position(n, 0);
+      for (std::size_t i = 0; i < wave.size(); ++i) position[wave[i]] = i;
+      std::vector<std::array<std::size_t, 3>> next;  // the wave's view that placed it, the pair, the view
+      for (;;) {
+        std::vector<std::size_t> todo;  // each unplaced view's next candidate
+        for (std::size_t u = 0; u < n; ++u)
+          if (!placed[u] && tried[u] < candidates[u].size()) todo.push_back(candidates[u][tried[u]]);
+        if (todo.empty()) break;
+#pragma omp parallel for schedule(dynamic)
+        for (std::size_t q = 0; q < todo.size(); ++q)
+          if (!aligned[todo[q]]) motion[todo[q]] = align_pair(pairs[todo[q]], views, o, frame.diagonal), aligned[todo[q]] = 1;
+        for (std::size_t u = 0; u < n; ++u) {
+          if (placed[u] || tried[u] >= candidates[u].size()) continue;
+          const std::size_t k = candidates[u][tried[u]++];
+          if (!pairs[k].accepted) continue;
+          // motion maps the source's corrected frame into the target's: T_s = T_t M.
+          const std::size_t by = pairs[k].source == u ? pairs[k].target : pairs[k].source;
+          placed[u] = pairs[k].source == u ? *placed[by] * motion[k] : *placed[by] * motion[k].inverse();
+          next.push_back({position[by], k, u});
+        }
+      }
+      // In the order the tree's search (spanning_tree) meets them, so that it finds this tree.
+      std::sort(next.begin(), next.end());
+      wave.clear();
+      for (const auto& e : next) wave.push_back(e[2]);
+    }
+    return placed;
+  }
+
+  // Every pair not aligned yet whose two views are placed, aligned from where the placement
+  // puts them at the finest level only: that start lies within its reach, and the pair's
+  // checks (overlap, rms, its motion against the priors) are the same as from the priors.
+  void check_from_placement(const Placement& placed) {
+    std::vector<std::size_t> rest;
+    for (std::size_t k = 0; k < pairs.size(); ++k)
+      if (!aligned[k] && placed[pairs[k].source] && placed[pairs[k].target]) rest.push_back(k);
+#pragma omp parallel for schedule(dynamic)
+    for (std::size_t q = 0; q < rest.size(); ++q) {
+      const PairReport& p = pairs[rest[q]];
+      const Eigen::Isometry3d start = placed[p.target]->inverse() * *placed[p.source];
+      motion[rest[q]] = align_pair(pairs[rest[q]], views, o, frame.diagonal, start, levels.size() - 1);
+      pairs[rest[q]].from_placement = true;
+      aligned[rest[q]] = 1;
+    }
+  }
+
   // A scan's idle time between views: the views so far refined together (a few
   // refreshes), so that after the last view the joint refinement starts near its end.
   // A view no accepted pair reaches yet is no error here: a later view may connect it.
@@ -816,7 +891,14 @@ struct IncrementalRegistration::State {
     if (views.size() < 2) throw Error("", "views", fmt::format("{} view(s): registration needs at least two", views.size()));
     if (o.fixed_view >= views.size()) throw Error("", "fixed_view", fmt::format("{} is not a view (there are {})", o.fixed_view, views.size()));
     keep_best_pairs();
-    align_pending(progress);
+    // A set at once (register_views): the spanning tree's pairs first, from the priors, and
+    // the others checked from where those place the views. Views that came one by one had
+    // their pairs aligned from the priors as they came.
+    if (o.check_from_placement && std::none_of(aligned.begin(), aligned.end(), [](char a) { return a != 0; })) {
+      check_from_placement(place_by_waves());
+      report(progress, "register", 0.5);
+    }
+    align_pending(progress);  // the pairs of views no accepted pair placed: from the priors, to say why
     MultiviewResult out;
     out.diagonal = frame.diagonal;
     out.pairs = pairs;

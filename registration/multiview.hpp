@@ -92,12 +92,24 @@ struct MultiviewOptions {
   // (0 here: the information J^T J scaled by the residual variance) the 1-sigma measured
   // 2-10 times below the errors (docs/registration.md, "How far the uncertainty holds").
   double uncertainty_cell = 0.02;
+  // A set registered at once: only the pairs that place the views (a spanning tree from the
+  // held one) are aligned from the priors through every ICP level; the others are checked
+  // from where those put their views, at the finest level alone, with the same tests. On
+  // the bench's sets at 0.05% noise: the same accepted pairs and the same errors to the
+  // fourth decimal, in 0.91-0.94x the time; at 0.2%, where the joint reach follows the
+  // median pair's rms, the pinion's same pairs and poses within 0.008 degrees (docs/registration.md,
+  // "Pairs checked where the placement puts them"). false: every pair from the priors.
+  bool check_from_placement = true;
 };
 
 struct PairReport {
   std::size_t source = 0, target = 0;
   double prior_overlap = 0;  // share of the source's samples within reach from the priors
   bool aligned = false;      // pairwise ICP ran
+  // ... from where the pairs that placed the views put them, at the finest level
+  // (MultiviewOptions::check_from_placement), not from the priors through every level
+  bool from_placement = false;
+  int icp_iterations = 0;    // over its levels
   bool accepted = false;
   std::string why;           // when not accepted
   double overlap = 0, rms = 0;

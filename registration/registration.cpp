@@ -239,7 +239,9 @@ IcpResult icp_point_to_plane(const IcpPyramid& source, const IcpPyramid& target,
   }
   IcpResult res;
   Level L;
-  for (std::size_t level = 0; level < source.levels.size(); ++level) {
+  if (o.first_level >= source.levels.size())
+    throw Error("", "first_level", fmt::format("{} is not a level of the pyramid (it has {})", o.first_level, source.levels.size()));
+  for (std::size_t level = o.first_level; level < source.levels.size(); ++level) {
     const IcpLevel& lv = source.levels[level];
     const PointCloud& tg = target.clouds[level];
     const LazyKdTree& tree = target.trees[level];

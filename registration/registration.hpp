@@ -28,6 +28,9 @@ struct IcpOptions {
   std::size_t max_points = 5000;     // source samples per level (evenly chosen)
   double convergence = 1e-7;         // a level ends when the motion changes less (radians + diagonals)
   std::size_t min_pairs = 12;        // fewer at any level: the clouds do not overlap from this start
+  // The pyramid's levels before this one are skipped: for a start already within the finer
+  // levels' reach (a pair checked where the other pairs have placed its views).
+  std::size_t first_level = 0;
 };
 
 // Levels that worked on scans of 150 mm parts (docs/registration.md), as fractions of the

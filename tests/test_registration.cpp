@@ -192,6 +192,11 @@ TEST(Registration, BadInput) {
   a.positions = {{0, 0, 0}};
   b.positions = {{0, 0, 0}};
   expect_error([&] { icp_point_to_plane(a, b); }, {"need normals"});
+  a.normals = b.normals = {{0, 0, 1}};
+  IcpOptions past;
+  past.levels = {{0, 1, 5}};
+  past.first_level = 1;
+  expect_error([&] { icp_point_to_plane(a, b, past); }, {"first_level", "1 is not a level", "it has 1"});
 }
 
 namespace {
@@ -295,6 +300,49 @@ TEST(Multiview, EightViewsOfTheFandiskFromAnOffPrior) {
                   p.accepted ? "accepted" : "refused", p.why.c_str(), p.rms, p.final_rms, p.correction_deg);
   }
   EXPECT_GE(accepted, 8u) << "the ring at least (with the loop closure)";
+}
+
+// A set at once: only the pairs that place the views (a spanning tree from the held one)
+// are aligned from the priors; the others start where those put their views, at the finest
+// ICP level, and pass or fail the same tests. The joint refinement starts from the tree, so
+// its poses are the same as with every pair aligned from the priors.
+TEST(Multiview, PairsOffTheTreeAreCheckedWhereThePlacementPutsThem) {
+  const Turntable t = turntable(read_mesh(data_file("meshes/fandisk.off")), 8, 0.0005, 3);
+  const auto priors = perturbed(t, 5);
+  MultiviewOptions placement;
+  placement.candidate_share = 1;  // every overlapping pair: most of them off the tree
+  MultiviewOptions from_priors = placement;
+  from_priors.check_from_placement = false;
+  const MultiviewResult a = register_views(t.views, priors, placement), b = register_views(t.views, priors, from_priors);
+  ASSERT_EQ(a.pairs.size(), b.pairs.size());
+  std::size_t checked = 0;
+  int iterations_checked = 0, iterations_from_priors = 0;
+  for (std::size_t k = 0; k < a.pairs.size(); ++k) {
+    const PairReport &p = a.pairs[k], &q = b.pairs[k];
+    ASSERT_EQ(p.source, q.source);
+    ASSERT_EQ(p.target, q.target);
+    EXPECT_EQ(p.accepted, q.accepted) << "pair " << p.source << "-" << p.target << ": " << p.why << " / " << q.why;
+    EXPECT_FALSE(q.from_placement);
+    if (!p.from_placement) {
+      EXPECT_EQ(p.icp_iterations, q.icp_iterations) << "a pair of the tree is aligned from the priors as before";
+      continue;
+    }
+    ++checked;
+    iterations_checked += p.icp_iterations;
+    iterations_from_priors += q.icp_iterations;
+    EXPECT_NEAR(p.overlap, q.overlap, 0.02) << "pair " << p.source << "-" << p.target;
+    EXPECT_NEAR(p.rms, q.rms, 0.05 * q.rms) << "pair " << p.source << "-" << p.target;
+  }
+  std::printf("fandisk, 8 views, every overlapping pair: %zu of %zu checked from the placement, %d ICP iterations against %d from the priors\n",
+              checked, a.pairs.size(), iterations_checked, iterations_from_priors);
+  EXPECT_EQ(checked + 7, a.pairs.size()) << "seven pairs place the other seven views";
+  EXPECT_LT(3 * iterations_checked, iterations_from_priors);
+  for (std::size_t v = 0; v < 8; ++v) {
+    Eigen::Vector3d c = Eigen::Vector3d::Zero();
+    for (const auto& x : t.views[v].positions) c += x / static_cast<double>(t.views[v].size());
+    EXPECT_LT(rotation_between_deg(a.poses[v].world_from_view, b.poses[v].world_from_view), 1e-6) << "view " << v;
+    EXPECT_LT((a.poses[v].world_from_view * c - b.poses[v].world_from_view * c).norm(), 1e-8 * t.diagonal) << "view " << v;
+  }
 }
 
 // The final pass over more samples: with noisy views, the converged poses' error is mostly
