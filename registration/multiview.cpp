@@ -803,9 +803,9 @@ struct IncrementalRegistration::State {
         for (std::size_t u = 0; u < n; ++u)
           if (!placed[u] && tried[u] < candidates[u].size()) todo.push_back(candidates[u][tried[u]]);
         if (todo.empty()) break;
+        // Never aligned before: each joins a view of this wave to one not placed yet.
 #pragma omp parallel for schedule(dynamic)
-        for (std::size_t q = 0; q < todo.size(); ++q)
-          if (!aligned[todo[q]]) motion[todo[q]] = align_pair(pairs[todo[q]], views, o, frame.diagonal), aligned[todo[q]] = 1;
+        for (std::size_t q = 0; q < todo.size(); ++q) motion[todo[q]] = align_pair(pairs[todo[q]], views, o, frame.diagonal), aligned[todo[q]] = 1;
         for (std::size_t u = 0; u < n; ++u) {
           if (placed[u] || tried[u] >= candidates[u].size()) continue;
           const std::size_t k = candidates[u][tried[u]++];
