@@ -207,7 +207,7 @@ std::vector<Eigen::Isometry3d> open3d_poses(const std::vector<PointCloud>& views
 
 }  // namespace
 
-int main(int argc, char** argv) {
+int main(int argc, char** argv) try {
   scanpipe::keep_freed_memory();  // as the scanpipe command does
   // SCANPIPE_NO_PRIOR_ONLY: only the no-prior part (no Open3D multiway run).
   const bool only_no_prior = std::getenv("SCANPIPE_NO_PRIOR_ONLY") != nullptr;
@@ -338,4 +338,7 @@ int main(int argc, char** argv) {
     std::fflush(stdout);
   }
   return 0;
+} catch (const scanpipe::Error& e) {
+  std::fprintf(stderr, "bench_registration: %s\n", e.what());
+  return 1;
 }

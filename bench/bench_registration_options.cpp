@@ -223,7 +223,12 @@ int main(int argc, char** argv) {
   std::printf("%d views, point noise %.3g%% of the diagonal per axis, priors 2-5 deg and 1-2%% off, %d seeds over %d render(s) of the sensor "
               "noise; the defaults against %s\n", run.views, 100 * run.noise.share, run.seeds, run.renders, run.changed.c_str());
   std::printf("%-18s %-34s %9s %9s %8s %10s %8s %9s\n", "mesh", "method", "mean deg", "mean t %", "seconds", "pairwise s", "final s", "time/def");
-  for (const std::string& mesh : run.meshes)
-    if (!compare(mesh, run, &mesh == &run.meshes.front())) return 1;
+  try {
+    for (const std::string& mesh : run.meshes)
+      if (!compare(mesh, run, &mesh == &run.meshes.front())) return 1;
+  } catch (const Error& e) {
+    std::fprintf(stderr, "bench_registration_options: %s\n", e.what());
+    return 1;
+  }
   return 0;
 }

@@ -3,6 +3,7 @@
 // then per seed the point noise, the views' normals and the priors off by 2-5 degrees and
 // 1-2% of the diagonal; and how far a registration's poses lie from the truth.
 #include <Eigen/Geometry>
+#include <fmt/format.h>
 #include <algorithm>
 #include <chrono>
 #include <filesystem>
@@ -11,6 +12,7 @@
 #include <string>
 #include <vector>
 
+#include "core/error.hpp"
 #include "core/normals.hpp"
 #include "core/point_cloud.hpp"
 #include "core/recording.hpp"
@@ -154,6 +156,11 @@ inline TurntableSet rendered_turntable(const sim::Rig& rig, const std::string& d
   TurntableSet s;
   for (std::size_t v = 0; v < m.views.size(); ++v) {
     s.clean.push_back(reconstruct_view(dir + "/rec", v));
+    // A mesh in other units than CGAL's usual (the armadillo is about 150 units tall) is out of
+    // the camera's view at the default scale: said so, not an empty cloud's error later.
+    if (s.clean.back().empty())
+      throw Error(rig.scene.mesh, "scale", fmt::format("view {} decoded no point at scale {:g} (mesh units to mm): the part is not in "
+                                                                  "the camera's view (a mesh in other units needs another scale)", v, rig.scene.scale));
     s.truth.emplace_back(Eigen::Isometry3d(m.views[v].pose).inverse());
     s.diag = std::max(s.diag, bounding_box(s.clean.back().positions).diagonal());
   }
