@@ -33,8 +33,12 @@
 // the decoded views' own error is fixed by that draw, and a set's error moves with it
 // (docs/registration.md, "One render is one draw").
 //
-//   bench_registration [--seeds=N] [--renders=K] [--normals-before-noise] [--ray-noise] [views = 8] [noise = 0.0005] [meshes ...]
+// --scale=S: the meshes' units to mm (100 by default, for CGAL's meshes of about 1.5 units;
+// the armadillo, 151 units tall, takes 1).
+//
+//   bench_registration [--seeds=N] [--renders=K] [--scale=S] [--normals-before-noise] [--ray-noise] [views = 8] [noise = 0.0005] [meshes ...]
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
@@ -212,6 +216,7 @@ int main(int argc, char** argv) try {
   // SCANPIPE_NO_PRIOR_ONLY: only the no-prior part (no Open3D multiway run).
   const bool only_no_prior = std::getenv("SCANPIPE_NO_PRIOR_ONLY") != nullptr;
   int seeds = 4, renders = 1;
+  double scale = 100;
   Noise noise;
   std::vector<std::string> args;
   for (int i = 1; i < argc; ++i) {
@@ -225,6 +230,13 @@ int main(int argc, char** argv) try {
         return 2;
       }
       (a.rfind("--seeds=", 0) == 0 ? seeds : renders) = static_cast<int>(c);
+    } else if (a.rfind("--scale=", 0) == 0) {
+      char* end = nullptr;
+      scale = std::strtod(a.c_str() + 8, &end);
+      if (end == a.c_str() + 8 || *end != '\0' || !(scale > 0) || !std::isfinite(scale)) {
+        std::fprintf(stderr, "bench_registration: --scale: '%s' is not a positive number\n", a.c_str() + 8);
+        return 2;
+      }
     } else if (a == "--normals-before-noise") {
       noise.normals_before = true;
     } else if (a == "--ray-noise") {
@@ -248,7 +260,9 @@ int main(int argc, char** argv) try {
               "worst t %", "seconds", "time/o3d", "aligned deg", "aligned t %");
   for (const std::string& mesh : meshes) {
     const std::string dir = "/tmp/scanpipe-bench-registration";
-    const std::vector<bench::TurntableSet> sets = bench::rendered_turntables(bench::turntable_rig(mesh, n, true), dir, renders);
+    sim::Rig rig = bench::turntable_rig(mesh, n, true);
+    rig.scene.scale = scale;
+    const std::vector<bench::TurntableSet> sets = bench::rendered_turntables(rig, dir, renders);
     const bench::TurntableSet& first = sets[0];  // the no-prior part's render
     const std::vector<Eigen::Isometry3d>& truth = first.truth;  // the same poses in every render
     std::vector<PointCloud> views;
