@@ -216,7 +216,7 @@ int main(int argc, char** argv) try {
   // SCANPIPE_NO_PRIOR_ONLY: only the no-prior part (no Open3D multiway run).
   const bool only_no_prior = std::getenv("SCANPIPE_NO_PRIOR_ONLY") != nullptr;
   int seeds = 4, renders = 1;
-  double scale = 100;
+  double scale = bench::cgal_mesh_scale;
   Noise noise;
   std::vector<std::string> args;
   for (int i = 1; i < argc; ++i) {
@@ -260,9 +260,7 @@ int main(int argc, char** argv) try {
               "worst t %", "seconds", "time/o3d", "aligned deg", "aligned t %");
   for (const std::string& mesh : meshes) {
     const std::string dir = "/tmp/scanpipe-bench-registration";
-    sim::Rig rig = bench::turntable_rig(mesh, n, true);
-    rig.scene.scale = scale;
-    const std::vector<bench::TurntableSet> sets = bench::rendered_turntables(rig, dir, renders);
+    const std::vector<bench::TurntableSet> sets = bench::rendered_turntables(bench::turntable_rig(mesh, n, true, scale), dir, renders);
     const bench::TurntableSet& first = sets[0];  // the no-prior part's render
     const std::vector<Eigen::Isometry3d>& truth = first.truth;  // the same poses in every render
     std::vector<PointCloud> views;

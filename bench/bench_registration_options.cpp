@@ -117,7 +117,7 @@ int usage(const std::string& problem) {
 // the options changed from the defaults.
 struct Run {
   int seeds = 4, views = 8, renders = 1;
-  double scale = 100;
+  double scale = bench::cgal_mesh_scale;
   bench::Noise noise;
   MultiviewOptions variant;
   std::string changed;  // the options as given, for the printout
@@ -166,8 +166,7 @@ int parse(int argc, char** argv, Run& run) {
 // `warm_up`: one untimed registration first (a process's first meets cold caches and
 // fresh pages). Returns false when a registration failed (reported).
 bool compare(const std::string& mesh, const Run& run, bool warm_up) {
-  sim::Rig rig = bench::turntable_rig(mesh, run.views, true);
-  rig.scene.scale = run.scale;
+  const sim::Rig rig = bench::turntable_rig(mesh, run.views, true, run.scale);
   const std::vector<bench::TurntableSet> sets = bench::rendered_turntables(rig, "/tmp/scanpipe-bench-registration-options", run.renders);
   std::vector<Mean> defaults(static_cast<std::size_t>(run.renders)), theirs(static_cast<std::size_t>(run.renders));
   const int seeds_per_render = run.seeds / run.renders;

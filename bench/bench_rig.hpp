@@ -9,7 +9,11 @@
 
 namespace scanpipe::bench {
 
-inline sim::Rig turntable_rig(const std::string& mesh, int views, bool small_camera) {
+// CGAL's meshes are about 1.5 units across: at this scale (mesh units to mm) about 150 mm.
+constexpr double cgal_mesh_scale = 100;
+
+// `scale`: another for a mesh in other units (the armadillo, 151 units tall, takes 1).
+inline sim::Rig turntable_rig(const std::string& mesh, int views, bool small_camera, double scale = cgal_mesh_scale) {
   sim::Rig rig = sim::load_rig(sim::default_rig_path());
   if (small_camera) {
     rig.camera.width = 640;
@@ -19,7 +23,7 @@ inline sim::Rig turntable_rig(const std::string& mesh, int views, bool small_cam
     rig.camera.cy = 255.5;
   }
   rig.scene.mesh = data_file(mesh);
-  rig.scene.scale = 100;  // CGAL's meshes are about 1.5 units across: about 150 mm
+  rig.scene.scale = scale;
   sim::set_turntable_run(rig, views);
   return rig;
 }

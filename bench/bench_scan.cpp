@@ -23,6 +23,7 @@
 #include <vector>
 
 #include "bench_common.hpp"
+#include "bench_rig.hpp"
 #include "core/memory.hpp"
 #include "core/recording.hpp"
 #include "pipeline/scan.hpp"
@@ -168,7 +169,7 @@ int main(int argc, char** argv) {
     sim::Rig rig = sim::load_rig(sim::default_rig_path());
     if (scene != "builtin:part") {
       rig.scene.mesh = bench::data_file(scene);
-      rig.scene.scale = 100;  // CGAL's meshes are about 1.5 units across: about 150 mm
+      rig.scene.scale = bench::cgal_mesh_scale;
     }
     sim::set_turntable_run(rig, 8);
     const sim::Renderer renderer(rig, sim::load_scene(rig));
